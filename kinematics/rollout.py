@@ -1,0 +1,254 @@
+"""Roll a passive trailer chain out behind a given tractor motion.
+
+Vehicle 0 is the tractor, 1..N the trailers. Poses are ``[x, y, yaw]``
+(metres, radians, map frame); a trailer's pose is its axle centre. A trailer's
+heading is the only state: positions follow from the rigid chain
+``P_i = P_{i-1} - D_i u(theta_{i-1}) - L_i u(theta_i)``.
+
+Two integrators, one model (DESIGN §1, paper eqs. 1-7):
+
+* Unsteered chains (off_axle, on_axle): between two samples the hitch point is
+  taken to move along the straight chord joining its two positions; along a
+  straight hitch motion of length ``s`` the trailer obeys the tractrix law
+  ``tan(psi/2) <- tan(psi/2) exp(-s/L)`` exactly (``psi`` = trailer heading
+  minus chord direction). This is eqs. 1-2 integrated exactly for a polygonal
+  hitch path; the only error is the chord's departure from the true hitch
+  curve, O(ds^2 kappa). Unconditionally stable.
+* Chains with a three_point trailer: the chain is coupled both ways (a steered
+  trailer looks at its follower), so all headings are integrated together with
+  one classical RK4 step per sample interval, the tractor's heading varying
+  linearly within the interval (an arc).
+
+Accuracy: with samples at most 0.05 m of tractor travel apart (what the planner
+and the CLI use) both stay within 1e-3 rad of a tolerance-1e-10 reference
+integration of the paper's equations on paths whose radius is at least the
+link length; ``tests/kinematics/test_rollout.py`` checks it.
+
+The step code is written once against a math backend: Python floats with
+:mod:`math` for one motion (the planner's inner loop, where numpy's per-call
+overhead dominates), numpy columns for a batch of motions.
+"""
+
+from __future__ import annotations
+
+import math
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from kinematics.train import Train
+
+__all__ = ["chain_positions", "rollout", "rollout_headings", "wrap_angle"]
+
+
+def wrap_angle(a: np.ndarray | float) -> Any:
+    """Wrap angles to [-pi, pi). Any shape, radians."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _tractrix(m: ModuleType, X: list, Y: list, T: list, th: list, L: list, D: list) -> list:
+    """Exact-per-chord rollout of an unsteered chain; returns per-trailer heading lists."""
+    n = len(L)
+    out = [[t] for t in th]
+    # Hitch positions at the first sample.
+    hx, hy = [], []
+    px, py, pt = X[0], Y[0], T[0]
+    for i in range(n):
+        hxi = px - D[i] * m.cos(pt)
+        hyi = py - D[i] * m.sin(pt)
+        hx.append(hxi)
+        hy.append(hyi)
+        px = hxi - L[i] * m.cos(th[i])
+        py = hyi - L[i] * m.sin(th[i])
+        pt = th[i]
+    sin, cos, atan2, exp, hypot = m.sin, m.cos, m.atan2, m.exp, m.hypot
+    for k in range(1, len(X)):
+        px, py, pt = X[k], Y[k], T[k]
+        c, s = cos(pt), sin(pt)
+        for i in range(n):
+            nhx = px - D[i] * c
+            nhy = py - D[i] * s
+            cx = nhx - hx[i]
+            cy = nhy - hy[i]
+            alpha = atan2(cy, cx)
+            psi = th[i] - alpha
+            half = 0.5 * atan2(sin(psi), cos(psi))
+            t = alpha + 2.0 * atan2(sin(half) * exp(-hypot(cx, cy) / L[i]), cos(half))
+            c, s = cos(t), sin(t)
+            px = nhx - L[i] * c
+            py = nhy - L[i] * s
+            hx[i], hy[i], th[i] = nhx, nhy, t
+            out[i].append(t)
+    return out
+
+
+def _chain_rates(
+    m: ModuleType, th: list, th0: Any, v0: Any, w0: Any, L: list, D: list, mu: list
+) -> list:
+    """Heading rates of every trailer for the general (possibly steered) chain."""
+    n = len(L)
+    sin, cos, atan2 = m.sin, m.cos, m.atan2
+    vx, vy = v0 * cos(th0), v0 * sin(th0)
+    prev, w = th0, w0
+    rates = []
+    for i in range(n):
+        dhx = vx + D[i] * w * sin(prev)
+        dhy = vy - D[i] * w * cos(prev)
+        ci, si = cos(th[i]), sin(th[i])
+        along = ci * dhx + si * dhy
+        across = ci * dhy - si * dhx
+        if mu[i]:
+            if i + 1 < n:
+                d = th[i + 1] - th[i]
+                beta = mu[i] * atan2(sin(d), cos(d))
+            else:
+                beta = 0.0 * th[i]
+            vi = along / cos(beta)
+            wi = (across - vi * sin(beta)) / L[i]
+            vx, vy = vi * cos(th[i] + beta), vi * sin(th[i] + beta)
+        else:
+            wi = across / L[i]
+            vx, vy = along * ci, along * si
+        rates.append(wi)
+        prev, w = th[i], wi
+    return rates
+
+
+def _rk4(m: ModuleType, X: list, Y: list, T: list, th: list, L: list, D: list, mu: list) -> list:
+    """RK4 rollout of the general chain, one step per sample interval."""
+    out = [[t] for t in th]
+    sin, cos, atan2, hypot = m.sin, m.cos, m.atan2, m.hypot
+    for k in range(1, len(X)):
+        dx, dy = X[k] - X[k - 1], Y[k] - Y[k - 1]
+        dt = T[k] - T[k - 1]
+        dt = atan2(sin(dt), cos(dt))
+        chord = hypot(dx, dy)
+        half = 0.5 * dt
+        # Arc length from the chord of a constant-curvature interval; sign from direction.
+        sinc = sin(half) / half if not _is_zero(m, half) else 1.0 + 0.0 * half
+        mid = T[k - 1] + half
+        v0 = chord / sinc * _sign(m, dx * cos(mid) + dy * sin(mid))
+        t0 = T[k - 1]
+        k1 = _chain_rates(m, th, t0, v0, dt, L, D, mu)
+        s1 = [a + 0.5 * b for a, b in zip(th, k1, strict=True)]
+        k2 = _chain_rates(m, s1, t0 + half, v0, dt, L, D, mu)
+        s2 = [a + 0.5 * b for a, b in zip(th, k2, strict=True)]
+        k3 = _chain_rates(m, s2, t0 + half, v0, dt, L, D, mu)
+        s3 = [a + b for a, b in zip(th, k3, strict=True)]
+        k4 = _chain_rates(m, s3, t0 + dt, v0, dt, L, D, mu)
+        th = [
+            a + (b + 2 * c + 2 * d + e) / 6.0
+            for a, b, c, d, e in zip(th, k1, k2, k3, k4, strict=True)
+        ]
+        for i, t in enumerate(th):
+            out[i].append(t)
+    return out
+
+
+def _is_zero(m: ModuleType, x: Any) -> Any:
+    if m is math:
+        return abs(x) < 1e-9
+    return False
+
+
+def _sign(m: ModuleType, x: Any) -> Any:
+    if m is math:
+        return 1.0 if x >= 0 else -1.0
+    return np.where(x >= 0, 1.0, -1.0)
+
+
+class _NumpyMath:
+    """The slice of :mod:`math` the step code uses, over numpy arrays."""
+
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+    atan2 = staticmethod(np.arctan2)
+    exp = staticmethod(np.exp)
+    hypot = staticmethod(np.hypot)
+
+
+def rollout_headings(
+    tractor_poses: np.ndarray, train: Train, trailer_yaws: np.ndarray | None = None
+) -> np.ndarray:
+    """Trailer headings along a tractor motion.
+
+    Args:
+        tractor_poses: (K, 3) or (B, K, 3) tractor poses ``[x, y, yaw]``, consecutive
+            samples close together (the accuracy note above assumes <= 0.05 m).
+        train: The train.
+        trailer_yaws: (N,) or (B, N) headings at the first sample, radians;
+            default: every trailer straight behind the tractor.
+
+    Returns:
+        (K, N) or (B, K, N) headings, radians, continuous (not wrapped).
+    """
+    poses = np.asarray(tractor_poses, dtype=float)
+    batch = poses.ndim == 3
+    n = len(train.trailers)
+    if trailer_yaws is None:
+        trailer_yaws = np.repeat(poses[..., 0, 2:3], n, axis=-1)
+    yaws = np.asarray(trailer_yaws, dtype=float)
+    if n == 0:
+        return np.zeros((*poses.shape[:-1], 0))
+    L = [t.link_length for t in train.trailers]
+    D = [t.hitch_offset for t in train.trailers]
+    mu = [t.steering_gain if t.hitch == "three_point" else 0.0 for t in train.trailers]
+    steered = train.steered
+    if batch:
+        yaws = np.broadcast_to(yaws, (poses.shape[0], n))
+        cols = [list(poses[:, :, j].T) for j in range(3)]
+        th = [yaws[:, i].copy() for i in range(n)]
+        m: Any = _NumpyMath
+    else:
+        cols = [poses[:, j].tolist() for j in range(3)]
+        th = [float(v) for v in yaws]
+        m = math
+    if steered:
+        out = _rk4(m, cols[0], cols[1], cols[2], th, L, D, mu)
+    else:
+        out = _tractrix(m, cols[0], cols[1], cols[2], th, L, D)
+    arr = np.array(out, dtype=float)  # (N, K) or (N, K, B)
+    return np.moveaxis(arr, 0, -1) if not batch else np.transpose(arr, (2, 1, 0))
+
+
+def chain_positions(tractor_poses: np.ndarray, headings: np.ndarray, train: Train) -> np.ndarray:
+    """Every vehicle's pose from the tractor pose and the trailer headings.
+
+    Args:
+        tractor_poses: (..., 3) tractor poses.
+        headings: (..., N) trailer headings, radians.
+        train: The train.
+
+    Returns:
+        (..., N+1, 3) poses of vehicles 0..N, yaw wrapped to [-pi, pi).
+    """
+    tractor_poses = np.asarray(tractor_poses, dtype=float)
+    headings = np.asarray(headings, dtype=float)
+    yaw = np.concatenate([tractor_poses[..., 2:3], headings], axis=-1)  # (..., N+1)
+    u = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)  # (..., N+1, 2)
+    D = train.hitch_offsets[:, None]
+    L = train.link_lengths[:, None]
+    step = D * u[..., :-1, :] + L * u[..., 1:, :]  # (..., N, 2)
+    xy = tractor_poses[..., None, :2] - np.concatenate(
+        [np.zeros_like(step[..., :1, :]), np.cumsum(step, axis=-2)], axis=-2
+    )
+    return np.concatenate([xy, wrap_angle(yaw)[..., None]], axis=-1)
+
+
+def rollout(
+    tractor_poses: np.ndarray, train: Train, trailer_yaws: np.ndarray | None = None
+) -> np.ndarray:
+    """Every vehicle's pose at every sample of a tractor motion.
+
+    Args:
+        tractor_poses: (K, 3) or (B, K, 3) tractor poses, metres and radians.
+        train: The train.
+        trailer_yaws: (N,) or (B, N) trailer headings at the first sample;
+            default straight behind.
+
+    Returns:
+        (K, N+1, 3) or (B, K, N+1, 3) poses ``[x, y, yaw]`` of vehicles 0..N.
+    """
+    poses = np.asarray(tractor_poses, dtype=float)
+    return chain_positions(poses, rollout_headings(poses, train, trailer_yaws), train)

@@ -1,0 +1,350 @@
+"""Train specs: a tractor and its passive trailers, front to back.
+
+A spec is a mapping (from YAML or JSON) with ``name`` (optional), ``tractor``
+and ``trailers``; see DESIGN §2. Every length is in metres, every angle in
+radians. Bodies are rectangles ``[-rear, +front] x [-width/2, +width/2]`` in
+the vehicle frame, whose origin is the centre of the vehicle's axle.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from kinematics.errors import InvalidTrainError
+
+__all__ = [
+    "DEFAULT_MAX_HITCH_ANGLE",
+    "DEFAULT_STEERING_GAIN",
+    "HITCH_TYPES",
+    "Body",
+    "Tractor",
+    "Trailer",
+    "Train",
+    "load_train",
+    "train_from_mapping",
+    "train_to_mapping",
+]
+
+HITCH_TYPES = ("off_axle", "on_axle", "three_point")
+TRACTOR_KINDS = ("car", "differential")
+DEFAULT_MAX_HITCH_ANGLE = math.pi / 2
+DEFAULT_STEERING_GAIN = 0.5
+HitchType = Literal["off_axle", "on_axle", "three_point"]
+TractorKind = Literal["car", "differential"]
+
+
+@dataclass(frozen=True, slots=True)
+class Body:
+    """A vehicle's rectangle in its own frame (metres)."""
+
+    front: float
+    rear: float
+    width: float
+
+    @property
+    def length(self) -> float:
+        """Overall length, front + rear (m)."""
+        return self.front + self.rear
+
+    @property
+    def centre_offset(self) -> float:
+        """Distance of the rectangle's centre ahead of the axle (m)."""
+        return (self.front - self.rear) / 2
+
+    @property
+    def circumradius(self) -> float:
+        """Radius of the disc about the rectangle's centre that holds it (m)."""
+        return math.hypot(self.length / 2, self.width / 2)
+
+    @property
+    def inradius(self) -> float:
+        """Radius of the largest disc about the rectangle's centre inside it (m)."""
+        return min(self.length, self.width) / 2
+
+    @property
+    def reach(self) -> float:
+        """Farthest distance of a body point from the axle centre (m)."""
+        return math.hypot(max(self.front, self.rear), self.width / 2)
+
+
+@dataclass(frozen=True, slots=True)
+class Tractor:
+    """The towing vehicle: ``car`` (Ackermann, forward arcs) or ``differential``."""
+
+    kind: TractorKind
+    body: Body
+    min_turning_radius: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Trailer:
+    """One passive trailer, described relative to the vehicle in front of it."""
+
+    hitch: HitchType
+    link_length: float
+    body: Body
+    hitch_offset: float = 0.0
+    max_hitch_angle: float = DEFAULT_MAX_HITCH_ANGLE
+    steering_gain: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Train:
+    """A tractor and its trailers, front to back."""
+
+    tractor: Tractor
+    trailers: tuple[Trailer, ...]
+    name: str = ""
+
+    @property
+    def n_vehicles(self) -> int:
+        """Tractor plus trailers."""
+        return 1 + len(self.trailers)
+
+    @property
+    def bodies(self) -> tuple[Body, ...]:
+        """Bodies of vehicles 0..N."""
+        return (self.tractor.body, *(t.body for t in self.trailers))
+
+    @property
+    def link_lengths(self) -> np.ndarray:
+        """``L_i`` for trailers 1..N, shape (N,), metres."""
+        return np.array([t.link_length for t in self.trailers], dtype=float)
+
+    @property
+    def hitch_offsets(self) -> np.ndarray:
+        """``D_i`` for trailers 1..N, shape (N,), metres."""
+        return np.array([t.hitch_offset for t in self.trailers], dtype=float)
+
+    @property
+    def max_hitch_angles(self) -> np.ndarray:
+        """Hitch-angle limits for trailers 1..N, shape (N,), radians."""
+        return np.array([t.max_hitch_angle for t in self.trailers], dtype=float)
+
+    @property
+    def steered(self) -> bool:
+        """Whether any trailer is passively steered (three_point)."""
+        return any(t.hitch == "three_point" for t in self.trailers)
+
+    @property
+    def length(self) -> float:
+        """Straight-train length from the tractor's front to the last trailer's rear (m)."""
+        return float(
+            self.tractor.body.front
+            + sum(t.hitch_offset + t.link_length for t in self.trailers)
+            + (self.trailers[-1].body.rear if self.trailers else self.tractor.body.rear)
+        )
+
+    @property
+    def planning_radius(self) -> float:
+        """Smallest tractor path radius the planner may use (m).
+
+        The tractor's own limit, raised to half the link length of every
+        off-axle trailer: below it an L = D train zigzags (paper §4.2).
+        """
+        zigzag = max((t.link_length / 2 for t in self.trailers if t.hitch_offset > 0), default=0.0)
+        return max(self.tractor.min_turning_radius, zigzag)
+
+
+_BODY_KEYS = ("front", "rear", "width")
+_TRACTOR_KEYS = {"kind", "min_turning_radius", *_BODY_KEYS}
+_TRAILER_KEYS = {
+    "hitch",
+    "hitch_offset",
+    "link_length",
+    "max_hitch_angle",
+    "steering_gain",
+    *_BODY_KEYS,
+}
+
+
+def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw: Any) -> float:
+    if key not in d:
+        if "default" in kw:
+            return float(kw["default"])
+        raise InvalidTrainError("is required", field=f"{where}.{key}", source=source)
+    value = d[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidTrainError(
+            f"must be a number, got {value!r}", field=f"{where}.{key}", source=source
+        )
+    value = float(value)
+    if not math.isfinite(value):
+        raise InvalidTrainError(
+            f"must be finite, got {value}", field=f"{where}.{key}", source=source
+        )
+    return value
+
+
+def _check_keys(d: Any, allowed: set[str], where: str, source: str | None) -> Mapping[str, Any]:
+    if not isinstance(d, Mapping):
+        raise InvalidTrainError("must be a mapping", field=where, source=source)
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        raise InvalidTrainError(
+            f"unknown key(s) {', '.join(map(str, unknown))}; allowed: {', '.join(sorted(allowed))}",
+            field=where,
+            source=source,
+        )
+    return d
+
+
+def _body(d: Mapping[str, Any], where: str, source: str | None) -> Body:
+    values = {}
+    for key in _BODY_KEYS:
+        value = _number(d, key, where, source)
+        if value <= 0:
+            raise InvalidTrainError(
+                f"must be positive, got {value}", field=f"{where}.{key}", source=source
+            )
+        values[key] = value
+    return Body(**values)
+
+
+def train_from_mapping(spec: Any, source: str | None = None) -> Train:
+    """Build and validate a :class:`Train` from a parsed spec.
+
+    Args:
+        spec: The parsed YAML/JSON document.
+        source: File name used in error messages.
+
+    Raises:
+        InvalidTrainError: naming the field and the problem.
+    """
+    spec = _check_keys(spec, {"name", "tractor", "trailers"}, "train", source)
+    if "tractor" not in spec:
+        raise InvalidTrainError("is required", field="tractor", source=source)
+    tr = _check_keys(spec["tractor"], _TRACTOR_KEYS, "tractor", source)
+    kind = tr.get("kind", "car")
+    if kind not in TRACTOR_KINDS:
+        raise InvalidTrainError(
+            f"must be one of {', '.join(TRACTOR_KINDS)}, got {kind!r}",
+            field="tractor.kind",
+            source=source,
+        )
+    radius = _number(tr, "min_turning_radius", "tractor", source, default=0.0)
+    if kind == "car" and radius <= 0:
+        raise InvalidTrainError(
+            f"must be positive for a car tractor, got {radius}",
+            field="tractor.min_turning_radius",
+            source=source,
+        )
+    if radius < 0:
+        raise InvalidTrainError(
+            f"must not be negative, got {radius}", field="tractor.min_turning_radius", source=source
+        )
+    tractor = Tractor(kind=kind, body=_body(tr, "tractor", source), min_turning_radius=radius)
+
+    raw = spec.get("trailers", [])
+    if not isinstance(raw, list):
+        raise InvalidTrainError("must be a list", field="trailers", source=source)
+    trailers = []
+    for i, t in enumerate(raw):
+        where = f"trailers[{i}]"
+        t = _check_keys(t, _TRAILER_KEYS, where, source)
+        hitch = t.get("hitch")
+        if hitch not in HITCH_TYPES:
+            raise InvalidTrainError(
+                f"must be one of {', '.join(HITCH_TYPES)}, got {hitch!r}",
+                field=f"{where}.hitch",
+                source=source,
+            )
+        link = _number(t, "link_length", where, source)
+        if link <= 0:
+            raise InvalidTrainError(
+                f"must be positive, got {link}", field=f"{where}.link_length", source=source
+            )
+        offset = _number(t, "hitch_offset", where, source, default=0.0)
+        if offset < 0:
+            raise InvalidTrainError(
+                f"must not be negative, got {offset}", field=f"{where}.hitch_offset", source=source
+            )
+        if hitch == "on_axle" and offset != 0:
+            raise InvalidTrainError(
+                f"must be 0 for an on_axle hitch, got {offset}",
+                field=f"{where}.hitch_offset",
+                source=source,
+            )
+        limit = _number(t, "max_hitch_angle", where, source, default=DEFAULT_MAX_HITCH_ANGLE)
+        if not 0 < limit < math.pi:
+            raise InvalidTrainError(
+                f"must lie in (0, pi), got {limit}", field=f"{where}.max_hitch_angle", source=source
+            )
+        if "steering_gain" in t and hitch != "three_point":
+            raise InvalidTrainError(
+                f"applies only to three_point hitches, this one is {hitch}",
+                field=f"{where}.steering_gain",
+                source=source,
+            )
+        gain = 0.0
+        if hitch == "three_point":
+            gain = _number(t, "steering_gain", where, source, default=DEFAULT_STEERING_GAIN)
+            if not 0 <= gain < 1:
+                raise InvalidTrainError(
+                    f"must lie in [0, 1), got {gain}", field=f"{where}.steering_gain", source=source
+                )
+        trailers.append(
+            Trailer(
+                hitch=hitch,
+                link_length=link,
+                body=_body(t, where, source),
+                hitch_offset=offset,
+                max_hitch_angle=limit,
+                steering_gain=gain,
+            )
+        )
+    name = spec.get("name", "")
+    if not isinstance(name, str):
+        raise InvalidTrainError("must be a string", field="name", source=source)
+    return Train(tractor=tractor, trailers=tuple(trailers), name=name)
+
+
+def train_to_mapping(train: Train) -> dict[str, Any]:
+    """The spec mapping of a train; ``train_from_mapping`` inverts it."""
+
+    def body(b: Body) -> dict[str, float]:
+        return {"front": b.front, "rear": b.rear, "width": b.width}
+
+    trailers = []
+    for t in train.trailers:
+        d: dict[str, Any] = {"hitch": t.hitch, "link_length": t.link_length, **body(t.body)}
+        d["hitch_offset"] = t.hitch_offset
+        d["max_hitch_angle"] = t.max_hitch_angle
+        if t.hitch == "three_point":
+            d["steering_gain"] = t.steering_gain
+        trailers.append(d)
+    tractor = {"kind": train.tractor.kind, **body(train.tractor.body)}
+    tractor["min_turning_radius"] = train.tractor.min_turning_radius
+    out: dict[str, Any] = {"tractor": tractor, "trailers": trailers}
+    if train.name:
+        out["name"] = train.name
+    return out
+
+
+def load_train(path: str | Path) -> Train:
+    """Load a train spec from a YAML or JSON file.
+
+    Raises:
+        InvalidTrainError: unreadable file, bad syntax, or an invalid field.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InvalidTrainError(f"cannot read file ({exc.strerror})", source=str(path)) from None
+    except UnicodeDecodeError:
+        raise InvalidTrainError("is not UTF-8 text", source=str(path)) from None
+    try:
+        spec = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InvalidTrainError(f"is not valid YAML/JSON ({first})", source=str(path)) from None
+    return train_from_mapping(spec, source=str(path))

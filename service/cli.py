@@ -1,0 +1,157 @@
+"""The ``trailerplan`` command line.
+
+Exit codes: 0 success, 1 no path within the limit (``plan``), 2 invalid input
+(a one-line message on stderr naming the file, field and problem).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from kinematics.errors import InvalidInputError, InvalidRequestError, PlanningError
+
+__all__ = ["main", "parse_pose"]
+
+# Options whose values may start with '-' (negative warehouse coordinates).
+_POSE_OPTIONS = ("--start", "--goal", "--goal-tolerance")
+
+
+def parse_pose(text: str, field: str, n: int = 3) -> tuple[float, ...]:
+    """Parse ``X,Y,YAW`` (metres, radians) into floats.
+
+    Raises:
+        InvalidRequestError: wrong count or a value that is not a finite number.
+    """
+    parts = text.split(",")
+    if len(parts) != n:
+        raise InvalidRequestError(
+            f"expected {n} comma-separated numbers, got {text!r}", field=field
+        )
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise InvalidRequestError(f"expected numbers, got {text!r}", field=field) from None
+    if not all(math.isfinite(v) for v in values):
+        raise InvalidRequestError(f"values must be finite, got {text!r}", field=field)
+    return values
+
+
+def _join_pose_values(argv: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in _POSE_OPTIONS:
+            value = next(it, None)
+            out.append(arg if value is None else f"{arg}={value}")
+        else:
+            out.append(arg)
+    return out
+
+
+def _write_json(doc: Any, out: str | None) -> None:
+    text = json.dumps(doc, indent=None if out else 2, allow_nan=False)
+    if out:
+        _atomic_write(Path(out), text + "\n")
+    else:
+        sys.stdout.write(text + "\n")
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise InvalidRequestError(f"cannot write ({exc.strerror})", source=str(path)) from None
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from kinematics.analysis import steady_state
+    from kinematics.train import load_train
+
+    train = load_train(args.train)
+    states = steady_state(train, args.radius)
+    doc = {
+        "radius_m": args.radius,
+        "trailers": [
+            {
+                "hitch_angle_rad": round(s.hitch_angle, 9),
+                "radius_m": round(s.radius, 9),
+                "offtracking_m": round(s.offtracking, 9),
+                "stable": s.stable,
+                "equilibria": [
+                    {"hitch_angle_rad": round(e.hitch_angle, 9), "stable": e.stable}
+                    for e in s.equilibria
+                ],
+            }
+            for s in states
+        ],
+    }
+    _write_json(doc, None)
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from kinematics.train import load_train
+    from service.simulate import load_reference, simulate
+
+    train = load_train(args.train)
+    reference = load_reference(args.reference)
+    result = simulate(train, reference)
+    if args.png:
+        from service.plot import render_simulation
+
+        render_simulation(result.poses, train, args.png)
+    _write_json(result.to_dict(), args.out)
+    return 0
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="trailerplan", description="Path planning for tugger trains with passive trailers."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("analyze", help="steady state of a train on a circle")
+    p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
+    p.add_argument("--radius", required=True, type=float, help="tractor path radius (m)")
+    p.set_defaults(func=_cmd_analyze)
+
+    p = sub.add_parser("simulate", help="drive a train along a line/arc reference")
+    p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
+    p.add_argument("--reference", required=True, help='JSON {"segments": [...]}')
+    p.add_argument("--out", help="write the JSON here instead of stdout")
+    p.add_argument("--png", help="draw the simulation to this PNG")
+    p.set_defaults(func=_cmd_simulate)
+
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code."""
+    parser = _build_parser()
+    args = parser.parse_args(_join_pose_values(sys.argv[1:] if argv is None else argv))
+    try:
+        code: int = args.func(args)
+    except InvalidInputError as exc:
+        print(f"trailerplan {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except PlanningError as exc:
+        print(f"trailerplan {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"trailerplan {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
