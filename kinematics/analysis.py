@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 
 from kinematics.errors import InvalidRequestError
 from kinematics.geometry import body_corners
@@ -90,7 +89,8 @@ def steady_state(train: Train, radius: float) -> tuple[SteadyState, ...]:
         if disc <= 0:
             raise InvalidRequestError(
                 f"radius {radius} m is too small for a steady state: trailer {i + 1} "
-                f"(link {L} m) would need its front vehicle on a radius above {math.sqrt(L**2 - D**2):.3f} m, "
+                f"(link {L} m) would need its front vehicle on a radius above "
+                f"{math.sqrt(L**2 - D**2):.3f} m, "
                 f"it runs at {r_prev:.3f} m",
                 field="radius",
             )
@@ -140,8 +140,44 @@ def _simulated_steady_state(train: Train, radius: float) -> tuple[SteadyState, .
     return tuple(result)
 
 
-def _path_line(path_xy: np.ndarray) -> shapely.LineString:
-    return shapely.LineString(np.asarray(path_xy, dtype=float))
+def _resample(path_xy: np.ndarray, spacing: float = 0.01) -> np.ndarray:
+    path = np.asarray(path_xy, dtype=float)
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    keep = np.concatenate([[True], seg > 1e-12])
+    path, seg = path[keep], seg[seg > 1e-12]
+    if len(path) < 2:
+        return path
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    fine = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / spacing)) + 1))
+    fine = np.union1d(fine, s)
+    return np.stack([np.interp(fine, s, path[:, 0]), np.interp(fine, s, path[:, 1])], axis=1)
+
+
+def _nearest_on_path(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest point on a polyline and the polyline's direction there.
+
+    The polyline is resampled at 1 cm, and each point projected onto the two
+    segments around its nearest vertex; the result is within a fraction of a
+    millimetre of the exact nearest point for paths of radius > 0.1 m.
+    """
+    from scipy.spatial import cKDTree
+
+    path = _resample(path_xy)
+    flat = np.asarray(points, dtype=float).reshape(-1, 2)
+    _, j = cKDTree(path).query(flat)
+    best = np.full(len(flat), np.inf)
+    near = np.zeros_like(flat)
+    tangent = np.zeros_like(flat)
+    for lo in (j - 1, j):
+        lo = np.clip(lo, 0, len(path) - 2)
+        a, b = path[lo], path[lo + 1]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", flat - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+        q = a + t[:, None] * ab
+        d = np.hypot(*(flat - q).T)
+        better = d < best
+        best[better], near[better], tangent[better] = d[better], q[better], ab[better]
+    return near, tangent
 
 
 def tracking_errors(poses: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
@@ -155,9 +191,9 @@ def tracking_errors(poses: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
     Returns:
         (K, N) distances, metres.
     """
-    line = _path_line(path_xy)
-    pts = shapely.points(np.asarray(poses)[:, 1:, :2])
-    return np.asarray(shapely.distance(line, pts))
+    pts = np.asarray(poses)[:, 1:, :2]
+    near, _ = _nearest_on_path(pts, path_xy)
+    return np.hypot(*(pts.reshape(-1, 2) - near).T).reshape(pts.shape[:-1])
 
 
 def lateral_offsets(points: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
@@ -171,19 +207,11 @@ def lateral_offsets(points: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
         (...) signed distances, metres.
     """
     points = np.asarray(points, dtype=float)
-    line = _path_line(path_xy)
     flat = points.reshape(-1, 2)
-    geoms = shapely.points(flat)
-    along = shapely.line_locate_point(line, geoms)
-    eps = 1e-4
-    a = np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(line, along - eps)))
-    b = np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(line, along + eps)))
-    tangent = b - a
-    near = np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(line, along)))
+    near, tangent = _nearest_on_path(flat, path_xy)
     rel = flat - near
     cross = tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]
-    dist = np.hypot(rel[:, 0], rel[:, 1])
-    return (np.sign(cross) * dist).reshape(points.shape[:-1])
+    return (np.sign(cross) * np.hypot(rel[:, 0], rel[:, 1])).reshape(points.shape[:-1])
 
 
 def corridor(poses: np.ndarray, train: Train, path_xy: np.ndarray) -> Corridor:

@@ -19,10 +19,11 @@ Two integrators, one model (DESIGN §1, paper eqs. 1-7):
   one classical RK4 step per sample interval, the tractor's heading varying
   linearly within the interval (an arc).
 
-Accuracy: with samples at most 0.05 m of tractor travel apart (what the planner
-and the CLI use) both stay within 1e-3 rad of a tolerance-1e-10 reference
-integration of the paper's equations on paths whose radius is at least the
-link length; ``tests/kinematics/test_rollout.py`` checks it.
+Accuracy: input intervals longer than ``max_step`` (default 0.025 m) are
+subdivided along constant-curvature arcs; at that step both integrators stay
+within 1e-3 rad of a tolerance-1e-10 reference integration of the paper's
+equations on paths whose radius is at least the link length
+(``tests/kinematics/test_rollout.py`` checks it).
 
 The step code is written once against a math backend: Python floats with
 :mod:`math` for one motion (the planner's inner loop, where numpy's per-call
@@ -39,7 +40,17 @@ import numpy as np
 
 from kinematics.train import Train
 
-__all__ = ["chain_positions", "rollout", "rollout_headings", "wrap_angle"]
+__all__ = [
+    "DEFAULT_MAX_STEP",
+    "chain_positions",
+    "rollout",
+    "rollout_headings",
+    "subdivide",
+    "wrap_angle",
+]
+
+# Internal step bound (m) that keeps headings within 1e-3 rad of the exact solution.
+DEFAULT_MAX_STEP = 0.025
 
 
 def wrap_angle(a: np.ndarray | float) -> Any:
@@ -126,7 +137,7 @@ def _rk4(m: ModuleType, X: list, Y: list, T: list, th: list, L: list, D: list, m
         chord = hypot(dx, dy)
         half = 0.5 * dt
         # Arc length from the chord of a constant-curvature interval; sign from direction.
-        sinc = sin(half) / half if not _is_zero(m, half) else 1.0 + 0.0 * half
+        sinc = _sinc(m, half)
         mid = T[k - 1] + half
         v0 = chord / sinc * _sign(m, dx * cos(mid) + dy * sin(mid))
         t0 = T[k - 1]
@@ -146,10 +157,10 @@ def _rk4(m: ModuleType, X: list, Y: list, T: list, th: list, L: list, D: list, m
     return out
 
 
-def _is_zero(m: ModuleType, x: Any) -> Any:
+def _sinc(m: ModuleType, x: Any) -> Any:
     if m is math:
-        return abs(x) < 1e-9
-    return False
+        return math.sin(x) / x if abs(x) > 1e-9 else 1.0
+    return np.sinc(x / np.pi)
 
 
 def _sign(m: ModuleType, x: Any) -> Any:
@@ -168,22 +179,74 @@ class _NumpyMath:
     hypot = staticmethod(np.hypot)
 
 
+def subdivide(tractor_poses: np.ndarray, factor: int) -> np.ndarray:
+    """Insert ``factor - 1`` poses into every interval, along a constant-curvature arc.
+
+    Args:
+        tractor_poses: (..., K, 3) poses.
+        factor: Parts per interval (>= 1).
+
+    Returns:
+        (..., (K-1)*factor + 1, 3) poses; every ``factor``-th is an input pose.
+    """
+    poses = np.asarray(tractor_poses, dtype=float)
+    if factor <= 1 or poses.shape[-2] < 2:
+        return poses
+    a, b = poses[..., :-1, :], poses[..., 1:, :]
+    d = b[..., :2] - a[..., :2]
+    dth = wrap_angle(b[..., 2] - a[..., 2])
+    chord = np.hypot(d[..., 0], d[..., 1])
+    chord_dir = np.arctan2(d[..., 1], d[..., 0])
+    arc = chord / np.sinc(dth / (2 * np.pi))
+    tau = np.arange(factor) / factor
+    # (..., K-1, factor)
+    t = tau * np.ones_like(dth)[..., None]
+    ang = (chord_dir - dth / 2)[..., None] + t * dth[..., None] / 2
+    r = arc[..., None] * t * np.sinc(t * dth[..., None] / (2 * np.pi))
+    x = a[..., 0:1] + r * np.cos(ang)
+    y = a[..., 1:2] + r * np.sin(ang)
+    yaw = a[..., 2:3] + t * dth[..., None]
+    inner = np.stack([x, y, yaw], axis=-1)  # (..., K-1, factor, 3)
+    inner = inner.reshape(*inner.shape[:-3], -1, 3)
+    return np.concatenate([inner, poses[..., -1:, :]], axis=-2)
+
+
+def _substeps(poses: np.ndarray, train: Train, max_step: float) -> int:
+    d = np.diff(poses, axis=-2)
+    dth = np.abs(wrap_angle(d[..., 2]))
+    reach = max((t.hitch_offset for t in train.trailers), default=0.0)
+    motion = np.hypot(d[..., 0], d[..., 1]) + dth * reach
+    worst = float(motion.max()) if motion.size else 0.0
+    return max(1, math.ceil(worst / max_step - 1e-9))
+
+
 def rollout_headings(
-    tractor_poses: np.ndarray, train: Train, trailer_yaws: np.ndarray | None = None
+    tractor_poses: np.ndarray,
+    train: Train,
+    trailer_yaws: np.ndarray | None = None,
+    max_step: float = DEFAULT_MAX_STEP,
 ) -> np.ndarray:
     """Trailer headings along a tractor motion.
 
     Args:
-        tractor_poses: (K, 3) or (B, K, 3) tractor poses ``[x, y, yaw]``, consecutive
-            samples close together (the accuracy note above assumes <= 0.05 m).
+        tractor_poses: (K, 3) or (B, K, 3) tractor poses ``[x, y, yaw]``.
         train: The train.
         trailer_yaws: (N,) or (B, N) headings at the first sample, radians;
             default: every trailer straight behind the tractor.
+        max_step: Largest internal step (m of tractor travel, plus heading
+            change times the largest hitch offset): intervals longer than this
+            are subdivided along constant-curvature arcs, which is what keeps
+            the result within 1e-3 rad of the exact solution.
 
     Returns:
-        (K, N) or (B, K, N) headings, radians, continuous (not wrapped).
+        (K, N) or (B, K, N) headings at the input samples, radians, continuous
+        (not wrapped).
     """
     poses = np.asarray(tractor_poses, dtype=float)
+    factor = _substeps(poses, train, max_step)
+    if factor > 1:
+        fine = rollout_headings(subdivide(poses, factor), train, trailer_yaws, math.inf)
+        return fine[..., ::factor, :]
     batch = poses.ndim == 3
     n = len(train.trailers)
     if trailer_yaws is None:
@@ -195,6 +258,8 @@ def rollout_headings(
     D = [t.hitch_offset for t in train.trailers]
     mu = [t.steering_gain if t.hitch == "three_point" else 0.0 for t in train.trailers]
     steered = train.steered
+    th: list[Any]
+    cols: list[list[Any]]
     if batch:
         yaws = np.broadcast_to(yaws, (poses.shape[0], n))
         cols = [list(poses[:, :, j].T) for j in range(3)]
@@ -237,7 +302,10 @@ def chain_positions(tractor_poses: np.ndarray, headings: np.ndarray, train: Trai
 
 
 def rollout(
-    tractor_poses: np.ndarray, train: Train, trailer_yaws: np.ndarray | None = None
+    tractor_poses: np.ndarray,
+    train: Train,
+    trailer_yaws: np.ndarray | None = None,
+    max_step: float = DEFAULT_MAX_STEP,
 ) -> np.ndarray:
     """Every vehicle's pose at every sample of a tractor motion.
 
@@ -246,9 +314,10 @@ def rollout(
         train: The train.
         trailer_yaws: (N,) or (B, N) trailer headings at the first sample;
             default straight behind.
+        max_step: Largest internal integration step, see :func:`rollout_headings`.
 
     Returns:
         (K, N+1, 3) or (B, K, N+1, 3) poses ``[x, y, yaw]`` of vehicles 0..N.
     """
     poses = np.asarray(tractor_poses, dtype=float)
-    return chain_positions(poses, rollout_headings(poses, train, trailer_yaws), train)
+    return chain_positions(poses, rollout_headings(poses, train, trailer_yaws, max_step), train)

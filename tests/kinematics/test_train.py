@@ -1,0 +1,82 @@
+import copy
+import json
+
+import pytest
+
+from kinematics.errors import InvalidTrainError
+from kinematics.train import load_train, train_from_mapping, train_to_mapping
+from tests.scenes import TRACTOR, trailer
+
+BASE = {"name": "t", "tractor": TRACTOR,
+        "trailers": [trailer("off_axle"), trailer("on_axle"), trailer("three_point", steering_gain=0.4)]}
+
+
+def spec_with(path, value):
+    spec = copy.deepcopy(BASE)
+    target = spec
+    for key in path[:-1]:
+        target = target[key]
+    if value is DELETE:
+        del target[path[-1]]
+    else:
+        target[path[-1]] = value
+    return spec
+
+
+DELETE = object()
+
+
+@pytest.mark.parametrize(("path", "value", "field", "message"), [
+    (("trailers", 0, "link_length"), 0.0, "trailers[0].link_length", "must be positive"),
+    (("trailers", 0, "link_length"), -1.0, "trailers[0].link_length", "must be positive"),
+    (("trailers", 0, "width"), 0, "trailers[0].width", "must be positive"),
+    (("tractor", "front"), -0.1, "tractor.front", "must be positive"),
+    (("trailers", 0, "hitch_offset"), -0.2, "trailers[0].hitch_offset", "must not be negative"),
+    (("trailers", 1, "hitch_offset"), 0.3, "trailers[1].hitch_offset", "must be 0 for an on_axle"),
+    (("trailers", 2, "steering_gain"), 1.0, "trailers[2].steering_gain", "[0, 1)"),
+    (("trailers", 2, "steering_gain"), -0.1, "trailers[2].steering_gain", "[0, 1)"),
+    (("trailers", 0, "steering_gain"), 0.5, "trailers[0].steering_gain", "only to three_point"),
+    (("trailers", 0, "max_hitch_angle"), 3.2, "trailers[0].max_hitch_angle", "(0, pi)"),
+    (("trailers", 0, "max_hitch_angle"), 0.0, "trailers[0].max_hitch_angle", "(0, pi)"),
+    (("tractor", "min_turning_radius"), 0.0, "tractor.min_turning_radius", "positive for a car"),
+    (("tractor", "wheels"), 4, "tractor", "unknown key(s) wheels"),
+    (("trailers", 1, "colour"), "red", "trailers[1]", "unknown key(s) colour"),
+    (("trailers", 0, "link_length"), float("nan"), "trailers[0].link_length", "must be finite"),
+    (("trailers", 0, "front"), float("inf"), "trailers[0].front", "must be finite"),
+    (("trailers", 0, "hitch"), "ball", "trailers[0].hitch", "must be one of"),
+    (("trailers", 0, "link_length"), "long", "trailers[0].link_length", "must be a number"),
+    (("trailers", 0, "link_length"), DELETE, "trailers[0].link_length", "is required"),
+    (("tractor", "kind"), "tank", "tractor.kind", "must be one of"),
+])
+def test_invalid_fields_are_named(path, value, field, message):
+    with pytest.raises(InvalidTrainError) as info:
+        train_from_mapping(spec_with(path, value), source="fleet.yaml")
+    assert info.value.field == field
+    assert message in str(info.value)
+    assert str(info.value).startswith(f"fleet.yaml: {field}: ")
+
+
+def test_round_trip_and_defaults():
+    train = train_from_mapping(BASE)
+    assert train_from_mapping(train_to_mapping(train)) == train
+    assert train.trailers[1].hitch_offset == 0
+    assert train.trailers[2].steering_gain == 0.4
+    assert train.steered
+
+
+def test_load_files(tmp_path):
+    p = tmp_path / "t.json"
+    p.write_text(json.dumps(BASE))
+    assert load_train(p).name == "t"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tractor: [unclosed")
+    with pytest.raises(InvalidTrainError, match="bad.yaml: is not valid YAML/JSON"):
+        load_train(bad)
+    with pytest.raises(InvalidTrainError, match="missing.yaml: cannot read file"):
+        load_train(tmp_path / "missing.yaml")
+
+
+def test_planning_radius_respects_zigzag_bound():
+    spec = spec_with(("tractor",), {"kind": "differential", "front": .5, "rear": .2, "width": .5})
+    spec["trailers"] = [trailer("off_axle", 1.6)]
+    assert train_from_mapping(spec).planning_radius == pytest.approx(0.8)
