@@ -114,6 +114,34 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_maps_list(args: argparse.Namespace) -> int:
+    from maps.bundled import BUNDLED, load_map
+    from service.serialize import map_summary
+
+    _write_json({"maps": [map_summary(load_map(b.name)) for b in BUNDLED]}, None)
+    return 0
+
+
+def _cmd_maps_info(args: argparse.Namespace) -> int:
+    from maps.bundled import load_map
+    from maps.geometry import build_geometry
+    from service.serialize import map_summary
+
+    m = load_map(args.map)
+    _write_json(map_summary(m, build_geometry(m)), None)
+    return 0
+
+
+def _cmd_maps_render(args: argparse.Namespace) -> int:
+    from maps.bundled import load_map
+    from service.plot import render_map
+
+    m = load_map(args.map)
+    render_map(m, args.out, title=m.name)
+    _write_json({"map": m.name, "png": args.out}, None)
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trailerplan", description="Path planning for tugger trains with passive trailers."
@@ -132,6 +160,18 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", help="draw the simulation to this PNG")
     p.set_defaults(func=_cmd_simulate)
 
+    maps = sub.add_parser("maps", help="list, inspect and draw maps").add_subparsers(
+        dest="maps_command", required=True, metavar="ACTION"
+    )
+    p = maps.add_parser("list", help="the bundled maps")
+    p.set_defaults(func=_cmd_maps_list)
+    p = maps.add_parser("info", help="one map: bounds, size in cells, obstacle count")
+    p.add_argument("map", help="a bundled name or a .yaml/.geojson path")
+    p.set_defaults(func=_cmd_maps_info)
+    p = maps.add_parser("render", help="draw a map to PNG with metre axes")
+    p.add_argument("map", help="a bundled name or a .yaml/.geojson path")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.set_defaults(func=_cmd_maps_render)
     return parser
 
 

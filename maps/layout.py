@@ -1,0 +1,239 @@
+"""GeoJSON obstacle layouts in metres.
+
+A FeatureCollection of Polygon/MultiPolygon features. ``properties.role`` is
+``obstacle`` (the default), ``keepout`` (blocks like an obstacle) or
+``boundary`` (at most one: the free space lies inside it). Without a
+boundary the free space is the features' bounding box grown by
+``LAYOUT_MARGIN``. Rings must be closed, have four or more points and not
+cross themselves: a self-intersecting ring is rejected, not repaired, since a
+guessed repair could open floor that is not there.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+
+from kinematics.errors import InvalidMapError
+from maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+
+__all__ = ["LAYOUT_MARGIN", "layout_from_geojson", "load_layout", "rasterize"]
+
+LAYOUT_MARGIN = 2.0
+_ROLES = ("obstacle", "keepout", "boundary")
+
+
+def load_layout(path: str | Path, limits: MapLimits = DEFAULT_LIMITS, name: str | None = None) -> GridMap:
+    """Load a GeoJSON layout file.
+
+    Raises:
+        InvalidMapError: naming the file, the feature and the problem.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InvalidMapError(f"cannot read file ({exc.strerror})", source=str(path)) from None
+    try:
+        doc = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InvalidMapError(f"is not valid JSON ({exc})", source=str(path)) from None
+    return layout_from_geojson(doc, limits, name=name or path.stem, source=str(path))
+
+
+def _ring(coords: Any, where: str, src: str) -> list[tuple[float, float]]:
+    if not isinstance(coords, list):
+        raise InvalidMapError("ring must be a list of [x, y] points", field=where, source=src)
+    pts = []
+    for j, p in enumerate(coords):
+        if (
+            not isinstance(p, list | tuple)
+            or len(p) < 2
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in p[:2])
+        ):
+            raise InvalidMapError(f"point {j} must be [x, y] numbers", field=where, source=src)
+        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            raise InvalidMapError(f"point {j} is not finite: {p}", field=where, source=src)
+        pts.append((float(p[0]), float(p[1])))
+    if len(pts) < 4:
+        raise InvalidMapError(
+            f"ring has {len(pts)} points, a closed polygon needs at least 4", field=where, source=src
+        )
+    if pts[0] != pts[-1]:
+        raise InvalidMapError(
+            f"ring is not closed: first point {pts[0]} differs from last {pts[-1]}",
+            field=where,
+            source=src,
+        )
+    return pts
+
+
+def _polygon(coords: Any, where: str, src: str) -> shapely.Polygon:
+    if not isinstance(coords, list) or not coords:
+        raise InvalidMapError("polygon needs at least one ring", field=where, source=src)
+    rings = [_ring(r, f"{where}.rings[{k}]", src) for k, r in enumerate(coords)]
+    poly = shapely.Polygon(rings[0], rings[1:])
+    if not poly.is_valid:
+        reason = shapely.is_valid_reason(poly)
+        raise InvalidMapError(
+            f"polygon is invalid ({reason}); rejected, not repaired: fix the ring",
+            field=where,
+            source=src,
+        )
+    if poly.area <= 0:
+        raise InvalidMapError("polygon has no area", field=where, source=src)
+    return poly
+
+
+def layout_from_geojson(
+    doc: Any, limits: MapLimits = DEFAULT_LIMITS, *, name: str = "inline", source: str = "inline"
+) -> GridMap:
+    """Validate a GeoJSON FeatureCollection and build its map.
+
+    Raises:
+        InvalidMapError: naming the feature and the problem.
+    """
+    src = source
+    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
+        raise InvalidMapError("must be a GeoJSON FeatureCollection", source=src)
+    feats = doc.get("features")
+    if not isinstance(feats, list):
+        raise InvalidMapError("must be a list", field="features", source=src)
+    if len(feats) > limits.max_features:
+        raise InvalidMapError(
+            f"has {len(feats)} features, over the limit of {limits.max_features}",
+            field="features",
+            source=src,
+        )
+    blocking: list[shapely.Geometry] = []
+    boundary: shapely.Geometry | None = None
+    vertices = 0
+    for i, f in enumerate(feats):
+        where = f"features[{i}]"
+        if not isinstance(f, dict) or f.get("type") != "Feature":
+            raise InvalidMapError("must be a GeoJSON Feature", field=where, source=src)
+        props = f.get("properties") or {}
+        if not isinstance(props, dict):
+            raise InvalidMapError("properties must be an object", field=where, source=src)
+        role = props.get("role", "obstacle")
+        if role not in _ROLES:
+            raise InvalidMapError(
+                f"role must be one of {', '.join(_ROLES)}, got {role!r}",
+                field=f"{where}.properties.role",
+                source=src,
+            )
+        geom = f.get("geometry")
+        if not isinstance(geom, dict) or geom.get("type") not in ("Polygon", "MultiPolygon"):
+            got = geom.get("type") if isinstance(geom, dict) else geom
+            raise InvalidMapError(
+                f"geometry must be a Polygon or MultiPolygon, got {got!r}",
+                field=f"{where}.geometry",
+                source=src,
+            )
+        coords = geom.get("coordinates")
+        if geom["type"] == "Polygon":
+            shape: shapely.Geometry = _polygon(coords, f"{where}.geometry", src)
+        else:
+            if not isinstance(coords, list) or not coords:
+                raise InvalidMapError(
+                    "MultiPolygon needs at least one polygon", field=f"{where}.geometry", source=src
+                )
+            shape = shapely.MultiPolygon(
+                [_polygon(c, f"{where}.geometry.polygons[{k}]", src) for k, c in enumerate(coords)]
+            )
+        vertices += int(shapely.get_num_coordinates(shape))
+        if vertices > limits.max_vertices:
+            raise InvalidMapError(
+                f"layout has over {limits.max_vertices} vertices (the limit)", source=src
+            )
+        if role == "boundary":
+            if boundary is not None:
+                raise InvalidMapError(
+                    "a second boundary feature; a layout has at most one", field=where, source=src
+                )
+            boundary = shape
+        else:
+            blocking.append(shape)
+    if boundary is None and not blocking:
+        raise InvalidMapError("has no polygon features", field="features", source=src)
+
+    res = limits.geojson_resolution
+    if boundary is not None:
+        xmin, ymin, xmax, ymax = boundary.bounds
+    else:
+        xmin, ymin, xmax, ymax = shapely.union_all(blocking).bounds
+        xmin, ymin, xmax, ymax = (
+            xmin - LAYOUT_MARGIN,
+            ymin - LAYOUT_MARGIN,
+            xmax + LAYOUT_MARGIN,
+            ymax + LAYOUT_MARGIN,
+        )
+    # Snap the raster to whole cells around the extent.
+    x0, y0 = math.floor(xmin / res) * res, math.floor(ymin / res) * res
+    w = math.ceil((xmax - x0) / res - 1e-9)
+    h = math.ceil((ymax - y0) / res - 1e-9)
+    if w * h > limits.max_cells:
+        raise InvalidMapError(
+            f"layout spans {w} x {h} cells at {res} m, over the limit of {limits.max_cells}",
+            source=src,
+        )
+    frame = shapely.box(x0, y0, x0 + w * res, y0 + h * res)
+    blocked_geom = shapely.union_all(blocking) if blocking else shapely.Polygon()
+    if boundary is not None:
+        blocked_geom = shapely.union(blocked_geom, shapely.difference(frame, boundary))
+    blocked_geom = shapely.intersection(blocked_geom, frame)
+    outer, inner = rasterize(blocked_geom, (x0, y0), res, (h, w))
+    canonical = json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+    return GridMap(
+        name=name,
+        source=src,
+        kind="geojson",
+        resolution=res,
+        origin=(x0, y0),
+        blocked=outer,
+        blocked_inner=inner,
+        content_hash=hashlib.sha256(canonical + f"|{res}".encode()).hexdigest(),
+        obstacles=blocked_geom,
+        feature_count=len(feats),
+    )
+
+
+def rasterize(
+    geom: shapely.Geometry, origin: tuple[float, float], res: float, shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cells a geometry touches and cells wholly inside it.
+
+    A cell is touched when its centre is inside or the boundary passes within
+    half a cell diagonal of its centre; wholly inside when its centre is
+    inside and the boundary is farther than that.
+
+    Returns:
+        ``(touched, inside)``, each (H, W) bool with row 0 at ``origin[1]``.
+    """
+    h, w = shape
+    xs = origin[0] + (np.arange(w) + 0.5) * res
+    ys = origin[1] + (np.arange(h) + 0.5) * res
+    if geom.is_empty:
+        empty = np.zeros(shape, dtype=bool)
+        return empty, empty.copy()
+    shapely.prepare(geom)
+    X, Y = np.meshgrid(xs, ys)
+    centre_in = shapely.contains_xy(geom, X, Y) | shapely.intersects_xy(geom, X, Y)
+    edge = shapely.boundary(geom)
+    near = np.zeros(shape, dtype=bool)
+    half_diag = res * math.sqrt(2) / 2 * (1 + 1e-9)
+    # Only cells whose box meets the boundary's buffered outline need the distance test.
+    band = shapely.buffer(edge, half_diag, quad_segs=2)
+    shapely.prepare(band)
+    cand = shapely.intersects_xy(band, X, Y)
+    if cand.any():
+        shapely.prepare(edge)
+        pts = shapely.points(X[cand], Y[cand])
+        near[cand] = shapely.dwithin(edge, pts, half_diag)
+    return centre_in | near, centre_in & ~near

@@ -1,0 +1,108 @@
+"""The map every planner layer works on: an occupancy raster plus exact geometry.
+
+Rows of ``blocked`` run from the map's lower edge (``origin[1]``) upwards,
+columns from its left edge (``origin[0]``) rightwards, one cell being
+``resolution`` metres square; everything outside the raster is blocked.
+
+Two rasters bound the truth from both sides: ``blocked`` holds every cell
+that any obstacle touches (what "is this surely free?" must use), and
+``blocked_inner`` every cell that lies wholly inside obstacles (what "is this
+surely hit?" may use). A ROS occupancy grid is its own truth, so the two are
+the same array; a GeoJSON layout keeps its exact polygons in ``obstacles``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+__all__ = ["DEFAULT_LIMITS", "GridMap", "MapLimits"]
+
+
+@dataclass(frozen=True, slots=True)
+class MapLimits:
+    """Size limits a map must respect (they are settings of the service and CLI)."""
+
+    max_cells: int = 40_000_000
+    max_features: int = 20_000
+    max_vertices: int = 500_000
+    geojson_resolution: float = 0.05
+
+
+DEFAULT_LIMITS = MapLimits()
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class GridMap:
+    """A loaded, validated map.
+
+    Attributes:
+        name: Bundled name or file stem.
+        source: Where it came from (``bundled:NAME``, a path, or ``inline``).
+        kind: ``ros`` or ``geojson``.
+        resolution: Cell size (m).
+        origin: Map-frame coordinates of the lower-left corner of cell (0, 0).
+        blocked: (H, W) bool, cells any obstacle touches (unknown cells included).
+        blocked_inner: (H, W) bool, cells wholly inside obstacles.
+        obstacles: Exact blocked geometry within the extent, or ``None`` for a
+            raster map (whose cells are the exact geometry).
+        content_hash: SHA-256 of the map's defining bytes; caches key on it.
+    """
+
+    name: str
+    source: str
+    kind: str
+    resolution: float
+    origin: tuple[float, float]
+    blocked: np.ndarray
+    blocked_inner: np.ndarray
+    content_hash: str
+    obstacles: shapely.Geometry | None = None
+    feature_count: int = field(default=0)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, columns) of the raster."""
+        return (int(self.blocked.shape[0]), int(self.blocked.shape[1]))
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the raster, metres."""
+        h, w = self.shape
+        x0, y0 = self.origin
+        return (x0, y0, x0 + w * self.resolution, y0 + h * self.resolution)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the free space (the non-blocked cells), metres."""
+        free = ~self.blocked
+        if not free.any():
+            return self.extent
+        rows = np.flatnonzero(free.any(axis=1))
+        cols = np.flatnonzero(free.any(axis=0))
+        x0, y0 = self.origin
+        r = self.resolution
+        return (
+            x0 + cols[0] * r,
+            y0 + rows[0] * r,
+            x0 + (cols[-1] + 1) * r,
+            y0 + (rows[-1] + 1) * r,
+        )
+
+    def cell_of(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 2) integer ``[row, col]`` of the cells holding points (may be out of range)."""
+        xy = np.asarray(xy, dtype=float)
+        col = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        return np.stack([row, col], axis=-1)
+
+    def is_blocked(self, xy: np.ndarray) -> np.ndarray:
+        """(...) bool: whether points fall in a blocked cell or off the map."""
+        rc = self.cell_of(xy)
+        h, w = self.shape
+        inside = (rc[..., 0] >= 0) & (rc[..., 0] < h) & (rc[..., 1] >= 0) & (rc[..., 1] < w)
+        out = np.ones(rc.shape[:-1], dtype=bool)
+        out[inside] = self.blocked[rc[..., 0][inside], rc[..., 1][inside]]
+        return out

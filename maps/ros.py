@@ -1,0 +1,171 @@
+"""ROS map_server maps: a YAML file and its PGM/PNG image."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from PIL import Image
+
+from kinematics.errors import InvalidMapError
+from maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+
+__all__ = ["load_ros_map", "occupancy_from_image"]
+
+_KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
+
+
+def _num(doc: dict[str, Any], key: str, src: str) -> float:
+    if key not in doc:
+        raise InvalidMapError("is required", field=key, source=src)
+    v = doc[key]
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise InvalidMapError(f"must be a finite number, got {v!r}", field=key, source=src)
+    return float(v)
+
+
+def occupancy_from_image(
+    pixels: np.ndarray,
+    *,
+    negate: bool,
+    occupied_thresh: float,
+    free_thresh: float,
+    alpha: np.ndarray | None = None,
+) -> np.ndarray:
+    """Blocked cells of a map_server image, rows flipped so row 0 is the lower edge.
+
+    Cells that are neither free nor occupied are unknown, and unknown blocks.
+    ``trinary`` and ``scale`` modes agree on that reading: a scale-mode cell
+    between the thresholds is only "maybe occupied", which blocks too.
+
+    Args:
+        pixels: (H, W) uint8 grey values, row 0 at the top (image order).
+        negate: map_server's ``negate``.
+        occupied_thresh: Occupancy probability above which a cell is occupied.
+        free_thresh: Occupancy probability below which a cell is free.
+        alpha: Optional (H, W) alpha; fully transparent cells are unknown.
+
+    Returns:
+        (H, W) bool, True = blocked.
+    """
+    p = pixels.astype(float) / 255.0
+    occupancy = p if negate else 1.0 - p
+    free = occupancy < free_thresh
+    if alpha is not None:
+        free &= alpha > 0
+    return np.ascontiguousarray(~free[::-1])
+
+
+def load_ros_map(
+    yaml_path: str | Path, limits: MapLimits = DEFAULT_LIMITS, name: str | None = None
+) -> GridMap:
+    """Load and validate a map_server YAML and its image.
+
+    Raises:
+        InvalidMapError: naming the file and the problem; nothing half-loaded is returned.
+    """
+    yaml_path = Path(yaml_path)
+    src = str(yaml_path)
+    try:
+        raw = yaml_path.read_bytes()
+        doc = yaml.safe_load(raw.decode("utf-8"))
+    except OSError as exc:
+        raise InvalidMapError(f"cannot read file ({exc.strerror})", source=src) from None
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise InvalidMapError(f"is not valid YAML ({type(exc).__name__})", source=src) from None
+    if not isinstance(doc, dict):
+        raise InvalidMapError("must be a YAML mapping", source=src)
+    unknown = sorted(set(doc) - _KEYS)
+    if unknown:
+        raise InvalidMapError(f"unknown key(s) {', '.join(unknown)}", source=src)
+    if not isinstance(doc.get("image"), str) or not doc["image"]:
+        raise InvalidMapError("is required and must be a file name", field="image", source=src)
+    resolution = _num(doc, "resolution", src)
+    if resolution <= 0:
+        raise InvalidMapError(f"must be positive, got {resolution}", field="resolution", source=src)
+    origin = doc.get("origin")
+    if (
+        not isinstance(origin, list)
+        or len(origin) != 3
+        or not all(isinstance(v, int | float) and math.isfinite(v) for v in origin)
+    ):
+        raise InvalidMapError("must be [x, y, yaw] of finite numbers", field="origin", source=src)
+    if origin[2] != 0:
+        raise InvalidMapError(
+            f"rotated maps are not supported (yaw {origin[2]})", field="origin", source=src
+        )
+    occ = _num(doc, "occupied_thresh", src)
+    free = _num(doc, "free_thresh", src)
+    if not 0 <= free < occ <= 1:
+        raise InvalidMapError(
+            f"thresholds out of order: need 0 <= free_thresh ({free}) < occupied_thresh ({occ}) <= 1",
+            field="free_thresh",
+            source=src,
+        )
+    mode = doc.get("mode", "trinary")
+    if mode not in ("trinary", "scale"):
+        raise InvalidMapError(
+            f"must be trinary or scale, got {mode!r}", field="mode", source=src
+        )
+    negate = doc.get("negate", 0)
+    if negate not in (0, 1, True, False):
+        raise InvalidMapError(f"must be 0 or 1, got {negate!r}", field="negate", source=src)
+
+    image_path = (yaml_path.parent / doc["image"]).resolve()
+    try:
+        image_bytes = image_path.read_bytes()
+    except OSError as exc:
+        raise InvalidMapError(
+            f"image {doc['image']} cannot be read ({exc.strerror})", field="image", source=src
+        ) from None
+    blocked = _decode_image(image_bytes, doc["image"], src, limits, bool(negate), occ, free)
+    digest = hashlib.sha256(raw + b"\0" + image_bytes).hexdigest()
+    return GridMap(
+        name=name or yaml_path.stem,
+        source=src,
+        kind="ros",
+        resolution=resolution,
+        origin=(float(origin[0]), float(origin[1])),
+        blocked=blocked,
+        blocked_inner=blocked,
+        content_hash=digest,
+    )
+
+
+def _decode_image(
+    data: bytes,
+    image_name: str,
+    src: str,
+    limits: MapLimits,
+    negate: bool,
+    occ: float,
+    free: float,
+) -> np.ndarray:
+    import io
+
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            w, h = img.size
+            if w * h > limits.max_cells:
+                raise InvalidMapError(
+                    f"image {image_name} has {w * h} cells, over the limit of {limits.max_cells}",
+                    field="image",
+                    source=src,
+                )
+            img.load()
+            alpha = np.asarray(img.getchannel("A")) if "A" in img.getbands() else None
+            grey = np.asarray(img.convert("L"))
+    except InvalidMapError:
+        raise
+    except (OSError, SyntaxError, ValueError) as exc:
+        why = "is truncated" if "truncated" in str(exc).lower() else f"cannot be decoded ({exc})"
+        raise InvalidMapError(f"image {image_name} {why}", field="image", source=src) from None
+    if grey.size == 0:
+        raise InvalidMapError(f"image {image_name} is empty", field="image", source=src)
+    return occupancy_from_image(
+        grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha
+    )

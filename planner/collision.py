@@ -1,0 +1,296 @@
+"""The full-train collision world: every body against the map, itself and its hitches.
+
+FCL is the checker of record. Before it, a conservative pre-check decides
+what it can from the map's distance fields (see :mod:`maps.geometry`): a body
+whose circumscribed disc is clear of every touched cell is free; a body whose
+inscribed disc holds the centre of a cell wholly inside an obstacle is hit.
+Only the bodies it cannot decide go to FCL. Obstacles in FCL are the map's
+merged cell rectangles (raster maps) or triangle prisms of the exact layout
+polygons (GeoJSON); a frame of boxes around the map's extent makes leaving
+the map a collision. Obstacles are grown by ``_EPS`` so that a body touching
+a blocked cell's edge counts as a collision: no overlap is ever reported free.
+
+``clearance_m`` grows every body rectangle by that margin on each side (a
+rectangle grown, not rounded: conservative).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import fcl
+import numpy as np
+
+from kinematics.geometry import body_centres, body_corners
+from kinematics.rollout import wrap_angle
+from kinematics.train import Train
+from maps.geometry import MapGeometry
+from maps.model import GridMap
+
+__all__ = ["CheckStats", "CollisionWorld"]
+
+_EPS = 1e-6
+_HEIGHT = 1.0
+
+
+@dataclass(slots=True)
+class CheckStats:
+    """Counters of how body checks were decided (mutable, per world)."""
+
+    bodies: int = 0
+    pre_free: int = 0
+    pre_hit: int = 0
+    fcl: int = 0
+    poses: int = 0
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+def _box_object(cx: float, cy: float, hx: float, hy: float) -> fcl.CollisionObject:
+    tf = fcl.Transform(np.array([cx, cy, 0.0]))
+    return fcl.CollisionObject(fcl.Box(2 * hx, 2 * hy, _HEIGHT), tf)
+
+
+_PRISM_FACES = np.array(
+    [3, 0, 2, 1, 3, 3, 4, 5, 4, 0, 1, 4, 3, 4, 1, 2, 5, 4, 4, 2, 0, 3, 5], dtype=np.int32
+)
+
+
+def _prism_object(tri: np.ndarray) -> fcl.CollisionObject:
+    c = tri.mean(axis=0)
+    grown = c + (tri - c) * (1 + _EPS / max(1e-9, float(np.abs(tri - c).max())))
+    verts = np.concatenate(
+        [
+            np.column_stack([grown, np.full(3, -_HEIGHT / 2)]),
+            np.column_stack([grown, np.full(3, _HEIGHT / 2)]),
+        ]
+    )
+    return fcl.CollisionObject(fcl.Convex(verts, 5, _PRISM_FACES), fcl.Transform())
+
+
+class CollisionWorld:
+    """Checks train poses against one map for one train.
+
+    Args:
+        grid_map: The map.
+        geometry: Its derived geometry (from a :class:`maps.geometry.GeometryCache`).
+        train: The train whose bodies are checked.
+        clearance: Safety margin added around every body (m).
+        use_prechecks: Decide what the distance fields can before FCL
+            (``False`` only for benchmarking FCL alone).
+    """
+
+    def __init__(
+        self,
+        grid_map: GridMap,
+        geometry: MapGeometry,
+        train: Train,
+        clearance: float = 0.0,
+        *,
+        use_prechecks: bool = True,
+    ):
+        self.map = grid_map
+        self.train = train
+        self.clearance = float(clearance)
+        self.use_prechecks = use_prechecks
+        self.stats = CheckStats()
+        self._geometry = geometry
+        self._manager = fcl.DynamicAABBTreeCollisionManager()
+        objects = self._obstacles(grid_map, geometry, train)
+        self._manager.registerObjects(objects)
+        self._manager.setup()
+        self._obstacle_objects = objects  # FCL keeps raw pointers: hold the Python objects
+        c = self.clearance
+        self._bodies = [
+            fcl.CollisionObject(
+                fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform()
+            )
+            for b in train.bodies
+        ]
+        self._circ = np.array([b.circumradius + c * math.sqrt(2) for b in train.bodies])
+        self._inr = np.array([b.inradius + c for b in train.bodies])
+        self._half_diag = grid_map.resolution * math.sqrt(2) / 2
+        n = train.n_vehicles
+        self._pairs = np.array([(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int)
+        self._limits = train.max_hitch_angles
+
+    @staticmethod
+    def _obstacles(m: GridMap, g: MapGeometry, train: Train) -> list[fcl.CollisionObject]:
+        objs: list[fcl.CollisionObject] = []
+        if g.boxes is not None:
+            for x0, y0, x1, y1 in g.boxes:
+                objs.append(
+                    _box_object((x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2 + _EPS, (y1 - y0) / 2 + _EPS)
+                )
+        if g.triangles is not None:
+            objs.extend(_prism_object(t) for t in g.triangles)
+        xmin, ymin, xmax, ymax = m.extent
+        # The frame: everything outside the extent blocks, however far out.
+        t = 1.0e4
+        objs += [
+            _box_object((xmin + xmax) / 2, ymin - t / 2, (xmax - xmin) / 2 + t, t / 2 + _EPS),
+            _box_object((xmin + xmax) / 2, ymax + t / 2, (xmax - xmin) / 2 + t, t / 2 + _EPS),
+            _box_object(xmin - t / 2, (ymin + ymax) / 2, t / 2 + _EPS, (ymax - ymin) / 2 + t),
+            _box_object(xmax + t / 2, (ymin + ymax) / 2, t / 2 + _EPS, (ymax - ymin) / 2 + t),
+        ]
+        return objs
+
+    # -- distance-field look-ups -------------------------------------------------
+    def _field(self, field_: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values of a padded field at points, and whether each point is off the map."""
+        r = self.map.resolution
+        col = np.floor((xy[..., 0] - self.map.origin[0]) / r).astype(np.int64) + 1
+        row = np.floor((xy[..., 1] - self.map.origin[1]) / r).astype(np.int64) + 1
+        h, w = field_.shape
+        off = (row < 1) | (row > h - 2) | (col < 1) | (col > w - 2)
+        return field_[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], off
+
+    def _precheck(self, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(free_sure, hit_sure) bool arrays shaped like ``centres[..., 0]``."""
+        d_free, off = self._field(self._geometry.free_distance, centres)
+        d_hit, _ = self._field(self._geometry.hit_distance, centres)
+        free = (d_free - 2 * self._half_diag > self._circ) & ~off
+        hit = (d_hit + self._half_diag < self._inr) | off
+        return free, hit & ~free
+
+    # -- FCL ---------------------------------------------------------------------
+    def _fcl_hit(self, vehicle: int, cx: float, cy: float, yaw: float) -> bool:
+        obj = self._bodies[vehicle]
+        obj.setTranslation(np.array([cx, cy, 0.0]))
+        obj.setQuatRotation(np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]))
+        data = fcl.CollisionData(request=fcl.CollisionRequest())
+        self._manager.collide(obj, data, fcl.defaultCollisionCallback)
+        return bool(data.result.is_collision)
+
+    def map_hits(self, poses: np.ndarray) -> np.ndarray:
+        """(M, N+1) bool: which bodies overlap the map (or leave it).
+
+        Args:
+            poses: (M, N+1, 3) train poses.
+        """
+        poses = np.asarray(poses, dtype=float)
+        centres = body_centres(poses, self.train)
+        hit = np.zeros(poses.shape[:2], dtype=bool)
+        if self.use_prechecks:
+            free, sure = self._precheck(centres)
+            hit |= sure
+            todo = ~(free | sure)
+            self.stats.pre_free += int(free.sum())
+            self.stats.pre_hit += int(sure.sum())
+        else:
+            todo = np.ones_like(hit)
+        self.stats.bodies += hit.size
+        for k, v in zip(*np.nonzero(todo), strict=True):
+            hit[k, v] = self._fcl_hit(int(v), centres[k, v, 0], centres[k, v, 1], poses[k, v, 2])
+        self.stats.fcl += int(todo.sum())
+        return hit
+
+    def self_hits(self, poses: np.ndarray) -> np.ndarray:
+        """(M, P) bool: which non-adjacent body pairs overlap (separating-axis test)."""
+        if not len(self._pairs):
+            return np.zeros((len(poses), 0), dtype=bool)
+        corners = body_corners(poses, self.train)  # (M, V, 4, 2)
+        a = corners[:, self._pairs[:, 0]]
+        b = corners[:, self._pairs[:, 1]]
+        separated = np.zeros(a.shape[:2], dtype=bool)
+        for poly in (a, b):
+            edges = np.roll(poly, -1, axis=-2) - poly
+            axes = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)[..., :2, :]  # 2 axes a box
+            pa = np.einsum("mpkd,mpad->mpka", a, axes)
+            pb = np.einsum("mpkd,mpad->mpka", b, axes)
+            gap = (pa.max(axis=2) < pb.min(axis=2)) | (pb.max(axis=2) < pa.min(axis=2))
+            separated |= gap.any(axis=-1)
+        return ~separated
+
+    def hitch_violations(self, poses: np.ndarray) -> np.ndarray:
+        """(M, N) bool: which hitch angles exceed their limits."""
+        yaw = np.asarray(poses)[..., 2]
+        return np.abs(wrap_angle(yaw[:, :-1] - yaw[:, 1:])) > self._limits
+
+    def valid(self, poses: np.ndarray) -> np.ndarray:
+        """(M,) bool: whether each train pose is free of the map, itself, and within hitch limits.
+
+        Cheap tests run first; a pose already rejected costs no FCL call.
+        """
+        poses = np.asarray(poses, dtype=float)
+        self.stats.poses += len(poses)
+        ok: np.ndarray = np.asarray(~self.hitch_violations(poses).any(axis=1))
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            ok[idx] = ~self.self_hits(poses[idx]).any(axis=1)
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            ok[idx] = ~self.map_hits(poses[idx]).any(axis=1)
+        return ok
+
+    def first_invalid(self, poses: np.ndarray) -> int:
+        """Index of the first invalid pose of a sequence, or ``len(poses)`` if all are valid.
+
+        Checks in order and stops early, so a long motion that fails near its
+        start costs little.
+        """
+        poses = np.asarray(poses, dtype=float)
+        chunk = 16
+        for start in range(0, len(poses), chunk):
+            ok = self.valid(poses[start : start + chunk])
+            if not ok.all():
+                return start + int(np.argmin(ok))
+        return len(poses)
+
+    def explain(self, pose: np.ndarray) -> list[str]:
+        """Why one train pose (N+1, 3) is invalid, vehicle by vehicle; empty if it is valid."""
+        pose = np.asarray(pose, dtype=float)[None]
+        reasons = []
+        names = ["tractor"] + [f"trailer {i}" for i in range(1, self.train.n_vehicles)]
+        for v in np.flatnonzero(self.map_hits(pose)[0]):
+            reasons.append(f"vehicle {v} ({names[v]}) overlaps an obstacle or leaves the map")
+        for p in np.flatnonzero(self.self_hits(pose)[0]):
+            i, j = self._pairs[p]
+            reasons.append(f"vehicles {i} and {j} ({names[i]}, {names[j]}) overlap each other")
+        for i in np.flatnonzero(self.hitch_violations(pose)[0]):
+            reasons.append(
+                f"hitch angle of vehicle {i + 1} ({names[i + 1]}) exceeds its limit "
+                f"{self._limits[i]:.3f} rad"
+            )
+        return reasons
+
+    def first_bad_vehicle(self, pose: np.ndarray) -> int:
+        """The first vehicle that makes a pose invalid (-1 if it is valid)."""
+        pose = np.asarray(pose, dtype=float)[None]
+        bad = self.map_hits(pose)[0].copy()
+        for p in np.flatnonzero(self.self_hits(pose)[0]):
+            bad[self._pairs[p, 1]] = True
+        bad[1:] |= self.hitch_violations(pose)[0]
+        return int(np.argmax(bad)) if bad.any() else -1
+
+    def clearance_of(self, poses: np.ndarray) -> np.ndarray:
+        """(M,) smallest distance (m) from any body (grown by the margin) to the map.
+
+        Zero for a pose in contact. The distance fields bound every body's
+        distance from above and below; FCL measures only the bodies whose
+        lower bound could beat the best upper bound so far.
+        """
+        poses = np.asarray(poses, dtype=float)
+        centres = body_centres(poses, self.train)
+        d_free, off = self._field(self._geometry.free_distance, centres)
+        lower = np.maximum(0.0, d_free - 2 * self._half_diag - self._circ)
+        upper = np.maximum(0.0, d_free + self._half_diag - self._inr)
+        out = np.empty(len(poses))
+        for k in range(len(poses)):
+            bound = float(upper[k].min())
+            best = bound
+            for v in np.argsort(lower[k]):
+                if lower[k, v] >= best:
+                    break
+                cx, cy = centres[k, v]
+                best = min(best, self._fcl_distance(int(v), cx, cy, poses[k, v, 2]))
+            out[k] = 0.0 if off[k].any() else best
+        return out
+
+    def _fcl_distance(self, vehicle: int, cx: float, cy: float, yaw: float) -> float:
+        obj = self._bodies[vehicle]
+        obj.setTranslation(np.array([cx, cy, 0.0]))
+        obj.setQuatRotation(np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]))
+        data = fcl.DistanceData(request=fcl.DistanceRequest())
+        self._manager.distance(obj, data, fcl.defaultDistanceCallback)
+        return max(0.0, float(data.result.min_distance))
