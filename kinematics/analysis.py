@@ -25,6 +25,7 @@ __all__ = [
     "SteadyState",
     "corridor",
     "lateral_offsets",
+    "path_coordinates",
     "steady_state",
     "tracking_errors",
 ]
@@ -153,8 +154,10 @@ def _resample(path_xy: np.ndarray, spacing: float = 0.01) -> np.ndarray:
     return np.stack([np.interp(fine, s, path[:, 0]), np.interp(fine, s, path[:, 1])], axis=1)
 
 
-def _nearest_on_path(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest point on a polyline and the polyline's direction there.
+def _nearest_on_path(
+    points: np.ndarray, path_xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest point on a polyline, the polyline's direction there, and its arc length.
 
     The polyline is resampled at 1 cm, and each point projected onto the two
     segments around its nearest vertex; the result is within a fraction of a
@@ -163,11 +166,13 @@ def _nearest_on_path(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarra
     from scipy.spatial import cKDTree
 
     path = _resample(path_xy)
+    station = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
     flat = np.asarray(points, dtype=float).reshape(-1, 2)
     _, j = cKDTree(path).query(flat)
     best = np.full(len(flat), np.inf)
     near = np.zeros_like(flat)
     tangent = np.zeros_like(flat)
+    along = np.zeros(len(flat))
     for lo in (j - 1, j):
         lo = np.clip(lo, 0, len(path) - 2)
         a, b = path[lo], path[lo + 1]
@@ -177,7 +182,8 @@ def _nearest_on_path(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarra
         d = np.hypot(*(flat - q).T)
         better = d < best
         best[better], near[better], tangent[better] = d[better], q[better], ab[better]
-    return near, tangent
+        along[better] = (station[lo] + t * np.hypot(ab[:, 0], ab[:, 1]))[better]
+    return near, tangent, along
 
 
 def tracking_errors(poses: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
@@ -192,7 +198,7 @@ def tracking_errors(poses: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
         (K, N) distances, metres.
     """
     pts = np.asarray(poses)[:, 1:, :2]
-    near, _ = _nearest_on_path(pts, path_xy)
+    near, _, _ = _nearest_on_path(pts, path_xy)
     return np.hypot(*(pts.reshape(-1, 2) - near).T).reshape(pts.shape[:-1])
 
 
@@ -206,12 +212,26 @@ def lateral_offsets(points: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
     Returns:
         (...) signed distances, metres.
     """
+    return path_coordinates(points, path_xy)[1]
+
+
+def path_coordinates(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Arc length of the nearest path point and signed offset (left positive) of points.
+
+    Args:
+        points: (..., 2) points.
+        path_xy: (M, 2) polyline.
+
+    Returns:
+        ``(station, offset)``, each shaped like ``points[..., 0]``, metres.
+    """
     points = np.asarray(points, dtype=float)
     flat = points.reshape(-1, 2)
-    near, tangent = _nearest_on_path(flat, path_xy)
+    near, tangent, along = _nearest_on_path(flat, path_xy)
     rel = flat - near
     cross = tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]
-    return (np.sign(cross) * np.hypot(rel[:, 0], rel[:, 1])).reshape(points.shape[:-1])
+    offset = np.sign(cross) * np.hypot(rel[:, 0], rel[:, 1])
+    return along.reshape(points.shape[:-1]), offset.reshape(points.shape[:-1])
 
 
 def corridor(poses: np.ndarray, train: Train, path_xy: np.ndarray) -> Corridor:

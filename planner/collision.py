@@ -111,7 +111,11 @@ class CollisionWorld:
         self._inr = np.array([b.inradius + c for b in train.bodies])
         self._half_diag = grid_map.resolution * math.sqrt(2) / 2
         n = train.n_vehicles
-        self._pairs = np.array([(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int)
+        self._pairs = np.array(
+            [(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int
+        ).reshape(-1, 2)
+        radii = np.array([b.circumradius for b in train.bodies])
+        self._pair_reach = radii[self._pairs[:, 0]] + radii[self._pairs[:, 1]]
         self._limits = train.max_hitch_angles
 
     @staticmethod
@@ -186,21 +190,36 @@ class CollisionWorld:
         return hit
 
     def self_hits(self, poses: np.ndarray) -> np.ndarray:
-        """(M, P) bool: which non-adjacent body pairs overlap (separating-axis test)."""
+        """(M, P) bool: which non-adjacent body pairs overlap.
+
+        Pairs whose centres are farther apart than their circumradii add up to
+        are apart; the rest get the separating-axis test.
+        """
+        poses = np.asarray(poses, dtype=float)
+        out = np.zeros((len(poses), len(self._pairs)), dtype=bool)
         if not len(self._pairs):
-            return np.zeros((len(poses), 0), dtype=bool)
-        corners = body_corners(poses, self.train)  # (M, V, 4, 2)
-        a = corners[:, self._pairs[:, 0]]
-        b = corners[:, self._pairs[:, 1]]
-        separated = np.zeros(a.shape[:2], dtype=bool)
+            return out
+        centres = body_centres(poses, self.train)
+        i, j = self._pairs[:, 0], self._pairs[:, 1]
+        gap = np.hypot(*np.moveaxis(centres[:, i] - centres[:, j], -1, 0))
+        near = gap <= self._pair_reach
+        if not near.any():
+            return out
+        m, p = np.nonzero(near)
+        corners = body_corners(poses[m], self.train)  # (C, V, 4, 2)
+        rows = np.arange(len(m))
+        a = corners[rows, i[p]]
+        b = corners[rows, j[p]]
+        separated = np.zeros(len(m), dtype=bool)
         for poly in (a, b):
-            edges = np.roll(poly, -1, axis=-2) - poly
-            axes = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)[..., :2, :]  # 2 axes a box
-            pa = np.einsum("mpkd,mpad->mpka", a, axes)
-            pb = np.einsum("mpkd,mpad->mpka", b, axes)
-            gap = (pa.max(axis=2) < pb.min(axis=2)) | (pb.max(axis=2) < pa.min(axis=2))
-            separated |= gap.any(axis=-1)
-        return ~separated
+            for e in (0, 1):
+                edge = poly[:, e + 1] - poly[:, e]
+                axis = np.stack([-edge[:, 1], edge[:, 0]], axis=-1)[:, None, :]
+                pa = (a * axis).sum(-1)
+                pb = (b * axis).sum(-1)
+                separated |= (pa.max(1) < pb.min(1)) | (pb.max(1) < pa.min(1))
+        out[m, p] = ~separated
+        return out
 
     def hitch_violations(self, poses: np.ndarray) -> np.ndarray:
         """(M, N) bool: which hitch angles exceed their limits."""
@@ -223,19 +242,16 @@ class CollisionWorld:
             ok[idx] = ~self.map_hits(poses[idx]).any(axis=1)
         return ok
 
-    def first_invalid(self, poses: np.ndarray) -> int:
-        """Index of the first invalid pose of a sequence, or ``len(poses)`` if all are valid.
+    def all_valid(self, poses: np.ndarray, stride: int = 8) -> bool:
+        """Whether every pose of a dense sequence is valid.
 
-        Checks in order and stops early, so a long motion that fails near its
-        start costs little.
+        Every ``stride``-th pose is checked first: a motion that fails usually
+        fails over a stretch, so most rejections cost a fraction of a full check.
         """
         poses = np.asarray(poses, dtype=float)
-        chunk = 16
-        for start in range(0, len(poses), chunk):
-            ok = self.valid(poses[start : start + chunk])
-            if not ok.all():
-                return start + int(np.argmin(ok))
-        return len(poses)
+        if len(poses) > 2 * stride and not self.valid(poses[::stride]).all():
+            return False
+        return bool(self.valid(poses).all())
 
     def explain(self, pose: np.ndarray) -> list[str]:
         """Why one train pose (N+1, 3) is invalid, vehicle by vehicle; empty if it is valid."""

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from kinematics.errors import InvalidInputError, InvalidRequestError, PlanningError
+from planner.problem import PLANNERS, PlanOptions
 
 __all__ = ["main", "parse_pose"]
 
@@ -142,6 +143,41 @@ def _cmd_maps_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from kinematics.train import load_train
+    from maps.bundled import load_map
+    from planner.plan import plan
+    from planner.problem import Goal, PlanOptions, Start
+    from service.serialize import plan_to_dict
+
+    start = parse_pose(args.start, "--start")
+    goal = parse_pose(args.goal, "--goal")
+    tol = parse_pose(args.goal_tolerance, "--goal-tolerance", n=2) if args.goal_tolerance else None
+    train = load_train(args.train)
+    grid_map = load_map(args.map)
+    options = PlanOptions(
+        time_limit=args.time_limit, seed=args.seed, clearance_m=args.clearance, planner=args.planner
+    )
+    goal_kw: dict[str, Any] = {"straight_train": args.straight_train}
+    if tol is not None:
+        goal_kw.update(tolerance_xy=tol[0], tolerance_yaw=tol[1])
+    result = plan(grid_map, train, Start(*start), Goal(*goal, **goal_kw), options)
+    if args.png:
+        from service.plot import render_plan
+
+        render_plan(grid_map, result, args.png)
+    doc = plan_to_dict(result)
+    if args.out:
+        _write_json(doc, args.out)
+        summary = {"status": result.status, "out": args.out, **result.metrics}
+        if result.reason:
+            summary["reason"] = result.reason
+        sys.stdout.write(json.dumps(summary) + "\n")
+    else:
+        _write_json(doc, None)
+    return 0 if result.solved else 1
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trailerplan", description="Path planning for tugger trains with passive trailers."
@@ -159,6 +195,22 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the JSON here instead of stdout")
     p.add_argument("--png", help="draw the simulation to this PNG")
     p.set_defaults(func=_cmd_simulate)
+
+    defaults = PlanOptions()
+    p = sub.add_parser("plan", help="plan a path for a train on a map")
+    p.add_argument("--map", required=True, help="a bundled map name or a .yaml/.geojson path")
+    p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
+    p.add_argument("--start", required=True, help="tractor start X,Y,YAW (m, m, rad)")
+    p.add_argument("--goal", required=True, help="tractor goal X,Y,YAW (m, m, rad)")
+    p.add_argument("--goal-tolerance", help="XY,YAW tolerance (default 0.3,0.2)")
+    p.add_argument("--straight-train", action="store_true", help="every hitch straight at the goal")
+    p.add_argument("--time-limit", type=float, default=defaults.time_limit, help="seconds")
+    p.add_argument("--seed", type=int, default=defaults.seed)
+    p.add_argument("--clearance", type=float, default=defaults.clearance_m, help="margin (m)")
+    p.add_argument("--planner", default=defaults.planner, choices=PLANNERS)
+    p.add_argument("--out", help="write the plan JSON here (stdout gets a summary)")
+    p.add_argument("--png", help="draw the plan to this PNG")
+    p.set_defaults(func=_cmd_plan)
 
     maps = sub.add_parser("maps", help="list, inspect and draw maps").add_subparsers(
         dest="maps_command", required=True, metavar="ACTION"

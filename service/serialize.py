@@ -27,3 +27,50 @@ def map_summary(m: GridMap, geometry: MapGeometry | None = None) -> dict[str, An
         if m.kind == "geojson":
             doc["feature_count"] = m.feature_count
     return doc
+
+
+def _round(a: Any, digits: int = 4) -> Any:
+    import numpy as np
+
+    return np.round(np.asarray(a, dtype=float), digits).tolist()
+
+
+def footprints_geojson(plan: Any) -> dict[str, Any]:
+    """GeoJSON FeatureCollection: each vehicle's swept polygon, then their union."""
+    import shapely
+
+    names = ["tractor"] + [f"trailer {i}" for i in range(1, plan.train.n_vehicles)]
+    feats = []
+    for v, geom in enumerate(plan.footprints):
+        feats.append({
+            "type": "Feature",
+            "properties": {"vehicle": v, "name": names[v], "area_m2": round(geom.area, 4)},
+            "geometry": shapely.geometry.mapping(shapely.set_precision(geom, 1e-4)),
+        })
+    if plan.footprints:
+        feats.append({
+            "type": "Feature",
+            "properties": {"vehicle": "all", "name": "train", "area_m2": round(plan.swept.area, 4)},
+            "geometry": shapely.geometry.mapping(shapely.set_precision(plan.swept, 1e-4)),
+        })
+    return {"type": "FeatureCollection", "features": feats}
+
+
+def plan_to_dict(plan: Any) -> dict[str, Any]:
+    """The plan JSON the CLI writes and the service returns (DESIGN §2)."""
+    doc: dict[str, Any] = {
+        "status": plan.status,
+        "poses": _round(plan.poses, 5),
+        "s": _round(plan.s, 5),
+        "footprints": footprints_geojson(plan),
+        "corridor": {
+            "s": _round(plan.s, 4),
+            "left_m": _round(plan.corridor_left),
+            "right_m": _round(plan.corridor_right),
+        },
+        "metrics": plan.metrics,
+        "inputs": plan.inputs,
+    }
+    if plan.reason:
+        doc["reason"] = plan.reason
+    return doc

@@ -1,0 +1,169 @@
+"""Tractor motions along Dubins curves, rolled out through the chain and checked for the whole train.
+
+This is the piece every planner shares: the OMPL motion validator, the goal
+test, the shortcutting and the final re-check all call :class:`MotionModel`,
+so a plan is checked by the same code that built it and then once more, from
+the start, as a whole.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import ompl.base as ob
+
+from kinematics.geometry import body_corners
+from kinematics.rollout import rollout, subdivide, wrap_angle
+from kinematics.train import Train
+from planner.collision import CollisionWorld
+
+__all__ = ["MIN_DUBINS_RADIUS", "MotionModel"]
+
+# A differential tractor may turn in place: a Dubins radius this small makes
+# every turn a rotation on the spot (the sampling below keeps checks dense).
+MIN_DUBINS_RADIUS = 0.02
+
+
+class MotionModel:
+    """Samples, rolls out and checks tractor motions for one train on one map.
+
+    Args:
+        world: The collision world (map + train).
+        resolution: Largest move of any body point between two checked samples (m).
+    """
+
+    def __init__(self, world: CollisionWorld, resolution: float):
+        self.world = world
+        self.train: Train = world.train
+        self.resolution = resolution
+        self.radius = max(self.train.planning_radius, MIN_DUBINS_RADIUS)
+        self.reach = self.train.tractor.body.reach
+        self.dubins = ob.DubinsStateSpace(self.radius)
+        xmin, ymin, xmax, ymax = world.map.extent
+        bounds = ob.RealVectorBounds(2)
+        bounds.setLow(0, xmin)
+        bounds.setLow(1, ymin)
+        bounds.setHigh(0, xmax)
+        bounds.setHigh(1, ymax)
+        self.dubins.setBounds(bounds)
+        self.dubins.setup()
+        self._a = self.dubins.allocState()
+        self._b = self.dubins.allocState()
+        self._out = self.dubins.allocState()
+        # Tractor travel per sample so that no tractor point moves more than the
+        # resolution on the tightest arc; roll() checks the trailers' points.
+        self.spacing = resolution / (1.0 + self.reach / self.radius)
+        # The samples are already this close: integrate at their spacing (one step
+        # per sample keeps headings within about 1e-3 rad of the exact solution;
+        # the tests re-roll plans at a fine step and compare).
+        hitch = max((t.hitch_offset for t in self.train.trailers), default=0.0)
+        self.rollout_step = (self.spacing + hitch * self.spacing / self.radius) * 1.01
+        self.motions_checked = 0
+
+    # -- tractor curves ------------------------------------------------------------
+    def length(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Length (m) of the shortest forward Dubins curve between two tractor poses."""
+        self.dubins.copyFromReals(self._a, [float(v) for v in a[:3]])
+        self.dubins.copyFromReals(self._b, [float(v) for v in b[:3]])
+        return float(self.dubins.distance(self._a, self._b))
+
+    def curve(self, a: np.ndarray, b: np.ndarray, spacing: float | None = None) -> np.ndarray:
+        """(K, 3) tractor poses along the Dubins curve from ``a`` to ``b``, both included."""
+        length = self.length(a, b)
+        step = spacing or self.spacing
+        n = max(1, math.ceil(length / step))
+        out = np.empty((n + 1, 3))
+        d, get = self.dubins, self.dubins.getValueAddressAtIndex
+        src, dst, res = self._a, self._b, self._out
+        for k in range(n + 1):
+            d.interpolate(src, dst, k / n, res)
+            out[k, 0] = get(res, 0)
+            out[k, 1] = get(res, 1)
+            out[k, 2] = get(res, 2)
+        return out
+
+    def straight(self, a: np.ndarray, distance: float) -> np.ndarray:
+        """(K, 3) tractor poses driving ``distance`` metres straight ahead from ``a``."""
+        n = max(1, math.ceil(distance / self.spacing))
+        s = np.linspace(0.0, distance, n + 1)
+        return np.column_stack(
+            [a[0] + s * math.cos(a[2]), a[1] + s * math.sin(a[2]), np.full(n + 1, a[2])]
+        )
+
+    # -- rollout and checks ----------------------------------------------------------
+    def roll(self, tractor: np.ndarray, trailer_yaws: np.ndarray) -> np.ndarray:
+        """(K, N+1, 3) train poses along tractor poses, dense enough for the resolution.
+
+        If some body point would move more than the resolution between two
+        samples (a trailer swinging faster than the tractor turns), the tractor
+        samples are subdivided and the rollout repeated.
+        """
+        poses = rollout(tractor, self.train, trailer_yaws, self.rollout_step)
+        for _ in range(6):
+            corners = body_corners(poses, self.train)
+            moved = np.hypot(*np.moveaxis(np.diff(corners, axis=0), -1, 0)).max(initial=0.0)
+            if moved <= self.resolution:
+                return poses
+            tractor = subdivide(tractor, math.ceil(moved / self.resolution))
+            poses = rollout(tractor, self.train, trailer_yaws, self.rollout_step)
+        return poses
+
+    def valid(self, poses: np.ndarray) -> bool:
+        """Whether every train pose of a sequence is valid (stops at the first invalid one)."""
+        return self.world.all_valid(poses)
+
+    def motion(self, start: np.ndarray, target: np.ndarray) -> tuple[bool, np.ndarray]:
+        """Roll out and check the Dubins motion from a full state to a tractor pose.
+
+        Args:
+            start: (3+N,) tractor pose and trailer headings.
+            target: (3,) tractor pose (further entries are ignored).
+
+        Returns:
+            ``(valid, poses)`` with poses (K, N+1, 3); ``poses[-1]`` holds the
+            trailer headings the motion ends with.
+        """
+        self.motions_checked += 1
+        tractor = self.curve(start[:3], target[:3])
+        trailers = start[3:]
+        # Cheap rejection first: where the motion ends.
+        poses = self.roll(tractor, trailers)
+        if not self.world.valid(poses[-1:])[0]:
+            return False, poses
+        return self.valid(poses), poses
+
+    def state_of(self, pose: np.ndarray) -> np.ndarray:
+        """(3+N,) state vector of a train pose (N+1, 3), headings wrapped."""
+        return np.concatenate([pose[0], wrap_angle(pose[1:, 2])])
+
+    def trajectory(
+        self, waypoints: list[np.ndarray], trailer_yaws: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Roll out a whole waypoint path from the start's trailers in one piece.
+
+        Args:
+            waypoints: Tractor poses (3,) joined by Dubins curves; a waypoint
+                with a fourth entry ``1.0`` is reached by driving straight.
+            trailer_yaws: (N,) headings at the first waypoint.
+
+        Returns:
+            ``(poses, s, index)``: (K, N+1, 3) train poses, (K,) tractor arc
+            length, and (len(waypoints),) sample index of every waypoint.
+        """
+        pieces = [waypoints[0][None, :3]]
+        index = [0]
+        for a, b in zip(waypoints, waypoints[1:], strict=False):
+            if len(b) > 3 and b[3] == 1.0:
+                seg = self.straight(a[:3], float(np.hypot(b[0] - a[0], b[1] - a[1])))
+            else:
+                seg = self.curve(a[:3], b[:3])
+            pieces.append(seg[1:])
+            index.append(index[-1] + len(seg) - 1)
+        tractor = np.concatenate(pieces)
+        poses = self.roll(tractor, trailer_yaws)
+        # roll() may have subdivided every interval by the same factor.
+        factor = (len(poses) - 1) // max(1, len(tractor) - 1)
+        step = np.hypot(*np.diff(poses[:, 0, :2], axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(step)])
+        return poses, s, np.array(index) * factor

@@ -1,0 +1,277 @@
+"""``plan()``: the one planning function the CLI, the service and the batch runner call."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+
+from kinematics.analysis import path_coordinates, tracking_errors
+from kinematics.errors import GoalInCollision, InvalidRequestError, NoPathFound, StartInCollision
+from kinematics.geometry import body_corners
+from kinematics.rollout import chain_positions, wrap_angle
+from kinematics.train import Train, train_to_mapping
+from maps.geometry import GeometryCache, build_geometry
+from maps.model import GridMap
+from planner.collision import CollisionWorld
+from planner.motion import MotionModel
+from planner.problem import Goal, PlanOptions, Start
+from planner.search import GoalLane, search
+from planner.smooth import shortcut
+
+__all__ = ["Plan", "plan"]
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Plan:
+    """A planning result.
+
+    Attributes:
+        status: ``solved`` or ``no_path``.
+        poses: (K, N+1, 3) every vehicle's ``[x, y, yaw]`` at every sample (empty if no path).
+        s: (K,) tractor arc length (m).
+        footprints: Swept polygon of each vehicle, 0..N.
+        swept: Union of all vehicles' footprints.
+        corridor_left, corridor_right: (K,) reach of the train to each side of
+            the tractor path at each sample's station (m).
+        metrics: Figures of the plan and of the search.
+        inputs: The inputs echoed back (map, train, start, goal, options).
+        reason: Why there is no path (empty when solved).
+    """
+
+    status: str
+    poses: np.ndarray
+    s: np.ndarray
+    train: Train
+    footprints: tuple[shapely.Geometry, ...] = ()
+    swept: shapely.Geometry = field(default_factory=shapely.Polygon)
+    corridor_left: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    corridor_right: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    metrics: dict[str, Any] = field(default_factory=dict)
+    inputs: dict[str, Any] = field(default_factory=dict)
+    reason: str = ""
+
+    @property
+    def solved(self) -> bool:
+        """Whether a path was found."""
+        return self.status == "solved"
+
+
+def _start_state(start: Start, train: Train) -> np.ndarray:
+    n = len(train.trailers)
+    if start.trailer_yaws is None:
+        trailers = np.full(n, start.yaw)
+    else:
+        if len(start.trailer_yaws) != n:
+            raise InvalidRequestError(
+                f"has {len(start.trailer_yaws)} headings, the train has {n} trailers",
+                field="start.trailer_yaws",
+            )
+        trailers = np.asarray(start.trailer_yaws, dtype=float)
+    return np.concatenate([[start.x, start.y, float(wrap_angle(start.yaw))], wrap_angle(trailers)])
+
+
+def _pose(state: np.ndarray, train: Train) -> np.ndarray:
+    return chain_positions(state[:3], state[3:], train)
+
+
+def _check_start_goal(world: CollisionWorld, start: np.ndarray, goal: Goal) -> None:
+    train = world.train
+    pose = _pose(start, train)
+    reasons = world.explain(pose)
+    if reasons:
+        raise StartInCollision(
+            "start is not a valid train pose: " + "; ".join(reasons),
+            vehicle=world.first_bad_vehicle(pose),
+        )
+    straight = _pose(np.array([goal.x, goal.y, goal.yaw] + [goal.yaw] * len(train.trailers)), train)
+    if goal.straight_train:
+        bad = world.explain(straight)
+        if bad:
+            raise GoalInCollision(
+                "goal: the straight train does not fit there: " + "; ".join(bad),
+                vehicle=world.first_bad_vehicle(straight),
+            )
+    elif world.map_hits(straight[None])[0, 0]:
+        raise GoalInCollision(
+            "goal: the tractor overlaps an obstacle or lies off the map at the goal", vehicle=0
+        )
+
+
+_SWEPT_GROUP = 4
+
+
+def _swept(poses: np.ndarray, train: Train) -> tuple[tuple[shapely.Geometry, ...], shapely.Geometry]:
+    """Each vehicle's swept area: the union of convex hulls of its body over runs of samples.
+
+    A hull over ``_SWEPT_GROUP + 1`` consecutive samples covers the body's
+    motion between them (a superset by the sagitta of a few centimetres of
+    travel), so the footprint never under-states the floor the train needs.
+    """
+    corners = body_corners(poses, train)  # (K, V, 4, 2)
+    k = len(poses)
+    starts = np.arange(0, max(1, k - 1), _SWEPT_GROUP)
+    idx = np.minimum(starts[:, None] + np.arange(_SWEPT_GROUP + 1), k - 1)  # (G, group+1)
+    out = []
+    for v in range(train.n_vehicles):
+        pts = corners[idx, v].reshape(len(starts), -1, 2)
+        hulls = shapely.convex_hull(shapely.multipoints(pts))
+        out.append(shapely.union_all(hulls))
+    return tuple(out), shapely.union_all(out)
+
+
+def _corridor_profile(
+    poses: np.ndarray, s: np.ndarray, train: Train, path_xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    corners = body_corners(poses, train)
+    pts = np.concatenate([corners, 0.5 * (corners + np.roll(corners, -1, axis=-2))], axis=-2)
+    station, offset = path_coordinates(pts.reshape(-1, 2), path_xy)
+    back = path_xy[0] - path_xy[1] if len(path_xy) > 1 else np.zeros(2)
+    # Stations on the backward extension (trailers behind the start) count at the start.
+    station = np.clip(station - float(np.hypot(*back)), 0.0, None)
+    k = np.clip(np.searchsorted(s, station), 0, len(s) - 1)
+    left = np.zeros(len(s))
+    right = np.zeros(len(s))
+    np.maximum.at(left, k, np.maximum(offset, 0.0))
+    np.maximum.at(right, k, np.maximum(-offset, 0.0))
+    return left, right
+
+
+def _inputs(grid_map: GridMap, train: Train, start: Start, goal: Goal, options: PlanOptions) -> dict:
+    return {
+        "map": {"name": grid_map.name, "source": grid_map.source, "content_hash": grid_map.content_hash},
+        "train": train_to_mapping(train),
+        "start": asdict(start),
+        "goal": asdict(goal),
+        "options": asdict(options),
+    }
+
+
+def plan(
+    grid_map: GridMap,
+    train: Train,
+    start: Start,
+    goal: Goal,
+    options: PlanOptions = PlanOptions(),  # noqa: B008 - frozen value
+    *,
+    cache: GeometryCache | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> Plan:
+    """Plan a path the whole train can drive from ``start`` to ``goal``.
+
+    Returns a :class:`Plan` whose status is ``solved`` or ``no_path`` (no path
+    within the time limit, or cancelled through ``should_stop``).
+
+    Raises:
+        InvalidRequestError: malformed start (e.g. wrong number of trailer headings).
+        StartInCollision: the start pose is not valid (the message names the vehicle).
+        GoalInCollision: the goal pose is blocked or off the map.
+    """
+    t0 = time.perf_counter()
+    geometry = cache.get(grid_map) if cache is not None else build_geometry(grid_map)
+    world = CollisionWorld(grid_map, geometry, train, options.clearance_m)
+    model = MotionModel(world, options.collision_resolution)
+    start_state = _start_state(start, train)
+    _check_start_goal(world, start_state, goal)
+    inputs = _inputs(grid_map, train, start, goal, options)
+    if options.planner.startswith("control-"):
+        from planner.baseline import control_search
+
+        search_fn: Callable[..., Any] = control_search
+    else:
+        search_fn = search
+    try:
+        found = search_fn(model, start_state, goal, options, should_stop)
+    except NoPathFound as exc:
+        return Plan(
+            status="no_path",
+            poses=np.zeros((0, train.n_vehicles, 3)),
+            s=np.zeros(0),
+            train=train,
+            metrics={"planning_time_s": round(time.perf_counter() - t0, 4)},
+            inputs=inputs,
+            reason=str(exc),
+        )
+    lane = GoalLane(model, goal)
+    waypoints = list(found.waypoints)
+    end = waypoints.pop() if found.straight_last else None
+    first = (list(waypoints), end)
+    t_opt = time.perf_counter()
+    if not options.planner.startswith("control-") and options.optimize_iterations:
+        rng = np.random.default_rng(options.seed)
+        waypoints, end = shortcut(
+            model, lane, waypoints, end, rng, options.optimize_iterations, options.optimize_time
+        )
+    optimize_time = time.perf_counter() - t_opt
+    poses, s, verified = _final(model, lane, waypoints, end, start_state, found)
+    if not verified:
+        # The shortcut path failed its whole-path check: the first solution stands.
+        poses, s, verified = _final(model, lane, first[0], first[1], start_state, found)
+        if not verified:
+            return Plan("no_path", np.zeros((0, train.n_vehicles, 3)), np.zeros(0), train,
+                        inputs=inputs, reason="the path failed its final whole-train check")
+    return _assemble(world, poses, s, inputs, found.time_s, optimize_time, t0, found.motions)
+
+
+def _final(
+    model: MotionModel,
+    lane: GoalLane,
+    waypoints: list[np.ndarray],
+    end: np.ndarray | None,
+    start_state: np.ndarray,
+    found: Any,
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Roll the whole path out from the start in one piece and check all of it once more."""
+    if getattr(found, "trajectory", None) is not None:
+        poses, s = found.trajectory
+    else:
+        points = [w[:3] for w in waypoints]
+        if end is not None:
+            points.append(np.concatenate([end[:3], [1.0]]))
+        poses, s, _ = model.trajectory(points, start_state[3:])
+    ok = bool(model.world.valid(poses).all())
+    final = model.state_of(poses[-1])
+    g = lane.goal
+    ok &= math.hypot(final[0] - g.x, final[1] - g.y) <= g.tolerance_xy + 1e-9
+    ok &= abs(float(wrap_angle(final[2] - g.yaw))) <= g.tolerance_yaw + 1e-9
+    if g.straight_train and len(final) > 3:
+        ok &= float(np.abs(wrap_angle(np.diff(final[2:]))).max()) <= g.straight_tolerance + 1e-9
+    return poses, s, ok
+
+
+def _assemble(
+    world: CollisionWorld,
+    poses: np.ndarray,
+    s: np.ndarray,
+    inputs: dict,
+    search_time: float,
+    optimize_time: float,
+    t0: float,
+    motions: int,
+) -> Plan:
+    train = world.train
+    footprints, swept = _swept(poses, train)
+    x, y, yaw = poses[0, 0]
+    back = train.length + 1.0
+    path_xy = np.vstack([[x - back * math.cos(yaw), y - back * math.sin(yaw)], poses[:, 0, :2]])
+    left, right = _corridor_profile(poses, s, train, path_xy)
+    hitch = np.abs(wrap_angle(poses[:, :-1, 2] - poses[:, 1:, 2]))
+    offtracking = tracking_errors(poses, path_xy).max(axis=0) if train.trailers else np.zeros(0)
+    clearance = world.clearance_of(poses)
+    metrics = {
+        "length_m": round(float(s[-1]), 4),
+        "planning_time_s": round(search_time, 4),
+        "optimize_time_s": round(optimize_time, 4),
+        "total_time_s": round(time.perf_counter() - t0, 4),
+        "min_clearance_m": round(float(clearance.min()), 4),
+        "max_hitch_angle_rad": round(float(hitch.max(initial=0.0)), 4),
+        "max_offtracking_m": [round(float(v), 4) for v in offtracking],
+        "corridor_width_m": round(float(left.max() + right.max()), 4),
+        "samples": len(s),
+        "motions_checked": motions,
+    }
+    return Plan("solved", poses, s, train, footprints, swept, left, right, metrics, inputs)

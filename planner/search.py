@@ -1,0 +1,273 @@
+"""The search: OMPL over the tractor's pose and the trailer headings.
+
+The state space is Dubins (the tractor, forward only, at the train's planning
+radius) times one SO2 per trailer. The trailer angles of a sampled state mean
+nothing: the motion validator rolls the chain out along the Dubins curve from
+the tree state and *writes* the headings it arrives with into the new state,
+so every tree state holds headings the train can really have there. Only
+planners that grow one tree from the start and never rewire it are offered
+(RRT, KPIECE1): a goal tree or a rewired parent would hold headings no rollout
+produced.
+
+The goal is an approach lane: a state counts as arrived when driving straight
+on from it reaches the goal pose within tolerance, that straight remainder is
+collision-free and, for ``straight_train``, leaves every hitch angle within
+tolerance. The remainder becomes the path's last leg.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import ompl.base as ob
+import ompl.geometric as og
+import ompl.util as ou
+
+from kinematics.errors import NoPathFound, PlanningTimeout
+from kinematics.rollout import wrap_angle
+from planner.motion import MotionModel
+from planner.problem import Goal, PlanOptions
+
+__all__ = ["GoalLane", "SearchResult", "search"]
+
+_TRAILER_WEIGHT = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class SearchResult:
+    """Waypoints (each (3+N,) tractor pose + trailer headings) from start to goal.
+
+    The last waypoint carries a straight-leg marker in its own list ``straight_last``.
+    """
+
+    waypoints: tuple[np.ndarray, ...]
+    straight_last: bool
+    time_s: float
+    motions: int
+
+
+class GoalLane:
+    """The goal test shared by the search, the shortcutting and the final check."""
+
+    def __init__(self, model: MotionModel, goal: Goal):
+        self.model = model
+        self.goal = goal
+        train = model.train
+        self.lane = (2.0 if goal.straight_train else 1.0) * train.length
+        self._u = np.array([math.cos(goal.yaw), math.sin(goal.yaw)])
+        self._g = np.array([goal.x, goal.y])
+
+    def coarse_distance(self, state: np.ndarray) -> float:
+        """Distance of a state from the lane (0 on it within tolerance), cheap."""
+        rel = self._g - state[:2]
+        along = float(rel @ self._u)
+        lateral = abs(float(rel[0] * self._u[1] - rel[1] * self._u[0]))
+        out_of_lane = max(0.0, -along, along - self.lane)
+        yaw_err = abs(float(wrap_angle(state[2] - self.goal.yaw)))
+        g = self.goal
+        return max(0.0, math.hypot(lateral, out_of_lane) - g.tolerance_xy) + max(
+            0.0, yaw_err - g.tolerance_yaw
+        )
+
+    def remainder(self, state: np.ndarray) -> tuple[bool, float, np.ndarray]:
+        """Whether the state arrives, the straight distance still to drive, and the end state.
+
+        Returns:
+            ``(arrives, distance, end_state)``.
+        """
+        g = self.goal
+        if self.coarse_distance(state) > 0:
+            return False, 0.0, state
+        heading = np.array([math.cos(state[2]), math.sin(state[2])])
+        rel = self._g - state[:2]
+        ahead = float(rel @ heading)
+        miss = abs(float(rel[0] * heading[1] - rel[1] * heading[0]))
+        if miss > g.tolerance_xy:
+            return False, 0.0, state
+        # Stop where the axle passes nearest the goal, but never drive backwards.
+        ahead = max(0.0, ahead)
+        if ahead > 1e-6:
+            poses = self.model.roll(self.model.straight(state[:3], ahead), state[3:])
+            if not self.model.valid(poses):
+                return False, ahead, state
+            end = self.model.state_of(poses[-1])
+        else:
+            end = state
+        if math.hypot(*(end[:2] - self._g)) > g.tolerance_xy:
+            return False, ahead, end
+        if g.straight_train and len(end) > 3:
+            hitch = np.abs(wrap_angle(np.diff(end[2:])))
+            if hitch.max() > g.straight_tolerance:
+                return False, ahead, end
+        return True, ahead, end
+
+
+def _build_space(model: MotionModel, n: int) -> ob.CompoundStateSpace:
+    space = ob.CompoundStateSpace()
+    dubins = ob.DubinsStateSpace(model.radius)
+    xmin, ymin, xmax, ymax = model.world.map.extent
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0, xmin)
+    bounds.setLow(1, ymin)
+    bounds.setHigh(0, xmax)
+    bounds.setHigh(1, ymax)
+    dubins.setBounds(bounds)
+    space.addSubspace(dubins, 1.0)
+    for _ in range(n):
+        space.addSubspace(ob.SO2StateSpace(), _TRAILER_WEIGHT)
+    space.setup()
+    return space
+
+
+def search(
+    model: MotionModel,
+    start: np.ndarray,
+    goal: Goal,
+    options: PlanOptions,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> SearchResult:
+    """Find a first path from a full start state to the goal lane.
+
+    Args:
+        model: Motions for this train on this map.
+        start: (3+N,) tractor pose and trailer headings, already checked valid.
+        goal: The goal (already checked).
+        options: Planner name, seed, limits.
+        should_stop: Polled during the search; ``True`` cancels it.
+
+    Raises:
+        PlanningTimeout: the time limit passed without a solution.
+        NoPathFound: the search was cancelled or gave up.
+    """
+    n = len(start) - 3
+    ou.setLogLevel(ou.LOG_NONE)
+    # Re-seeding OMPL's generator before anything allocates a sampler makes runs repeatable.
+    ou.RNG.setSeed(options.seed)
+    rng = np.random.default_rng(options.seed)
+    space = _build_space(model, n)
+    si = ob.SpaceInformation(space)
+    dim = 3 + n
+    get = space.getValueAddressAtIndex
+    lane = GoalLane(model, goal)
+
+    def read(state: ob.State) -> np.ndarray:
+        return np.array([get(state, i) for i in range(dim)])
+
+    class Validity(ob.StateValidityChecker):
+        def isValid(self, state: ob.State) -> bool:
+            vec = read(state)
+            return bool(model.world.valid(model.roll(vec[None, :3], vec[3:])[-1:])[0])
+
+    class Motions(ob.MotionValidator):
+        def checkMotion(self, s1: ob.State, s2: ob.State) -> bool:
+            a, b = read(s1), read(s2)
+            ok, poses = model.motion(a, b)
+            if ok:
+                space.copyFromReals(s2, model.state_of(poses[-1]).tolist())
+            return ok
+
+    arrivals: dict[tuple[float, ...], tuple[float, np.ndarray]] = {}
+
+    class Target(ob.GoalSampleableRegion):
+        def distanceGoal(self, state: ob.State) -> float:
+            vec = read(state)
+            coarse = lane.coarse_distance(vec)
+            if coarse > 0:
+                return coarse + 1e-3
+            arrives, ahead, end = lane.remainder(vec)
+            if arrives:
+                arrivals[tuple(vec.tolist())] = (ahead, end)
+                return 0.0
+            return 1e-3
+
+        def sampleGoal(self, state: ob.State) -> None:
+            back = rng.uniform(0.0, lane.lane)
+            pose = [
+                goal.x - back * math.cos(goal.yaw),
+                goal.y - back * math.sin(goal.yaw),
+                goal.yaw,
+            ]
+            space.copyFromReals(state, pose + [goal.yaw] * n)
+
+        def maxSampleCount(self) -> int:
+            return 1 << 30
+
+    si.setStateValidityChecker(Validity(si))
+    si.setMotionValidator(Motions(si))
+    si.setup()
+    pdef = ob.ProblemDefinition(si)
+    st = si.allocState()
+    space.copyFromReals(st, [float(v) for v in start])
+    pdef.addStartState(st)
+    target = Target(si)
+    target.setThreshold(1e-9)
+    pdef.setGoal(target)
+
+    if options.planner == "rrt":
+        planner = og.RRT(si)
+        planner.setRange(options.motion_range)
+        planner.setGoalBias(options.goal_bias)
+    elif options.planner == "kpiece":
+        planner = og.KPIECE1(si)
+        planner.setRange(options.motion_range)
+        planner.setGoalBias(options.goal_bias)
+        space.registerDefaultProjection(_XYProjection(space, model.world.map.resolution * 20))
+    else:  # pragma: no cover - control planners go through planner.baseline
+        raise ValueError(options.planner)
+    planner.setProblemDefinition(pdef)
+    planner.setup()
+
+    t0 = time.perf_counter()
+    deadline = t0 + options.time_limit
+    stopped = {"cancel": False}
+
+    def done() -> bool:
+        if should_stop():
+            stopped["cancel"] = True
+            return True
+        return time.perf_counter() > deadline
+
+    motions_before = model.motions_checked
+    planner.solve(ob.PlannerTerminationCondition(done, 0.01))
+    elapsed = time.perf_counter() - t0
+    motions = model.motions_checked - motions_before
+    if not pdef.hasExactSolution():
+        if stopped["cancel"]:
+            raise NoPathFound(f"planning was cancelled after {elapsed:.2f} s")
+        raise PlanningTimeout(
+            f"no path within the time limit of {options.time_limit} s ({motions} motions tried)"
+        )
+    path = pdef.getSolutionPath()
+    states = [read(path.getState(i)) for i in range(path.getStateCount())]
+    key = tuple(states[-1].tolist())
+    if key not in arrivals:
+        arrives, ahead, end = lane.remainder(states[-1])
+        if not arrives:  # pragma: no cover - OMPL only reports states the goal accepted
+            raise NoPathFound("the search ended on a state the goal does not accept")
+        arrivals[key] = (ahead, end)
+    ahead, end = arrivals[key]
+    straight_leg = ahead > 1e-6
+    if straight_leg:
+        states.append(end)
+    return SearchResult(tuple(states), straight_leg, elapsed, motions)
+
+
+class _XYProjection(ob.ProjectionEvaluator):
+    """KPIECE's grid: the tractor's position in cells of ``cell`` metres."""
+
+    def __init__(self, space: ob.StateSpace, cell: float):
+        super().__init__(space)
+        self._space = space
+        self.setCellSizes([cell, cell])
+
+    def getDimension(self) -> int:
+        return 2
+
+    def project(self, state: ob.State, projection: object) -> None:
+        get = self._space.getValueAddressAtIndex
+        projection[0] = get(state, 0)  # type: ignore[index]
+        projection[1] = get(state, 1)  # type: ignore[index]

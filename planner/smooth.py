@@ -1,0 +1,94 @@
+"""Shortcutting a first solution; every change is re-rolled and re-checked."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from kinematics.rollout import wrap_angle
+from planner.motion import MotionModel
+from planner.search import GoalLane
+
+__all__ = ["shortcut"]
+
+# Below this heading difference a re-rolled chain has rejoined the old one;
+# the final whole-path check in planner.plan is what makes the result exact.
+_REJOINED = 1e-6
+
+
+def shortcut(
+    model: MotionModel,
+    lane: GoalLane,
+    waypoints: list[np.ndarray],
+    end: np.ndarray | None,
+    rng: np.random.Generator,
+    iterations: int,
+    time_cap: float,
+) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """Replace runs of waypoints by single Dubins curves where the whole train stays clear.
+
+    Args:
+        model: Motions for this train and map.
+        lane: The goal test (the last waypoint must still arrive).
+        waypoints: (3+N,) states from the start to the lane state, joined by Dubins curves.
+        end: The straight leg's end state, or ``None`` if the last waypoint is the goal.
+        rng: Chooses the pairs to try (seeded: the same plan every time).
+        iterations: Attempts.
+        time_cap: Seconds at most.
+
+    Returns:
+        The new waypoints and straight-leg end.
+    """
+    w = list(waypoints)
+    lengths = [model.length(a, b) for a, b in zip(w, w[1:], strict=False)]
+    deadline = time.perf_counter() + time_cap
+    for attempt in range(iterations):
+        if len(w) < 3 or time.perf_counter() > deadline:
+            break
+        if attempt == 0:
+            i, j = 0, len(w) - 1
+        else:
+            i = int(rng.integers(0, len(w) - 2))
+            j = int(rng.integers(i + 2, len(w)))
+        direct = model.length(w[i], w[j])
+        if direct >= sum(lengths[i:j]) - 1e-3:
+            continue
+        result = _try(model, lane, w, i, j)
+        if result is None:
+            continue
+        new_tail, rejoined, new_end = result
+        w = w[: i + 1] + new_tail
+        if not rejoined:
+            end = new_end
+        lengths = [model.length(a, b) for a, b in zip(w, w[1:], strict=False)]
+    return w, end
+
+
+def _try(
+    model: MotionModel, lane: GoalLane, w: list[np.ndarray], i: int, j: int
+) -> tuple[list[np.ndarray], bool, np.ndarray | None] | None:
+    """Connect ``w[i]`` to ``w[j]`` directly and re-roll until the chain rejoins the old one.
+
+    Returns:
+        ``None`` if the shortcut fails, else ``(tail, rejoined, end)``: the
+        waypoints after ``w[i]``, whether the chain rejoined the old path (the
+        old straight leg stands), and otherwise the new straight leg's end.
+    """
+    ok, poses = model.motion(w[i], w[j])
+    if not ok:
+        return None
+    cur = model.state_of(poses[-1])
+    tail = [cur]
+    for k in range(j, len(w) - 1):
+        if np.abs(wrap_angle(cur[3:] - w[k][3:])).max(initial=0.0) < _REJOINED:
+            return tail + w[k + 1 :], True, None
+        ok, poses = model.motion(cur, w[k + 1])
+        if not ok:
+            return None
+        cur = model.state_of(poses[-1])
+        tail.append(cur)
+    arrives, ahead, end = lane.remainder(cur)
+    if not arrives:
+        return None
+    return tail, False, (end if ahead > 1e-6 else None)
