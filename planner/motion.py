@@ -8,6 +8,7 @@ the start, as a whole.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -153,7 +154,7 @@ class MotionModel:
         """
         pieces = [waypoints[0][None, :3]]
         index = [0]
-        for a, b in zip(waypoints, waypoints[1:], strict=False):
+        for a, b in itertools.pairwise(waypoints):
             if len(b) > 3 and b[3] == 1.0:
                 seg = self.straight(a[:3], float(np.hypot(b[0] - a[0], b[1] - a[1])))
             else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -41,7 +42,7 @@ def shortcut(
         The new waypoints and straight-leg end.
     """
     w = list(waypoints)
-    lengths = [model.length(a, b) for a, b in zip(w, w[1:], strict=False)]
+    lengths = [model.length(a, b) for a, b in itertools.pairwise(w)]
     deadline = time.perf_counter() + time_cap
     for attempt in range(iterations):
         if len(w) < 3 or time.perf_counter() > deadline:
@@ -61,7 +62,7 @@ def shortcut(
         w = w[: i + 1] + new_tail
         if not rejoined:
             end = new_end
-        lengths = [model.length(a, b) for a, b in zip(w, w[1:], strict=False)]
+        lengths = [model.length(a, b) for a, b in itertools.pairwise(w)]
     return w, end
 
 

@@ -161,7 +161,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     goal_kw: dict[str, Any] = {"straight_train": args.straight_train}
     if tol is not None:
         goal_kw.update(tolerance_xy=tol[0], tolerance_yaw=tol[1])
-    result = plan(grid_map, train, Start(*start), Goal(*goal, **goal_kw), options)
+    result = plan(
+        grid_map,
+        train,
+        Start(start[0], start[1], start[2]),
+        Goal(goal[0], goal[1], goal[2], **goal_kw),
+        options,
+    )
     if args.png:
         from service.plot import render_plan
 
