@@ -154,9 +154,7 @@ def _resample(path_xy: np.ndarray, spacing: float = 0.01) -> np.ndarray:
     return np.stack([np.interp(fine, s, path[:, 0]), np.interp(fine, s, path[:, 1])], axis=1)
 
 
-def _nearest_on_path(
-    points: np.ndarray, path_xy: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _nearest_on_path(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nearest point on a polyline, the polyline's direction there, and its arc length.
 
     The polyline is resampled at 1 cm, and each point projected onto the two

@@ -73,13 +73,9 @@ def parse_segments(raw: object, source: str | None = None) -> tuple[Segment, ...
             radius = _finite(arc["radius"], f"{where}.arc.radius", source)
             angle = _finite(arc["angle"], f"{where}.arc.angle", source)
             if radius <= 0:
-                raise InvalidRequestError(
-                    "must be positive", field=f"{where}.arc.radius", source=source
-                )
+                raise InvalidRequestError("must be positive", field=f"{where}.arc.radius", source=source)
             if angle == 0:
-                raise InvalidRequestError(
-                    "must not be zero", field=f"{where}.arc.angle", source=source
-                )
+                raise InvalidRequestError("must not be zero", field=f"{where}.arc.angle", source=source)
             out.append(Arc(radius, angle))
     return tuple(out)
 

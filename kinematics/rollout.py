@@ -94,9 +94,7 @@ def _tractrix(m: ModuleType, X: list, Y: list, T: list, th: list, L: list, D: li
     return out
 
 
-def _chain_rates(
-    m: ModuleType, th: list, th0: Any, v0: Any, w0: Any, L: list, D: list, mu: list
-) -> list:
+def _chain_rates(m: ModuleType, th: list, th0: Any, v0: Any, w0: Any, L: list, D: list, mu: list) -> list:
     """Heading rates of every trailer for the general (possibly steered) chain."""
     n = len(L)
     sin, cos, atan2 = m.sin, m.cos, m.atan2
@@ -148,10 +146,7 @@ def _rk4(m: ModuleType, X: list, Y: list, T: list, th: list, L: list, D: list, m
         k3 = _chain_rates(m, s2, t0 + half, v0, dt, L, D, mu)
         s3 = [a + b for a, b in zip(th, k3, strict=True)]
         k4 = _chain_rates(m, s3, t0 + dt, v0, dt, L, D, mu)
-        th = [
-            a + (b + 2 * c + 2 * d + e) / 6.0
-            for a, b, c, d, e in zip(th, k1, k2, k3, k4, strict=True)
-        ]
+        th = [a + (b + 2 * c + 2 * d + e) / 6.0 for a, b, c, d, e in zip(th, k1, k2, k3, k4, strict=True)]
         for i, t in enumerate(th):
             out[i].append(t)
     return out

@@ -148,10 +148,16 @@ class Train:
         """Smallest tractor path radius the planner may use (m).
 
         The tractor's own limit, raised to half the link length of every
-        off-axle trailer: below it an L = D train zigzags (paper §4.2).
+        off-axle trailer (below it an L = D train zigzags, paper §4.2) and to
+        the link length of every trailer hitched at the axle (on_axle,
+        three_point: below it the link has no steady state, eq. 14). A
+        differential tractor without trailers may turn in place (radius 0).
         """
-        zigzag = max((t.link_length / 2 for t in self.trailers if t.hitch_offset > 0), default=0.0)
-        return max(self.tractor.min_turning_radius, zigzag)
+        bound = max(
+            (t.link_length / 2 if t.hitch_offset > 0 else t.link_length for t in self.trailers),
+            default=0.0,
+        )
+        return max(self.tractor.min_turning_radius, bound)
 
 
 _BODY_KEYS = ("front", "rear", "width")
@@ -173,14 +179,10 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
         raise InvalidTrainError("is required", field=f"{where}.{key}", source=source)
     value = d[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InvalidTrainError(
-            f"must be a number, got {value!r}", field=f"{where}.{key}", source=source
-        )
+        raise InvalidTrainError(f"must be a number, got {value!r}", field=f"{where}.{key}", source=source)
     value = float(value)
     if not math.isfinite(value):
-        raise InvalidTrainError(
-            f"must be finite, got {value}", field=f"{where}.{key}", source=source
-        )
+        raise InvalidTrainError(f"must be finite, got {value}", field=f"{where}.{key}", source=source)
     return value
 
 
@@ -202,9 +204,7 @@ def _body(d: Mapping[str, Any], where: str, source: str | None) -> Body:
     for key in _BODY_KEYS:
         value = _number(d, key, where, source)
         if value <= 0:
-            raise InvalidTrainError(
-                f"must be positive, got {value}", field=f"{where}.{key}", source=source
-            )
+            raise InvalidTrainError(f"must be positive, got {value}", field=f"{where}.{key}", source=source)
         values[key] = value
     return Body(**values)
 

@@ -24,14 +24,20 @@ class BundledMap:
 
 
 BUNDLED: tuple[BundledMap, ...] = (
-    BundledMap("nav2-warehouse", "warehouse.yaml", "LICENSE.navigation2",
-               "Nav2 warehouse, 30 x 50 m, racks and 3 m aisles (Apache-2.0)"),
-    BundledMap("nav2-depot", "depot.yaml", "LICENSE.navigation2",
-               "Nav2 depot, 30 x 15 m (Apache-2.0)"),
-    BundledMap("aws-small-warehouse", "map.yaml", "LICENSE",
-               "AWS RoboMaker small warehouse (MIT-0)"),
-    BundledMap("demo-warehouse", "layout.geojson", "LICENSE",
-               "trailerplan's tugger-train demo layout: dock, racks, cross aisles"),
+    BundledMap(
+        "nav2-warehouse",
+        "warehouse.yaml",
+        "LICENSE.navigation2",
+        "Nav2 warehouse, 30 x 50 m, racks and 3 m aisles (Apache-2.0)",
+    ),
+    BundledMap("nav2-depot", "depot.yaml", "LICENSE.navigation2", "Nav2 depot, 30 x 15 m (Apache-2.0)"),
+    BundledMap("aws-small-warehouse", "map.yaml", "LICENSE", "AWS RoboMaker small warehouse (MIT-0)"),
+    BundledMap(
+        "demo-warehouse",
+        "layout.geojson",
+        "LICENSE",
+        "trailerplan's tugger-train demo layout: dock, racks, cross aisles",
+    ),
 )
 
 

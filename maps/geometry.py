@@ -89,10 +89,14 @@ def build_geometry(m: GridMap) -> MapGeometry:
         cells = merge_rectangles(m.blocked)
         r = m.resolution
         x0, y0 = m.origin
-        boxes = np.stack(
-            [x0 + cells[:, 1] * r, y0 + cells[:, 0] * r, x0 + cells[:, 3] * r, y0 + cells[:, 2] * r],
-            axis=1,
-        ) if len(cells) else np.zeros((0, 4))
+        boxes = (
+            np.stack(
+                [x0 + cells[:, 1] * r, y0 + cells[:, 0] * r, x0 + cells[:, 3] * r, y0 + cells[:, 2] * r],
+                axis=1,
+            )
+            if len(cells)
+            else np.zeros((0, 4))
+        )
     else:
         tris = shapely.constrained_delaunay_triangles(m.obstacles)
         parts = [

@@ -149,9 +149,7 @@ def layout_from_geojson(
             )
         vertices += int(shapely.get_num_coordinates(shape))
         if vertices > limits.max_vertices:
-            raise InvalidMapError(
-                f"layout has over {limits.max_vertices} vertices (the limit)", source=src
-            )
+            raise InvalidMapError(f"layout has over {limits.max_vertices} vertices (the limit)", source=src)
         if role == "boundary":
             if boundary is not None:
                 raise InvalidMapError(

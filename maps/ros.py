@@ -95,9 +95,7 @@ def load_ros_map(
     ):
         raise InvalidMapError("must be [x, y, yaw] of finite numbers", field="origin", source=src)
     if origin[2] != 0:
-        raise InvalidMapError(
-            f"rotated maps are not supported (yaw {origin[2]})", field="origin", source=src
-        )
+        raise InvalidMapError(f"rotated maps are not supported (yaw {origin[2]})", field="origin", source=src)
     occ = _num(doc, "occupied_thresh", src)
     free = _num(doc, "free_thresh", src)
     if not 0 <= free < occ <= 1:
@@ -108,9 +106,7 @@ def load_ros_map(
         )
     mode = doc.get("mode", "trinary")
     if mode not in ("trinary", "scale"):
-        raise InvalidMapError(
-            f"must be trinary or scale, got {mode!r}", field="mode", source=src
-        )
+        raise InvalidMapError(f"must be trinary or scale, got {mode!r}", field="mode", source=src)
     negate = doc.get("negate", 0)
     if negate not in (0, 1, True, False):
         raise InvalidMapError(f"must be 0 or 1, got {negate!r}", field="negate", source=src)
@@ -166,6 +162,4 @@ def _decode_image(
         raise InvalidMapError(f"image {image_name} {why}", field="image", source=src) from None
     if grey.size == 0:
         raise InvalidMapError(f"image {image_name} is empty", field="image", source=src)
-    return occupancy_from_image(
-        grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha
-    )
+    return occupancy_from_image(grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha)

@@ -51,9 +51,7 @@ def _box_object(cx: float, cy: float, hx: float, hy: float) -> fcl.CollisionObje
     return fcl.CollisionObject(fcl.Box(2 * hx, 2 * hy, _HEIGHT), tf)
 
 
-_PRISM_FACES = np.array(
-    [3, 0, 2, 1, 3, 3, 4, 5, 4, 0, 1, 4, 3, 4, 1, 2, 5, 4, 4, 2, 0, 3, 5], dtype=np.int32
-)
+_PRISM_FACES = np.array([3, 0, 2, 1, 3, 3, 4, 5, 4, 0, 1, 4, 3, 4, 1, 2, 5, 4, 4, 2, 0, 3, 5], dtype=np.int32)
 
 
 def _prism_object(tri: np.ndarray) -> fcl.CollisionObject:
@@ -102,18 +100,14 @@ class CollisionWorld:
         self._obstacle_objects = objects  # FCL keeps raw pointers: hold the Python objects
         c = self.clearance
         self._bodies = [
-            fcl.CollisionObject(
-                fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform()
-            )
+            fcl.CollisionObject(fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform())
             for b in train.bodies
         ]
         self._circ = np.array([b.circumradius + c * math.sqrt(2) for b in train.bodies])
         self._inr = np.array([b.inradius + c for b in train.bodies])
         self._half_diag = grid_map.resolution * math.sqrt(2) / 2
         n = train.n_vehicles
-        self._pairs = np.array(
-            [(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int
-        ).reshape(-1, 2)
+        self._pairs = np.array([(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int).reshape(-1, 2)
         radii = np.array([b.circumradius for b in train.bodies])
         self._pair_reach = radii[self._pairs[:, 0]] + radii[self._pairs[:, 1]]
         self._limits = train.max_hitch_angles
@@ -265,8 +259,7 @@ class CollisionWorld:
             reasons.append(f"vehicles {i} and {j} ({names[i]}, {names[j]}) overlap each other")
         for i in np.flatnonzero(self.hitch_violations(pose)[0]):
             reasons.append(
-                f"hitch angle of vehicle {i + 1} ({names[i + 1]}) exceeds its limit "
-                f"{self._limits[i]:.3f} rad"
+                f"hitch angle of vehicle {i + 1} ({names[i + 1]}) exceeds its limit {self._limits[i]:.3f} rad"
             )
         return reasons
 

@@ -88,9 +88,7 @@ class MotionModel:
         """(K, 3) tractor poses driving ``distance`` metres straight ahead from ``a``."""
         n = max(1, math.ceil(distance / self.spacing))
         s = np.linspace(0.0, distance, n + 1)
-        return np.column_stack(
-            [a[0] + s * math.cos(a[2]), a[1] + s * math.sin(a[2]), np.full(n + 1, a[2])]
-        )
+        return np.column_stack([a[0] + s * math.cos(a[2]), a[1] + s * math.sin(a[2]), np.full(n + 1, a[2])])
 
     # -- rollout and checks ----------------------------------------------------------
     def roll(self, tractor: np.ndarray, trailer_yaws: np.ndarray) -> np.ndarray:

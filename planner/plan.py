@@ -26,6 +26,7 @@ from planner.smooth import shortcut
 
 __all__ = ["Plan", "plan"]
 
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Plan:
     """A planning result.
@@ -212,8 +213,14 @@ def plan(
         # The shortcut path failed its whole-path check: the first solution stands.
         poses, s, verified = _final(model, lane, first[0], first[1], start_state, found)
         if not verified:
-            return Plan("no_path", np.zeros((0, train.n_vehicles, 3)), np.zeros(0), train,
-                        inputs=inputs, reason="the path failed its final whole-train check")
+            return Plan(
+                "no_path",
+                np.zeros((0, train.n_vehicles, 3)),
+                np.zeros(0),
+                train,
+                inputs=inputs,
+                reason="the path failed its final whole-train check",
+            )
     return _assemble(world, poses, s, inputs, found.time_s, optimize_time, t0, found.motions)
 
 

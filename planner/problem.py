@@ -114,9 +114,7 @@ class PlanOptions:
             elif f.name in ("seed", "optimize_iterations"):
                 if isinstance(v, bool) or not isinstance(v, int) or v < (1 if f.name == "seed" else 0):
                     low = "a positive" if f.name == "seed" else "a non-negative"
-                    raise InvalidRequestError(
-                        f"must be {low} integer, got {v!r}", field=f"options.{f.name}"
-                    )
+                    raise InvalidRequestError(f"must be {low} integer, got {v!r}", field=f"options.{f.name}")
             else:
                 x = _finite(f"options.{f.name}", v)
                 if x < 0 or (f.name in positive and x == 0):

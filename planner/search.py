@@ -28,11 +28,11 @@ import ompl.geometric as og
 import ompl.util as ou
 
 from kinematics.errors import NoPathFound, PlanningTimeout
-from kinematics.rollout import wrap_angle
+from kinematics.rollout import chain_positions, wrap_angle
 from planner.motion import MotionModel
 from planner.problem import Goal, PlanOptions
 
-__all__ = ["GoalLane", "SearchResult", "search"]
+__all__ = ["GoalLane", "SearchResult", "build_space", "run_solve", "search"]
 
 _TRAILER_WEIGHT = 0.1
 
@@ -41,13 +41,16 @@ _TRAILER_WEIGHT = 0.1
 class SearchResult:
     """Waypoints (each (3+N,) tractor pose + trailer headings) from start to goal.
 
-    The last waypoint carries a straight-leg marker in its own list ``straight_last``.
+    ``straight_last`` says the last waypoint is reached by driving straight
+    (the goal lane's remainder). Control planners, whose paths are not Dubins
+    curves, hand over their rolled-out ``trajectory`` (poses, s) instead.
     """
 
     waypoints: tuple[np.ndarray, ...]
     straight_last: bool
     time_s: float
     motions: int
+    trajectory: tuple[np.ndarray, np.ndarray] | None = None
 
 
 class GoalLane:
@@ -106,7 +109,8 @@ class GoalLane:
         return True, ahead, end
 
 
-def _build_space(model: MotionModel, n: int) -> ob.CompoundStateSpace:
+def build_space(model: MotionModel, n: int) -> ob.CompoundStateSpace:
+    """Dubins (tractor, the map's extent) times one SO2 per trailer."""
     space = ob.CompoundStateSpace()
     dubins = ob.DubinsStateSpace(model.radius)
     xmin, ymin, xmax, ymax = model.world.map.extent
@@ -148,7 +152,7 @@ def search(
     # Re-seeding OMPL's generator before anything allocates a sampler makes runs repeatable.
     ou.RNG.setSeed(options.seed)
     rng = np.random.default_rng(options.seed)
-    space = _build_space(model, n)
+    space = build_space(model, n)
     si = ob.SpaceInformation(space)
     dim = 3 + n
     get = space.getValueAddressAtIndex
@@ -160,7 +164,7 @@ def search(
     class Validity(ob.StateValidityChecker):
         def isValid(self, state: ob.State) -> bool:
             vec = read(state)
-            return bool(model.world.valid(model.roll(vec[None, :3], vec[3:])[-1:])[0])
+            return bool(model.world.valid(chain_positions(vec[:3], vec[3:], model.train)[None])[0])
 
     class Motions(ob.MotionValidator):
         def checkMotion(self, s1: ob.State, s2: ob.State) -> bool:
@@ -171,6 +175,29 @@ def search(
             return ok
 
     arrivals: dict[tuple[float, ...], tuple[float, np.ndarray]] = {}
+    target = _goal_region(si, space, lane, read, rng, n, arrivals)
+    si.setStateValidityChecker(Validity(si))
+    si.setMotionValidator(Motions(si))
+    si.setup()
+    pdef = ob.ProblemDefinition(si)
+    st = si.allocState()
+    space.copyFromReals(st, [float(v) for v in start])
+    pdef.addStartState(st)
+    pdef.setGoal(target)
+    return _solve_geometric(model, si, space, pdef, options, should_stop, lane, read, arrivals)
+
+
+def _goal_region(
+    si: ob.SpaceInformation,
+    space: ob.StateSpace,
+    lane: GoalLane,
+    read: Callable[[ob.State], np.ndarray],
+    rng: np.random.Generator,
+    n: int,
+    arrivals: dict[tuple[float, ...], tuple[float, np.ndarray]],
+) -> ob.GoalSampleableRegion:
+    """OMPL goal over the lane; remembers each arriving state's straight remainder."""
+    goal = lane.goal
 
     class Target(ob.GoalSampleableRegion):
         def distanceGoal(self, state: ob.State) -> float:
@@ -196,17 +223,22 @@ def search(
         def maxSampleCount(self) -> int:
             return 1 << 30
 
-    si.setStateValidityChecker(Validity(si))
-    si.setMotionValidator(Motions(si))
-    si.setup()
-    pdef = ob.ProblemDefinition(si)
-    st = si.allocState()
-    space.copyFromReals(st, [float(v) for v in start])
-    pdef.addStartState(st)
     target = Target(si)
     target.setThreshold(1e-9)
-    pdef.setGoal(target)
+    return target
 
+
+def _solve_geometric(
+    model: MotionModel,
+    si: ob.SpaceInformation,
+    space: ob.StateSpace,
+    pdef: ob.ProblemDefinition,
+    options: PlanOptions,
+    should_stop: Callable[[], bool],
+    lane: GoalLane,
+    read: Callable[[ob.State], np.ndarray],
+    arrivals: dict[tuple[float, ...], tuple[float, np.ndarray]],
+) -> SearchResult:
     if options.planner == "rrt":
         planner = og.RRT(si)
         planner.setRange(options.motion_range)
@@ -221,26 +253,9 @@ def search(
     planner.setProblemDefinition(pdef)
     planner.setup()
 
-    t0 = time.perf_counter()
-    deadline = t0 + options.time_limit
-    stopped = {"cancel": False}
-
-    def done() -> bool:
-        if should_stop():
-            stopped["cancel"] = True
-            return True
-        return time.perf_counter() > deadline
-
     motions_before = model.motions_checked
-    planner.solve(ob.PlannerTerminationCondition(done, 0.01))
-    elapsed = time.perf_counter() - t0
+    elapsed = run_solve(planner, pdef, options, should_stop, lambda: model.motions_checked - motions_before)
     motions = model.motions_checked - motions_before
-    if not pdef.hasExactSolution():
-        if stopped["cancel"]:
-            raise NoPathFound(f"planning was cancelled after {elapsed:.2f} s")
-        raise PlanningTimeout(
-            f"no path within the time limit of {options.time_limit} s ({motions} motions tried)"
-        )
     path = pdef.getSolutionPath()
     states = [read(path.getState(i)) for i in range(path.getStateCount())]
     key = tuple(states[-1].tolist())
@@ -256,13 +271,50 @@ def search(
     return SearchResult(tuple(states), straight_leg, elapsed, motions)
 
 
+def run_solve(
+    planner: ob.Planner,
+    pdef: ob.ProblemDefinition,
+    options: PlanOptions,
+    should_stop: Callable[[], bool],
+    tried: Callable[[], int],
+) -> float:
+    """Solve until an exact solution, the time limit or a cancel; returns the seconds taken.
+
+    Raises:
+        PlanningTimeout: the time limit passed without a solution.
+        NoPathFound: ``should_stop`` cancelled the search.
+    """
+    t0 = time.perf_counter()
+    deadline = t0 + options.time_limit
+    stopped = {"cancel": False}
+
+    def done() -> bool:
+        if should_stop():
+            stopped["cancel"] = True
+            return True
+        return time.perf_counter() > deadline
+
+    # Polled by the planner's own loop: the periodic form evaluates the callable on
+    # another thread, which deadlocks on the GIL when the solve ends.
+    planner.solve(ob.PlannerTerminationCondition(done))
+    elapsed = time.perf_counter() - t0
+    if not pdef.hasExactSolution():
+        if stopped["cancel"]:
+            raise NoPathFound(f"planning was cancelled after {elapsed:.2f} s")
+        raise PlanningTimeout(
+            f"no path within the time limit of {options.time_limit} s ({tried()} motions tried)"
+        )
+    return elapsed
+
+
 class _XYProjection(ob.ProjectionEvaluator):
     """KPIECE's grid: the tractor's position in cells of ``cell`` metres."""
 
     def __init__(self, space: ob.StateSpace, cell: float):
         super().__init__(space)
         self._space = space
-        self.setCellSizes([cell, cell])
+        self.setCellSizes(0, cell)
+        self.setCellSizes(1, cell)
 
     def getDimension(self) -> int:
         return 2

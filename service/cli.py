@@ -32,9 +32,7 @@ def parse_pose(text: str, field: str, n: int = 3) -> tuple[float, ...]:
     """
     parts = text.split(",")
     if len(parts) != n:
-        raise InvalidRequestError(
-            f"expected {n} comma-separated numbers, got {text!r}", field=field
-        )
+        raise InvalidRequestError(f"expected {n} comma-separated numbers, got {text!r}", field=field)
     try:
         values = tuple(float(p) for p in parts)
     except ValueError:
@@ -89,8 +87,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                 "offtracking_m": round(s.offtracking, 9),
                 "stable": s.stable,
                 "equilibria": [
-                    {"hitch_angle_rad": round(e.hitch_angle, 9), "stable": e.stable}
-                    for e in s.equilibria
+                    {"hitch_angle_rad": round(e.hitch_angle, 9), "stable": e.stable} for e in s.equilibria
                 ],
             }
             for s in states

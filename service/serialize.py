@@ -42,17 +42,21 @@ def footprints_geojson(plan: Any) -> dict[str, Any]:
     names = ["tractor"] + [f"trailer {i}" for i in range(1, plan.train.n_vehicles)]
     feats = []
     for v, geom in enumerate(plan.footprints):
-        feats.append({
-            "type": "Feature",
-            "properties": {"vehicle": v, "name": names[v], "area_m2": round(geom.area, 4)},
-            "geometry": shapely.geometry.mapping(shapely.set_precision(geom, 1e-4)),
-        })
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {"vehicle": v, "name": names[v], "area_m2": round(geom.area, 4)},
+                "geometry": shapely.geometry.mapping(shapely.set_precision(geom, 1e-4)),
+            }
+        )
     if plan.footprints:
-        feats.append({
-            "type": "Feature",
-            "properties": {"vehicle": "all", "name": "train", "area_m2": round(plan.swept.area, 4)},
-            "geometry": shapely.geometry.mapping(shapely.set_precision(plan.swept, 1e-4)),
-        })
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {"vehicle": "all", "name": "train", "area_m2": round(plan.swept.area, 4)},
+                "geometry": shapely.geometry.mapping(shapely.set_precision(plan.swept, 1e-4)),
+            }
+        )
     return {"type": "FeatureCollection", "features": feats}
 
 

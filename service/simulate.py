@@ -31,9 +31,7 @@ def load_reference(path: str | Path) -> dict[str, Any]:
         raise InvalidRequestError("must be a JSON object", source=str(path))
     unknown = set(doc) - {"segments", "start"}
     if unknown:
-        raise InvalidRequestError(
-            f"unknown key(s) {', '.join(sorted(unknown))}", source=str(path)
-        )
+        raise InvalidRequestError(f"unknown key(s) {', '.join(sorted(unknown))}", source=str(path))
     if "segments" not in doc:
         raise InvalidRequestError("is required", field="segments", source=str(path))
     doc["segments"] = parse_segments(doc["segments"], source=str(path))
@@ -72,9 +70,7 @@ class Simulation:
         }
 
 
-def simulate(
-    train: Train, reference: dict[str, Any], spacing: float = DEFAULT_SAMPLE_SPACING
-) -> Simulation:
+def simulate(train: Train, reference: dict[str, Any], spacing: float = DEFAULT_SAMPLE_SPACING) -> Simulation:
     """Drive the reference from a straight train and measure tracking and corridor.
 
     The tractor's path counts as extended straight backwards from the start

@@ -20,8 +20,14 @@ def trailer(hitch: str, link: float = 0.5, offset: float | None = None, **kw: An
     return d
 
 
-def make_train(hitch: str, n: int = 3, link: float = 0.5, offset: float | None = None,
-               tractor: dict | None = None, **kw: Any) -> Train:
+def make_train(
+    hitch: str,
+    n: int = 3,
+    link: float = 0.5,
+    offset: float | None = None,
+    tractor: dict | None = None,
+    **kw: Any,
+) -> Train:
     if hitch == "three_point":
         kw.setdefault("steering_gain", 0.5)
     return train_from_mapping(

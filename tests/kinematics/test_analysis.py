@@ -55,8 +55,9 @@ def test_eq10_residual_for_both_equilibria():
     assert [e.stable for e in s.equilibria] == [True, False]
 
 
-@pytest.mark.parametrize(("hitch", "link", "offset"),
-                         [("off_axle", 0.5, 0.5), ("off_axle", 0.9, 0.4), ("on_axle", 0.8, None)])
+@pytest.mark.parametrize(
+    ("hitch", "link", "offset"), [("off_axle", 0.5, 0.5), ("off_axle", 0.9, 0.4), ("on_axle", 0.8, None)]
+)
 def test_simulation_converges_to_analytic_steady_state(hitch, link, offset):
     train = make_train(hitch, n=3, link=link, offset=offset)
     R = 2.5

@@ -44,17 +44,16 @@ def reference_headings(train, segments, s_eval):
                 v.append(math.cos(d) * v[i - 1] + math.sin(d) * w[i - 1] * D[i - 1])
             return w
         # DESIGN §1, eqs. 5-7 with absolute steering directions phi.
-        phi = [th[0]] + [
-            th[i] + mu[i - 1] * (th[i + 1] - th[i]) if i < n else th[i] for i in range(1, n + 1)
-        ]
+        phi = [th[0]] + [th[i] + mu[i - 1] * (th[i + 1] - th[i]) if i < n else th[i] for i in range(1, n + 1)]
         for i in range(1, n + 1):
             vi = math.cos(phi[i - 1] - th[i]) / math.cos(phi[i] - th[i]) * v[i - 1]
             w.append((math.sin(phi[i - 1] - th[i]) * v[i - 1] - math.sin(phi[i] - th[i]) * vi) / L[i - 1])
             v.append(vi)
         return w
 
-    sol = solve_ivp(rhs, (0, s_eval[-1]), np.zeros(n + 1), t_eval=s_eval, rtol=1e-10,
-                    atol=1e-12, max_step=0.01)
+    sol = solve_ivp(
+        rhs, (0, s_eval[-1]), np.zeros(n + 1), t_eval=s_eval, rtol=1e-10, atol=1e-12, max_step=0.01
+    )
     return sol.y.T  # (K, N+1)
 
 
@@ -77,8 +76,9 @@ def test_batch_equals_single(hitch):
     train = make_train(hitch, n=3)
     rng = np.random.default_rng(7)
     segs = [[Line(1.0), Arc(1.5 + rng.random(), rng.uniform(-2, 2))] for _ in range(5)]
-    single = [sample_segments(sg, start=(rng.uniform(-5, 5), 0, rng.uniform(-3, 3)),
-                              spacing=0.05)[0] for sg in segs]
+    single = [
+        sample_segments(sg, start=(rng.uniform(-5, 5), 0, rng.uniform(-3, 3)), spacing=0.05)[0] for sg in segs
+    ]
     k = min(len(p) for p in single)
     batch = np.stack([p[:k] for p in single])
     yaws = rng.uniform(-0.3, 0.3, size=(5, 3)) + batch[:, :1, 2]
@@ -100,8 +100,7 @@ poses_st = st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(-math.pi,
 
 
 @settings(max_examples=30, deadline=None)
-@given(start=poses_st, length=st.floats(0.5, 20), hitch=st.sampled_from(HITCHES),
-       n=st.integers(1, 5))
+@given(start=poses_st, length=st.floats(0.5, 20), hitch=st.sampled_from(HITCHES), n=st.integers(1, 5))
 def test_straight_path_keeps_straight_train_straight(start, length, hitch, n):
     train = make_train(hitch, n=n)
     poses, _ = sample_segments([Line(length)], start=start, spacing=0.05)
@@ -110,8 +109,12 @@ def test_straight_path_keeps_straight_train_straight(start, length, hitch, n):
 
 
 @settings(max_examples=25, deadline=None)
-@given(shift=poses_st, hitch=st.sampled_from(HITCHES), radius=st.floats(1.0, 5.0),
-       angle=st.floats(-3, 3).filter(lambda a: abs(a) > 0.05))
+@given(
+    shift=poses_st,
+    hitch=st.sampled_from(HITCHES),
+    radius=st.floats(1.0, 5.0),
+    angle=st.floats(-3, 3).filter(lambda a: abs(a) > 0.05),
+)
 def test_rollout_is_invariant_under_rigid_motions(shift, hitch, radius, angle):
     train = make_train(hitch, n=3)
     segs = [Line(1.0), Arc(radius, angle), Line(1.0)]

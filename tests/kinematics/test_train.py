@@ -7,8 +7,11 @@ from kinematics.errors import InvalidTrainError
 from kinematics.train import load_train, train_from_mapping, train_to_mapping
 from tests.scenes import TRACTOR, trailer
 
-BASE = {"name": "t", "tractor": TRACTOR,
-        "trailers": [trailer("off_axle"), trailer("on_axle"), trailer("three_point", steering_gain=0.4)]}
+BASE = {
+    "name": "t",
+    "tractor": TRACTOR,
+    "trailers": [trailer("off_axle"), trailer("on_axle"), trailer("three_point", steering_gain=0.4)],
+}
 
 
 def spec_with(path, value):
@@ -26,28 +29,31 @@ def spec_with(path, value):
 DELETE = object()
 
 
-@pytest.mark.parametrize(("path", "value", "field", "message"), [
-    (("trailers", 0, "link_length"), 0.0, "trailers[0].link_length", "must be positive"),
-    (("trailers", 0, "link_length"), -1.0, "trailers[0].link_length", "must be positive"),
-    (("trailers", 0, "width"), 0, "trailers[0].width", "must be positive"),
-    (("tractor", "front"), -0.1, "tractor.front", "must be positive"),
-    (("trailers", 0, "hitch_offset"), -0.2, "trailers[0].hitch_offset", "must not be negative"),
-    (("trailers", 1, "hitch_offset"), 0.3, "trailers[1].hitch_offset", "must be 0 for an on_axle"),
-    (("trailers", 2, "steering_gain"), 1.0, "trailers[2].steering_gain", "[0, 1)"),
-    (("trailers", 2, "steering_gain"), -0.1, "trailers[2].steering_gain", "[0, 1)"),
-    (("trailers", 0, "steering_gain"), 0.5, "trailers[0].steering_gain", "only to three_point"),
-    (("trailers", 0, "max_hitch_angle"), 3.2, "trailers[0].max_hitch_angle", "(0, pi)"),
-    (("trailers", 0, "max_hitch_angle"), 0.0, "trailers[0].max_hitch_angle", "(0, pi)"),
-    (("tractor", "min_turning_radius"), 0.0, "tractor.min_turning_radius", "positive for a car"),
-    (("tractor", "wheels"), 4, "tractor", "unknown key(s) wheels"),
-    (("trailers", 1, "colour"), "red", "trailers[1]", "unknown key(s) colour"),
-    (("trailers", 0, "link_length"), float("nan"), "trailers[0].link_length", "must be finite"),
-    (("trailers", 0, "front"), float("inf"), "trailers[0].front", "must be finite"),
-    (("trailers", 0, "hitch"), "ball", "trailers[0].hitch", "must be one of"),
-    (("trailers", 0, "link_length"), "long", "trailers[0].link_length", "must be a number"),
-    (("trailers", 0, "link_length"), DELETE, "trailers[0].link_length", "is required"),
-    (("tractor", "kind"), "tank", "tractor.kind", "must be one of"),
-])
+@pytest.mark.parametrize(
+    ("path", "value", "field", "message"),
+    [
+        (("trailers", 0, "link_length"), 0.0, "trailers[0].link_length", "must be positive"),
+        (("trailers", 0, "link_length"), -1.0, "trailers[0].link_length", "must be positive"),
+        (("trailers", 0, "width"), 0, "trailers[0].width", "must be positive"),
+        (("tractor", "front"), -0.1, "tractor.front", "must be positive"),
+        (("trailers", 0, "hitch_offset"), -0.2, "trailers[0].hitch_offset", "must not be negative"),
+        (("trailers", 1, "hitch_offset"), 0.3, "trailers[1].hitch_offset", "must be 0 for an on_axle"),
+        (("trailers", 2, "steering_gain"), 1.0, "trailers[2].steering_gain", "[0, 1)"),
+        (("trailers", 2, "steering_gain"), -0.1, "trailers[2].steering_gain", "[0, 1)"),
+        (("trailers", 0, "steering_gain"), 0.5, "trailers[0].steering_gain", "only to three_point"),
+        (("trailers", 0, "max_hitch_angle"), 3.2, "trailers[0].max_hitch_angle", "(0, pi)"),
+        (("trailers", 0, "max_hitch_angle"), 0.0, "trailers[0].max_hitch_angle", "(0, pi)"),
+        (("tractor", "min_turning_radius"), 0.0, "tractor.min_turning_radius", "positive for a car"),
+        (("tractor", "wheels"), 4, "tractor", "unknown key(s) wheels"),
+        (("trailers", 1, "colour"), "red", "trailers[1]", "unknown key(s) colour"),
+        (("trailers", 0, "link_length"), float("nan"), "trailers[0].link_length", "must be finite"),
+        (("trailers", 0, "front"), float("inf"), "trailers[0].front", "must be finite"),
+        (("trailers", 0, "hitch"), "ball", "trailers[0].hitch", "must be one of"),
+        (("trailers", 0, "link_length"), "long", "trailers[0].link_length", "must be a number"),
+        (("trailers", 0, "link_length"), DELETE, "trailers[0].link_length", "is required"),
+        (("tractor", "kind"), "tank", "tractor.kind", "must be one of"),
+    ],
+)
 def test_invalid_fields_are_named(path, value, field, message):
     with pytest.raises(InvalidTrainError) as info:
         train_from_mapping(spec_with(path, value), source="fleet.yaml")
@@ -77,6 +83,6 @@ def test_load_files(tmp_path):
 
 
 def test_planning_radius_respects_zigzag_bound():
-    spec = spec_with(("tractor",), {"kind": "differential", "front": .5, "rear": .2, "width": .5})
+    spec = spec_with(("tractor",), {"kind": "differential", "front": 0.5, "rear": 0.2, "width": 0.5})
     spec["trailers"] = [trailer("off_axle", 1.6)]
     assert train_from_mapping(spec).planning_radius == pytest.approx(0.8)

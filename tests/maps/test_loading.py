@@ -39,8 +39,15 @@ def test_ros_reading_matches_map_server_rules(tmp_path):
 
 def _copy_warehouse(tmp_path, **yaml_overrides):
     shutil.copy(WAREHOUSE / "warehouse.pgm", tmp_path / "warehouse.pgm")
-    doc = {"image": "warehouse.pgm", "mode": "trinary", "resolution": 0.03,
-           "origin": [-15.1, -25, 0], "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.1}
+    doc = {
+        "image": "warehouse.pgm",
+        "mode": "trinary",
+        "resolution": 0.03,
+        "origin": [-15.1, -25, 0],
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.1,
+    }
     doc.update(yaml_overrides)
     doc = {k: v for k, v in doc.items() if v is not None}
     path = tmp_path / "map.yaml"
@@ -48,16 +55,19 @@ def _copy_warehouse(tmp_path, **yaml_overrides):
     return path
 
 
-@pytest.mark.parametrize(("overrides", "message"), [
-    ({"resolution": 0}, "resolution: must be positive"),
-    ({"resolution": -0.05}, "resolution: must be positive"),
-    ({"free_thresh": 0.7}, "thresholds out of order"),
-    ({"image": "missing.pgm"}, "image missing.pgm cannot be read"),
-    ({"image": None}, "image: is required"),
-    ({"origin": [0, 0]}, "origin: must be [x, y, yaw]"),
-    ({"mode": "raw"}, "mode: must be trinary or scale"),
-    ({"colour": "red"}, "unknown key(s) colour"),
-])
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"resolution": 0}, "resolution: must be positive"),
+        ({"resolution": -0.05}, "resolution: must be positive"),
+        ({"free_thresh": 0.7}, "thresholds out of order"),
+        ({"image": "missing.pgm"}, "image missing.pgm cannot be read"),
+        ({"image": None}, "image: is required"),
+        ({"origin": [0, 0]}, "origin: must be [x, y, yaw]"),
+        ({"mode": "raw"}, "mode: must be trinary or scale"),
+        ({"colour": "red"}, "unknown key(s) colour"),
+    ],
+)
 def test_bad_ros_maps_name_file_and_problem(tmp_path, overrides, message):
     path = _copy_warehouse(tmp_path, **overrides)
     with pytest.raises(InvalidMapError) as info:
@@ -91,26 +101,36 @@ def square(x0, y0, s, close=True):
 
 def fc(*geoms, roles=None):
     roles = roles or ["obstacle"] * len(geoms)
-    feats = [{"type": "Feature", "properties": {"role": r}, "geometry": g}
-             for g, r in zip(geoms, roles, strict=True)]
+    feats = [
+        {"type": "Feature", "properties": {"role": r}, "geometry": g}
+        for g, r in zip(geoms, roles, strict=True)
+    ]
     return {"type": "FeatureCollection", "features": feats}
 
 
 POLY = {"type": "Polygon", "coordinates": square(0, 0, 2)}
 
 
-@pytest.mark.parametrize(("doc", "message"), [
-    ({"type": "Feature"}, "must be a GeoJSON FeatureCollection"),
-    (fc({"type": "Polygon", "coordinates": square(0, 0, 1, close=False)}), "ring is not closed"),
-    (fc({"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [0, 0]]]}), "ring has 3 points"),
-    (fc({"type": "Polygon", "coordinates": [[[0, 0], [2, 2], [2, 0], [0, 2], [0, 0]]]}),
-     "features[0].geometry: polygon is invalid (Self-intersection"),
-    (fc({"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, float("nan")], [0, 0]]]}), "is not finite"),
-    (fc({"type": "LineString", "coordinates": [[0, 0], [1, 1]]}), "must be a Polygon or MultiPolygon"),
-    (fc(POLY, roles=["wall"]), "features[0].properties.role: role must be one of"),
-    (fc(POLY, POLY, roles=["boundary", "boundary"]), "a second boundary feature"),
-    ({"type": "FeatureCollection", "features": []}, "has no polygon features"),
-])
+@pytest.mark.parametrize(
+    ("doc", "message"),
+    [
+        ({"type": "Feature"}, "must be a GeoJSON FeatureCollection"),
+        (fc({"type": "Polygon", "coordinates": square(0, 0, 1, close=False)}), "ring is not closed"),
+        (fc({"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [0, 0]]]}), "ring has 3 points"),
+        (
+            fc({"type": "Polygon", "coordinates": [[[0, 0], [2, 2], [2, 0], [0, 2], [0, 0]]]}),
+            "features[0].geometry: polygon is invalid (Self-intersection",
+        ),
+        (
+            fc({"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, float("nan")], [0, 0]]]}),
+            "is not finite",
+        ),
+        (fc({"type": "LineString", "coordinates": [[0, 0], [1, 1]]}), "must be a Polygon or MultiPolygon"),
+        (fc(POLY, roles=["wall"]), "features[0].properties.role: role must be one of"),
+        (fc(POLY, POLY, roles=["boundary", "boundary"]), "a second boundary feature"),
+        ({"type": "FeatureCollection", "features": []}, "has no polygon features"),
+    ],
+)
 def test_bad_layouts(doc, message):
     with pytest.raises(InvalidMapError) as info:
         layout_from_geojson(doc, source="layout.geojson")
@@ -134,8 +154,11 @@ def test_layout_limits():
 
 
 def test_layout_raster_brackets_the_polygons():
-    doc = fc({"type": "Polygon", "coordinates": [[[1.01, 1.01], [3.33, 1.2], [2.1, 2.9], [1.01, 1.01]]]},
-             {"type": "Polygon", "coordinates": square(0, 0, 8)}, roles=["obstacle", "boundary"])
+    doc = fc(
+        {"type": "Polygon", "coordinates": [[[1.01, 1.01], [3.33, 1.2], [2.1, 2.9], [1.01, 1.01]]]},
+        {"type": "Polygon", "coordinates": square(0, 0, 8)},
+        roles=["obstacle", "boundary"],
+    )
     m = layout_from_geojson(doc)
     assert m.blocked_inner.sum() < m.blocked.sum()
     assert not (m.blocked_inner & ~m.blocked).any()

@@ -36,7 +36,7 @@ def brute_force_map_hits(m, polys):
             continue
         xmin, ymin, xmax, ymax = poly.bounds
         (r0, c0), (r1, c1) = m.cell_of(np.array([[xmin, ymin], [xmax, ymax]]))
-        rows, cols = np.nonzero(m.blocked[r0:r1 + 1, c0:c1 + 1])
+        rows, cols = np.nonzero(m.blocked[r0 : r1 + 1, c0 : c1 + 1])
         if len(rows):
             r = m.resolution
             x = m.origin[0] + (cols + c0) * r

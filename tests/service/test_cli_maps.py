@@ -4,8 +4,9 @@ import sys
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_maps_list():
@@ -29,8 +30,9 @@ def test_maps_info_and_render(tmp_path):
 
 def test_maps_info_bad_file_exits_2(tmp_path):
     bad = tmp_path / "broken.yaml"
-    bad.write_text("image: nothing.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n"
-                   "occupied_thresh: 0.65\nfree_thresh: 0.2\n")
+    bad.write_text(
+        "image: nothing.pgm\nresolution: 0.05\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n"
+    )
     proc = run("maps", "info", str(bad))
     assert proc.returncode == 2
     assert "broken.yaml: image: image nothing.pgm cannot be read" in proc.stderr

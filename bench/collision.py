@@ -1,0 +1,84 @@
+"""Full-train checks per second on nav2-warehouse: FCL alone against FCL behind the pre-checks.
+
+The poses are planner-shaped: a third on open floor, a third near racks and
+walls (within half a metre), a third in collision. Both worlds run in the
+same process on the same poses, and must agree. Prints JSON.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from common import benchmark_train, emit
+
+from kinematics.rollout import chain_positions
+from maps.bundled import load_map
+from maps.geometry import GeometryCache
+from planner.collision import CollisionWorld
+
+
+def planner_shaped_poses(world: CollisionWorld, n: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    m = world.map
+    train = world.train
+    x0, y0, x1, y1 = m.bounds
+    wanted = {"open": n // 3, "near": n // 3, "collision": n - 2 * (n // 3)}
+    got: dict[str, list[np.ndarray]] = {k: [] for k in wanted}
+    while any(len(got[k]) < wanted[k] for k in wanted):
+        tractor = np.column_stack(
+            [rng.uniform(x0, x1, 2000), rng.uniform(y0, y1, 2000), rng.uniform(-np.pi, np.pi, 2000)]
+        )
+        poses = chain_positions(
+            tractor, tractor[:, 2:3] + rng.uniform(-0.5, 0.5, (2000, len(train.trailers))), train
+        )
+        valid = world.valid(poses)
+        clear = world.clearance_of(poses)
+        for k, mask in (
+            ("open", valid & (clear > 1.0)),
+            ("near", valid & (clear < 0.5)),
+            ("collision", ~valid),
+        ):
+            room = wanted[k] - len(got[k])
+            if room > 0:
+                got[k].extend(poses[mask][:room])
+    mix = {k: len(v) for k, v in got.items()}
+    allp = np.array([p for k in wanted for p in got[k]])
+    return allp[rng.permutation(len(allp))], mix
+
+
+def main(n: int = 6000) -> None:
+    m = load_map("nav2-warehouse")
+    cache = GeometryCache()
+    train = benchmark_train()
+    fast = CollisionWorld(m, cache.get(m), train)
+    slow = CollisionWorld(m, cache.get(m), train, use_prechecks=False)
+    poses, mix = planner_shaped_poses(fast, n, np.random.default_rng(0))
+    fast.stats.__init__()  # count only the timed run
+    # Planner-sized calls: one motion's worth of poses at a time.
+    chunks = np.array_split(poses, max(1, len(poses) // 100))
+    t = time.perf_counter()
+    a = np.concatenate([slow.valid(c) for c in chunks])
+    t_fcl = time.perf_counter() - t
+    t = time.perf_counter()
+    b = np.concatenate([fast.valid(c) for c in chunks])
+    t_pre = time.perf_counter() - t
+    emit(
+        {
+            "benchmark": "collision",
+            "map": m.name,
+            "poses": len(poses),
+            "mix": mix,
+            "bodies_per_pose": train.n_vehicles,
+            "fcl_only_checks_per_s": round(len(poses) / t_fcl),
+            "prechecked_checks_per_s": round(len(poses) / t_pre),
+            "ratio_prechecked_to_fcl_only": round(t_fcl / t_pre, 2),
+            "bodies_decided_by_prechecks": round(
+                (fast.stats.pre_free + fast.stats.pre_hit) / max(1, fast.stats.bodies), 3
+            ),
+            "verdicts_agree": bool((a == b).all()),
+        }
+    )
+
+
+if __name__ == "__main__":
+    main()

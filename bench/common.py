@@ -1,0 +1,83 @@
+"""Shared pieces of the benchmarks: the benchmark train, missions from route graphs, JSON output."""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kinematics.rollout import chain_positions
+from kinematics.train import Train, train_from_mapping
+from maps.bundled import route_graph_path
+
+BENCH_DIR = Path(__file__).resolve().parent
+MISSIONS_DIR = BENCH_DIR / "missions"
+
+
+def benchmark_train() -> Train:
+    """Issue 4's benchmark train (examples/tugger3.yaml)."""
+    body = {"front": 0.3, "rear": 0.35, "width": 0.6}
+    trailer = {"hitch": "off_axle", "hitch_offset": 0.5, "link_length": 0.5, "max_hitch_angle": 1.3, **body}
+    return train_from_mapping(
+        {
+            "name": "tugger3",
+            "tractor": {"kind": "car", "min_turning_radius": 1.2, "front": 0.6, "rear": 0.2, "width": 0.6},
+            "trailers": [trailer] * 3,
+        }
+    )
+
+
+def load_graph(map_name: str) -> tuple[dict[int, np.ndarray], dict[int, list[tuple[int, float]]]]:
+    """Nodes and directed weighted edges of a bundled Nav2 route graph."""
+    path = route_graph_path(map_name)
+    if path is None:
+        raise SystemExit(f"{map_name} has no route graph")
+    doc = json.loads(path.read_text())
+    nodes: dict[int, np.ndarray] = {}
+    edges: dict[int, list[tuple[int, float]]] = {}
+    for f in doc["features"]:
+        if f["geometry"]["type"] == "Point":
+            nodes[int(f["properties"]["id"])] = np.array(f["geometry"]["coordinates"][:2], dtype=float)
+    for f in doc["features"]:
+        if f["geometry"]["type"] == "LineString":
+            a, b = int(f["properties"]["startid"]), int(f["properties"]["endid"])
+            coords = np.asarray(f["geometry"]["coordinates"], dtype=float)[:, :2]
+            length = float(np.hypot(*np.diff(coords, axis=0).T).sum())
+            edges.setdefault(a, []).append((b, length))
+    return nodes, edges
+
+
+def route_distances(edges: dict[int, list[tuple[int, float]]], source: int) -> dict[int, float]:
+    """Dijkstra over the directed route graph."""
+    dist = {source: 0.0}
+    heap = [(0.0, source)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if d > dist.get(u, math.inf):
+            continue
+        for v, w in edges.get(u, []):
+            if d + w < dist.get(v, math.inf):
+                dist[v] = d + w
+                heapq.heappush(heap, (d + w, v))
+    return dist
+
+
+def straight_pose(x: float, y: float, yaw: float, train: Train) -> np.ndarray:
+    """(N+1, 3) a straight train with its tractor at (x, y, yaw)."""
+    return chain_positions(np.array([x, y, yaw]), np.full(len(train.trailers), yaw), train)
+
+
+def emit(doc: dict[str, Any]) -> None:
+    """Print the benchmark's figures as one JSON document."""
+    json.dump(doc, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    """The q-th percentile, or None for no values."""
+    return round(float(np.percentile(values, q)), 4) if values else None

@@ -1,0 +1,135 @@
+"""Planning benchmark on the route-graph mission sets (bench/missions/*.json).
+
+Every mission is planned by our planner and by the baseline (OMPL control RRT
+with random controls) in the same process, with the same 5 s limit and seed;
+every solved plan is re-checked independently (tests/checks.py: trailers
+re-rolled from the tractor path, every body checked against the map at 2 cm).
+Prints JSON: success rate, planning-time percentiles, path length against the
+route-graph reference, corridor width, re-check passes, and our figures as
+ratios to the baseline's.
+
+    python bench/planning.py [--quick] [--planners rrt,control-rrt]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from common import MISSIONS_DIR, benchmark_train, emit, percentile
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from maps.bundled import load_map
+from maps.geometry import GeometryCache
+from planner.plan import plan
+from planner.problem import Goal, PlanOptions, Start
+from tests.checks import MapTruth, check_plan
+
+
+def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: float, seed: int) -> dict:
+    train = benchmark_train()
+    rows = []
+    for m in missions:
+        goal = Goal(*m["goal"])
+        t = time.perf_counter()
+        result = plan(
+            grid_map,
+            train,
+            Start(*m["start"]),
+            goal,
+            PlanOptions(time_limit=time_limit, seed=seed, planner=planner),
+            cache=cache,
+        )
+        wall = time.perf_counter() - t
+        row = {"id": m["id"], "status": result.status, "wall_s": round(wall, 3)}
+        if result.solved:
+            problems = check_plan(truth, result, goal)
+            row.update(
+                planning_time_s=result.metrics["planning_time_s"],
+                length_m=result.metrics["length_m"],
+                length_ratio=round(result.metrics["length_m"] / m["reference_m"], 4),
+                corridor_width_m=result.metrics["corridor_width_m"],
+                recheck_ok=not problems,
+                problems=problems,
+            )
+        rows.append(row)
+        print(f"{planner} {m['id']}: {row['status']} {row.get('planning_time_s')}", file=sys.stderr)
+    solved = [r for r in rows if r["status"] == "solved"]
+    ok = [r for r in solved if r["recheck_ok"]]
+    times = [r["planning_time_s"] for r in solved]
+    return {
+        "planner": planner,
+        "missions": len(rows),
+        "solved": len(solved),
+        "success_rate": round(len(ok) / max(1, len(rows)), 4),
+        "recheck_failures": len(solved) - len(ok),
+        "planning_time_s": {
+            "p50": percentile(times, 50),
+            "p90": percentile(times, 90),
+            "max": round(max(times), 4) if times else None,
+        },
+        "length_ratio_median": percentile([r["length_ratio"] for r in solved], 50),
+        "corridor_width_m_median": percentile([r["corridor_width_m"] for r in solved], 50),
+        "rows": rows,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="5 missions per map")
+    ap.add_argument("--planners", default="rrt,control-rrt")
+    ap.add_argument("--time-limit", type=float, default=5.0)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--rows", action="store_true", help="include per-mission rows")
+    args = ap.parse_args()
+    planners = args.planners.split(",")
+    out: dict = {"benchmark": "planning", "time_limit_s": args.time_limit, "seed": args.seed, "maps": {}}
+    cache = GeometryCache()
+    for path in sorted(MISSIONS_DIR.glob("*.json")):
+        doc = json.loads(path.read_text())
+        missions = doc["missions"][:5] if args.quick else doc["missions"]
+        grid_map = load_map(doc["map"])
+        truth = MapTruth(grid_map)
+        results = {p: run(p, missions, grid_map, cache, truth, args.time_limit, args.seed) for p in planners}
+        if not args.rows:
+            for r in results.values():
+                r.pop("rows")
+        entry: dict = {"results": results}
+        if len(planners) > 1:
+            ours, base = results[planners[0]], results[planners[1]]
+            entry["ratios_vs_" + planners[1]] = {
+                "success_rate": round(ours["success_rate"] / base["success_rate"], 3)
+                if base["success_rate"]
+                else None,
+                "planning_time_p50": (
+                    round(ours["planning_time_s"]["p50"] / base["planning_time_s"]["p50"], 3)
+                    if base["planning_time_s"]["p50"] and ours["planning_time_s"]["p50"]
+                    else None
+                ),
+                "length_ratio_median": (
+                    round(ours["length_ratio_median"] / base["length_ratio_median"], 3)
+                    if base["length_ratio_median"] and ours["length_ratio_median"]
+                    else None
+                ),
+            }
+        out["maps"][doc["map"]] = entry
+    all_solved = [r for e in out["maps"].values() for r in [e["results"][planners[0]]]]
+    out["summary_" + planners[0]] = {
+        "missions": sum(r["missions"] for r in all_solved),
+        "success_rate": round(
+            sum(r["success_rate"] * r["missions"] for r in all_solved)
+            / max(1, sum(r["missions"] for r in all_solved)),
+            4,
+        ),
+    }
+    emit(out)
+    np.seterr(all="ignore")
+
+
+if __name__ == "__main__":
+    main()

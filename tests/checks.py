@@ -1,0 +1,103 @@
+"""Independent re-checks of plans: share nothing with the collision world but the map loader.
+
+A plan is re-derived: its trailers are rolled out again from its tractor path
+at a fine step and compared with its poses; every body at 2 cm of tractor
+travel is tested against the map's blocked cells (or exact layout polygons)
+with shapely; hitch angles, non-adjacent body overlaps and the goal are
+checked against the request.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+
+from kinematics.geometry import body_corners
+from kinematics.rollout import rollout, subdivide, wrap_angle
+
+
+class MapTruth:
+    """The blocked region of a map as shapely geometry, with an STRtree for queries."""
+
+    def __init__(self, m):
+        self.map = m
+        self.frame = shapely.box(*m.extent)
+        if m.obstacles is not None:
+            self.geoms = np.array([m.obstacles])
+        else:
+            rows, cols = np.nonzero(m.blocked)
+            r = m.resolution
+            x = m.origin[0] + cols * r
+            y = m.origin[1] + rows * r
+            self.geoms = shapely.box(x, y, x + r, y + r)
+        self.tree = shapely.STRtree(self.geoms)
+
+    def overlapping(self, polys: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Bool per polygon: positive-area overlap with blocked space (or leaving the map)."""
+        if margin:
+            polys = shapely.buffer(polys, margin, join_style="mitre")
+        out = ~shapely.contains(self.frame, polys)
+        pi, gi = self.tree.query(polys, predicate="intersects")
+        if len(pi):
+            area = shapely.area(shapely.intersection(polys[pi], self.geoms[gi]))
+            hit = pi[area > 1e-10]
+            out[hit] = True
+        return out
+
+
+def check_plan(truth: MapTruth, plan, goal=None, clearance: float = 0.0, step: float = 0.02) -> list[str]:
+    """Everything wrong with a plan, re-derived independently; an empty list means it is right."""
+    train = plan.train
+    problems = []
+    poses = plan.poses
+    tractor = poses[:, 0]
+    gaps = np.hypot(*np.diff(tractor[:, :2], axis=0).T)
+    if gaps.max(initial=0) > 0.05 + 1e-9:
+        problems.append(f"samples up to {gaps.max():.3f} m apart (limit 0.05)")
+    if np.abs(wrap_angle(np.diff(tractor[:, 2]))).max(initial=0) > 0.2:
+        problems.append("tractor heading jumps between samples")
+    again = rollout(tractor, train, poses[0, 1:, 2], max_step=0.002)
+    drift = float(np.hypot(*np.moveaxis(again[..., :2] - poses[..., :2], -1, 0)).max())
+    if drift > 0.01:
+        problems.append(f"trailers re-rolled from the tractor path differ by {drift:.4f} m")
+    factor = max(1, math.ceil(float(gaps.max(initial=0)) / step))
+    fine = rollout(subdivide(tractor, factor), train, poses[0, 1:, 2], max_step=0.002)
+    corners = body_corners(fine, train)
+    polys = shapely.polygons(corners.reshape(-1, 4, 2))
+    hits = truth.overlapping(polys, clearance).reshape(corners.shape[:2])
+    if hits.any():
+        k, v = np.argwhere(hits)[0]
+        problems.append(f"{int(hits.sum())} bodies overlap the map, first vehicle {v} at {fine[k, v]}")
+    hitch = np.abs(wrap_angle(fine[:, :-1, 2] - fine[:, 1:, 2]))
+    over = hitch > train.max_hitch_angles + 1e-9
+    if over.any():
+        problems.append(f"hitch angle {hitch.max():.3f} rad over its limit")
+    polys = polys.reshape(corners.shape[:2])
+    for i in range(train.n_vehicles):
+        for j in range(i + 2, train.n_vehicles):
+            area = shapely.area(shapely.intersection(polys[:, i], polys[:, j]))
+            if (area > 1e-10).any():
+                problems.append(f"vehicles {i} and {j} overlap")
+    if goal is not None:
+        end = fine[-1]
+        if math.hypot(end[0, 0] - goal.x, end[0, 1] - goal.y) > goal.tolerance_xy + 1e-6:
+            problems.append("tractor ends outside the goal tolerance")
+        if abs(wrap_angle(end[0, 2] - goal.yaw)) > goal.tolerance_yaw + 1e-6:
+            problems.append("tractor heading at the end outside tolerance")
+        if (
+            goal.straight_train
+            and np.abs(wrap_angle(np.diff(end[:, 2]))).max() > goal.straight_tolerance + 1e-6
+        ):
+            problems.append("train not straight at the goal")
+    # The footprint must hold every body the plan drives: its own samples exactly, the
+    # finely re-rolled ones (between samples) within the 1 cm the drift check allows.
+    own = shapely.polygons(body_corners(poses, train).reshape(-1, 4, 2))
+    outside = ~shapely.covers(shapely.buffer(plan.swept, 1e-6), own)
+    if outside.any():
+        problems.append(f"{int(outside.sum())} plan bodies lie outside the swept footprint")
+    outside = ~shapely.covers(shapely.buffer(plan.swept, 0.01), polys.ravel())
+    if outside.any():
+        problems.append(f"{int(outside.sum())} bodies between samples lie outside the footprint")
+    return problems

@@ -1,0 +1,23 @@
+import pytest
+
+from maps.bundled import load_map
+from maps.geometry import GeometryCache
+from tests.checks import MapTruth
+
+
+@pytest.fixture(scope="session")
+def geometry_cache():
+    return GeometryCache(capacity=8)
+
+
+@pytest.fixture(scope="session")
+def truths():
+    """Independent map truth per bundled map, built once per test session."""
+    built = {}
+
+    def get(name):
+        if name not in built:
+            built[name] = MapTruth(load_map(name))
+        return built[name]
+
+    return get

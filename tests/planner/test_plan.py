@@ -1,0 +1,194 @@
+"""Plans on the real maps, checked by re-deriving them (tests/checks.py)."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from kinematics.errors import GoalInCollision, InvalidRequestError, StartInCollision
+from maps.bundled import load_map
+from maps.layout import layout_from_geojson
+from planner.plan import plan
+from planner.problem import Goal, PlanOptions, Start
+from tests.checks import check_plan
+from tests.scenes import TRACTOR, benchmark_train, make_train
+
+# demo-warehouse: from the dock area, left into the cross aisle between the rack blocks.
+DEMO = (Start(6.0, 4.0, 0.0), Goal(19.75, 19.5, math.pi / 2))
+# nav2-warehouse: from the lower corridor up the aisle between the first two racks.
+WAREHOUSE = (Start(6.0, -23.3, 0.0), Goal(-5.5, -8.0, math.pi / 2))
+
+
+@pytest.mark.parametrize(
+    ("hitch", "planner"),
+    [
+        ("off_axle", "rrt"),
+        ("on_axle", "rrt"),
+        ("three_point", "rrt"),
+        ("off_axle", "kpiece"),
+        ("on_axle", "kpiece"),
+    ],
+)
+def test_plans_are_collision_free_and_consistent(hitch, planner, geometry_cache, truths):
+    train = make_train(hitch, n=3, link=0.5, max_hitch_angle=1.3)
+    m = load_map("demo-warehouse")
+    start, goal = DEMO
+    result = plan(
+        m, train, start, goal, PlanOptions(seed=4, planner=planner, time_limit=15), cache=geometry_cache
+    )
+    assert result.solved, result.reason
+    assert check_plan(truths("demo-warehouse"), result, goal) == []
+    assert result.metrics["length_m"] >= math.hypot(goal.x - start.x, goal.y - start.y)
+    assert result.poses.shape[1:] == (4, 3)
+
+
+@pytest.mark.parametrize("straight", [False, True])
+def test_benchmark_train_on_nav2_warehouse(straight, geometry_cache, truths):
+    start, goal = WAREHOUSE
+    goal = Goal(goal.x, goal.y, goal.yaw, straight_train=straight)
+    result = plan(
+        load_map("nav2-warehouse"), benchmark_train(), start, goal, PlanOptions(seed=5), cache=geometry_cache
+    )
+    assert result.solved, result.reason
+    assert check_plan(truths("nav2-warehouse"), result, goal) == []
+    if straight:
+        final = result.poses[-1, :, 2]
+        assert np.abs(np.diff(final)).max() <= goal.straight_tolerance + 1e-9
+    m = result.metrics
+    assert m["corridor_width_m"] >= 0.6  # at least the train's width
+    assert m["min_clearance_m"] >= 0
+    assert len(m["max_offtracking_m"]) == 3
+
+
+def test_same_seed_same_plan(geometry_cache):
+    m = load_map("demo-warehouse")
+    start, goal = DEMO
+    runs = [
+        plan(m, benchmark_train(), start, goal, PlanOptions(seed=s), cache=geometry_cache)
+        for s in (11, 11, 12)
+    ]
+    assert all(r.solved for r in runs)
+    np.testing.assert_array_equal(runs[0].poses, runs[1].poses)
+    assert runs[0].poses.shape != runs[2].poses.shape or not np.array_equal(runs[0].poses, runs[2].poses)
+
+
+def test_differential_tractor_turns_in_place(geometry_cache, truths):
+    train = make_train(
+        "on_axle", n=2, link=0.8, tractor={"kind": "differential", "front": 0.5, "rear": 0.3, "width": 0.6}
+    )
+    m = load_map("demo-warehouse")
+    # A U-turn in the 4.5 m main aisle.
+    start, goal = Start(12.0, 8.2, 0.0), Goal(9.0, 8.2, math.pi)
+    result = plan(m, train, start, goal, PlanOptions(seed=2), cache=geometry_cache)
+    assert result.solved, result.reason
+    assert check_plan(truths("demo-warehouse"), result, goal) == []
+
+
+def test_clearance_margin_is_kept(geometry_cache, truths):
+    start, goal = DEMO
+    result = plan(
+        load_map("demo-warehouse"),
+        benchmark_train(),
+        start,
+        goal,
+        PlanOptions(seed=4, clearance_m=0.3),
+        cache=geometry_cache,
+    )
+    assert result.solved, result.reason
+    assert check_plan(truths("demo-warehouse"), result, goal, clearance=0.3) == []
+
+
+def test_start_in_collision_names_vehicle(geometry_cache):
+    m = load_map("demo-warehouse")
+    # Tractor in the aisle, but its train extends back into rack A's west end at x < 18.
+    with pytest.raises(StartInCollision) as info:
+        plan(m, benchmark_train(), Start(19.0, 11.0, 0.0), DEMO[1], cache=geometry_cache)
+    assert info.value.vehicle is not None and info.value.vehicle >= 1
+    assert f"vehicle {info.value.vehicle}" in str(info.value)
+    with pytest.raises(StartInCollision, match="vehicle 0 \\(tractor\\)"):
+        plan(m, benchmark_train(), Start(10.0, 11.0, 0.0), DEMO[1], cache=geometry_cache)
+    with pytest.raises(InvalidRequestError, match="start.trailer_yaws"):
+        plan(m, benchmark_train(), Start(6.0, 4.0, 0.0, (0.0,)), DEMO[1], cache=geometry_cache)
+
+
+@pytest.mark.parametrize("goal", [Goal(10.0, 16.0, 0.0), Goal(60.0, 5.0, 0.0), Goal(39.0, 1.0, 0.0)])
+def test_goal_in_collision_or_off_map(goal, geometry_cache):
+    with pytest.raises(GoalInCollision, match="goal"):
+        plan(load_map("demo-warehouse"), benchmark_train(), DEMO[0], goal, cache=geometry_cache)
+
+
+def _walled_room_layout():
+    """A hall with a closed room in it: the room's floor is free but no door leads in."""
+    outer = [[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]]
+    wall = [[15, 5], [27, 5], [27, 15], [15, 15], [15, 5]]
+    inside = [[15.3, 5.3], [15.3, 14.7], [26.7, 14.7], [26.7, 5.3], [15.3, 5.3]]
+    return layout_from_geojson(
+        {
+            "type": "FeatureCollection",
+            "features": [
+                {
+                    "type": "Feature",
+                    "properties": {"role": "boundary"},
+                    "geometry": {"type": "Polygon", "coordinates": [outer]},
+                },
+                {
+                    "type": "Feature",
+                    "properties": {"role": "obstacle"},
+                    "geometry": {"type": "Polygon", "coordinates": [wall, inside]},
+                },
+            ],
+        },
+        name="walled-room",
+    )
+
+
+def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
+    m = _walled_room_layout()
+    t0 = time.perf_counter()
+    result = plan(
+        m,
+        benchmark_train(),
+        Start(6.0, 3.0, 0.0),
+        Goal(22.0, 10.0, 0.0),
+        PlanOptions(time_limit=1.5, seed=1),
+        cache=geometry_cache,
+    )
+    elapsed = time.perf_counter() - t0
+    assert result.status == "no_path"
+    assert "time limit of 1.5 s" in result.reason
+    assert elapsed < 1.5 + 2.0  # the limit plus set-up, never a hang
+    assert result.poses.shape[0] == 0
+
+
+def test_cancel_stops_search(geometry_cache):
+    calls = {"n": 0}
+
+    def stop():
+        calls["n"] += 1
+        return calls["n"] > 3
+
+    t0 = time.perf_counter()
+    result = plan(
+        _walled_room_layout(),
+        benchmark_train(),
+        Start(6.0, 3.0, 0.0),
+        Goal(22.0, 10.0, 0.0),
+        PlanOptions(time_limit=30),
+        cache=geometry_cache,
+        should_stop=stop,
+    )
+    assert result.status == "no_path" and "cancelled" in result.reason
+    assert time.perf_counter() - t0 < 5
+
+
+def test_bad_options_name_the_field():
+    with pytest.raises(InvalidRequestError, match="options.planner"):
+        PlanOptions(planner="astar")
+    with pytest.raises(InvalidRequestError, match="options.time_limit"):
+        PlanOptions(time_limit=-1)
+    with pytest.raises(InvalidRequestError, match="goal.tolerance_xy"):
+        Goal(0, 0, 0, tolerance_xy=0)
+    with pytest.raises(InvalidRequestError, match="start.x"):
+        Start(float("nan"), 0, 0)
+    assert TRACTOR["kind"] == "car"
