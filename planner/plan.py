@@ -86,7 +86,7 @@ def _check_start_goal(world: CollisionWorld, start: np.ndarray, goal: Goal) -> N
     reasons = world.explain(pose)
     if reasons:
         raise StartInCollision(
-            "start is not a valid train pose: " + "; ".join(reasons),
+            "not a valid train pose: " + "; ".join(reasons),
             vehicle=world.first_bad_vehicle(pose),
         )
     straight = _pose(np.array([goal.x, goal.y, goal.yaw] + [goal.yaw] * len(train.trailers)), train)
@@ -94,13 +94,11 @@ def _check_start_goal(world: CollisionWorld, start: np.ndarray, goal: Goal) -> N
         bad = world.explain(straight)
         if bad:
             raise GoalInCollision(
-                "goal: the straight train does not fit there: " + "; ".join(bad),
+                "the straight train does not fit there: " + "; ".join(bad),
                 vehicle=world.first_bad_vehicle(straight),
             )
     elif world.map_hits(straight[None])[0, 0]:
-        raise GoalInCollision(
-            "goal: the tractor overlaps an obstacle or lies off the map at the goal", vehicle=0
-        )
+        raise GoalInCollision("the tractor overlaps an obstacle or lies off the map there", vehicle=0)
 
 
 _SWEPT_GROUP = 4

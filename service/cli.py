@@ -181,6 +181,33 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if result.solved else 1
 
 
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    import uvicorn
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    overrides = {
+        k: v
+        for k, v in (
+            ("host", args.host),
+            ("port", args.port),
+            ("data_dir", args.data_dir),
+            ("workers", args.workers),
+        )
+        if v is not None
+    }
+    try:
+        settings = Settings(**overrides)
+    except ValueError as exc:
+        raise InvalidRequestError(str(exc).splitlines()[0], field="serve") from None
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trailerplan", description="Path planning for tugger trains with passive trailers."
@@ -214,6 +241,13 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the plan JSON here (stdout gets a summary)")
     p.add_argument("--png", help="draw the plan to this PNG")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("serve", help="run the REST service")
+    p.add_argument("--host", help="default 127.0.0.1 (env TRAILERPLAN_HOST)")
+    p.add_argument("--port", type=int, help="default 8000")
+    p.add_argument("--data-dir", help="where the SQLite file lives (default ./data)")
+    p.add_argument("--workers", type=int, help="planning worker processes (default: cores)")
+    p.set_defaults(func=_cmd_serve)
 
     maps = sub.add_parser("maps", help="list, inspect and draw maps").add_subparsers(
         dest="maps_command", required=True, metavar="ACTION"

@@ -38,15 +38,21 @@ def _round(a: Any, digits: int = 4) -> Any:
 def footprints_geojson(plan: Any) -> dict[str, Any]:
     """GeoJSON FeatureCollection: each vehicle's swept polygon, then their union."""
     import shapely
+    import shapely.geometry
 
     names = ["tractor"] + [f"trailer {i}" for i in range(1, plan.train.n_vehicles)]
+
+    def rounded(geom: Any) -> dict[str, Any]:
+        # Grown by the rounding first, so the served polygon still holds every body.
+        return dict(shapely.geometry.mapping(shapely.set_precision(shapely.buffer(geom, 2e-4), 1e-4)))
+
     feats = []
     for v, geom in enumerate(plan.footprints):
         feats.append(
             {
                 "type": "Feature",
                 "properties": {"vehicle": v, "name": names[v], "area_m2": round(geom.area, 4)},
-                "geometry": shapely.geometry.mapping(shapely.set_precision(geom, 1e-4)),
+                "geometry": rounded(geom),
             }
         )
     if plan.footprints:
@@ -54,7 +60,7 @@ def footprints_geojson(plan: Any) -> dict[str, Any]:
             {
                 "type": "Feature",
                 "properties": {"vehicle": "all", "name": "train", "area_m2": round(plan.swept.area, 4)},
-                "geometry": shapely.geometry.mapping(shapely.set_precision(plan.swept, 1e-4)),
+                "geometry": rounded(plan.swept),
             }
         )
     return {"type": "FeatureCollection", "features": feats}
@@ -78,3 +84,32 @@ def plan_to_dict(plan: Any) -> dict[str, Any]:
     if plan.reason:
         doc["reason"] = plan.reason
     return doc
+
+
+def plan_from_dict(doc: dict[str, Any]) -> Any:
+    """Rebuild a :class:`planner.plan.Plan` from its JSON (for drawing a stored plan)."""
+    import numpy as np
+    import shapely
+    import shapely.geometry
+
+    from kinematics.train import train_from_mapping
+    from planner.plan import Plan
+
+    train = train_from_mapping(doc["inputs"]["train"])
+    feats = doc["footprints"]["features"]
+    per_vehicle = tuple(
+        shapely.geometry.shape(f["geometry"]) for f in feats if f["properties"]["vehicle"] != "all"
+    )
+    union = [shapely.geometry.shape(f["geometry"]) for f in feats if f["properties"]["vehicle"] == "all"]
+    poses = np.asarray(doc["poses"], dtype=float).reshape(-1, train.n_vehicles, 3)
+    return Plan(
+        status=doc["status"],
+        poses=poses,
+        s=np.asarray(doc["s"], dtype=float),
+        train=train,
+        footprints=per_vehicle,
+        swept=union[0] if union else shapely.Polygon(),
+        metrics=doc.get("metrics", {}),
+        inputs=doc.get("inputs", {}),
+        reason=doc.get("reason", ""),
+    )

@@ -1,0 +1,138 @@
+"""The HTTP edge: pydantic request/response models and their converters to domain values.
+
+Nothing below ``service`` sees pydantic; these models are converted to plain
+job dictionaries (and from there to the frozen domain values) here.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from planner.problem import (
+    DEFAULT_GOAL_TOLERANCE_XY,
+    DEFAULT_GOAL_TOLERANCE_YAW,
+    PLANNERS,
+)
+
+__all__ = ["GoalIn", "MapRef", "OptionsIn", "PlanRequest", "StartIn", "to_job"]
+
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+PlannerName = Literal["rrt", "kpiece", "control-rrt", "control-kpiece"]
+assert set(PlannerName.__args__) == set(PLANNERS)  # type: ignore[attr-defined]
+
+
+class StartIn(BaseModel):
+    """Tractor start pose (m, m, rad) and optional trailer headings (rad), front to back."""
+
+    model_config = _STRICT
+    x: float
+    y: float
+    yaw: float
+    trailer_yaws: list[float] | None = Field(None, max_length=64)
+
+
+class GoalIn(BaseModel):
+    """Tractor goal pose and tolerances."""
+
+    model_config = _STRICT
+    x: float
+    y: float
+    yaw: float
+    tolerance_xy: float = Field(DEFAULT_GOAL_TOLERANCE_XY, gt=0, le=10)
+    tolerance_yaw: float = Field(DEFAULT_GOAL_TOLERANCE_YAW, gt=0, le=3.1416)
+    straight_train: bool = False
+
+
+class OptionsIn(BaseModel):
+    """Planning options; ``time_limit`` defaults to the server's and is capped by its maximum."""
+
+    model_config = _STRICT
+    time_limit: float | None = Field(None, gt=0)
+    seed: int = Field(1, ge=1, le=2**31 - 1)
+    clearance_m: float = Field(0.0, ge=0, le=2.0)
+    planner: PlannerName = "rrt"
+
+
+class MapRef(BaseModel):
+    """Exactly one of: a bundled map ``name``, a stored map ``id``, an inline ``geojson`` layout."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str | None = Field(None, max_length=200)
+    id: str | None = Field(None, max_length=200)
+    geojson: dict[str, Any] | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> MapRef:
+        given = [k for k in ("name", "id", "geojson") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of name, id, geojson (got {given or 'none'})")
+        return self
+
+
+class PlanRequest(BaseModel):
+    """``POST /plan``: map, train (a spec, or ``{"id": ...}``), start, goal, options."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "map": {"name": "nav2-warehouse"},
+                    "train": {
+                        "tractor": {
+                            "kind": "car",
+                            "min_turning_radius": 1.2,
+                            "front": 0.6,
+                            "rear": 0.2,
+                            "width": 0.6,
+                        },
+                        "trailers": [
+                            {
+                                "hitch": "off_axle",
+                                "hitch_offset": 0.5,
+                                "link_length": 0.5,
+                                "front": 0.3,
+                                "rear": 0.35,
+                                "width": 0.6,
+                                "max_hitch_angle": 1.3,
+                            }
+                        ]
+                        * 3,
+                    },
+                    "start": {"x": 6.0, "y": -23.3, "yaw": 0.0},
+                    "goal": {"x": -5.5, "y": -8.0, "yaw": 1.5708, "straight_train": True},
+                    "options": {"time_limit": 5, "seed": 1},
+                }
+            ]
+        },
+    )
+    map: MapRef
+    train: dict[str, Any]
+    start: StartIn
+    goal: GoalIn
+    options: OptionsIn = OptionsIn()
+
+
+def to_job(
+    req: PlanRequest,
+    map_ref: dict[str, Any],
+    train_spec: dict[str, Any],
+    default_time: float,
+    max_time: float,
+) -> dict[str, Any]:
+    """The worker's job dictionary for a validated request (time limit resolved and capped)."""
+    options = req.options.model_dump()
+    limit = options.pop("time_limit") or default_time
+    options["time_limit"] = min(limit, max_time)
+    start = req.start.model_dump()
+    if start["trailer_yaws"] is not None:
+        start["trailer_yaws"] = tuple(start["trailer_yaws"])
+    return {
+        "map": map_ref,
+        "train": train_spec,
+        "start": start,
+        "goal": req.goal.model_dump(),
+        "options": options,
+    }

@@ -1,0 +1,158 @@
+"""SQLite storage of maps, trains and plans (WAL mode: a killed server loses nothing it confirmed).
+
+Every write commits before the request that caused it is answered.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+__all__ = ["NotFound", "Store"]
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS maps (
+    id TEXT PRIMARY KEY, name TEXT NOT NULL, kind TEXT NOT NULL, created REAL NOT NULL,
+    summary TEXT NOT NULL, files TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS trains (
+    id TEXT PRIMARY KEY, name TEXT NOT NULL, created REAL NOT NULL, spec TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS plans (
+    id TEXT PRIMARY KEY, created REAL NOT NULL, status TEXT NOT NULL, doc TEXT NOT NULL
+);
+"""
+
+
+class NotFound(LookupError):
+    """No stored object with that id."""
+
+    def __init__(self, kind: str, ident: str):
+        self.kind = kind
+        self.ident = ident
+        super().__init__(f"no {kind} with id {ident!r}")
+
+
+class Store:
+    """Maps, trains and plans in one SQLite file; safe to share between threads."""
+
+    def __init__(self, path: Path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.executescript(_SCHEMA)
+
+    def close(self) -> None:
+        """Close the database."""
+        with self._lock:
+            self._db.close()
+
+    def _write(self, sql: str, args: tuple) -> int:
+        with self._lock:
+            cur = self._db.execute(sql, args)
+            return cur.rowcount
+
+    def _one(self, sql: str, args: tuple) -> tuple | None:
+        with self._lock:
+            row: tuple | None = self._db.execute(sql, args).fetchone()
+            return row
+
+    def _all(self, sql: str, args: tuple = ()) -> list[tuple]:
+        with self._lock:
+            return list(self._db.execute(sql, args).fetchall())
+
+    # -- maps -------------------------------------------------------------------
+    def add_map(self, name: str, kind: str, summary: dict, files: dict[str, str]) -> str:
+        """Store a validated map (its files as text: GeoJSON, or YAML + base64 image)."""
+        ident = uuid.uuid4().hex
+        self._write(
+            "INSERT INTO maps VALUES (?, ?, ?, ?, ?, ?)",
+            (ident, name, kind, time.time(), json.dumps(summary), json.dumps(files)),
+        )
+        return ident
+
+    def map_files(self, ident: str) -> tuple[str, str, dict[str, str]]:
+        """``(name, kind, files)`` of a stored map."""
+        row = self._one("SELECT name, kind, files FROM maps WHERE id = ?", (ident,))
+        if row is None:
+            raise NotFound("map", ident)
+        return row[0], row[1], json.loads(row[2])
+
+    def map_summary(self, ident: str) -> dict[str, Any]:
+        """The stored summary of one map."""
+        row = self._one("SELECT summary FROM maps WHERE id = ?", (ident,))
+        if row is None:
+            raise NotFound("map", ident)
+        summary: dict[str, Any] = json.loads(row[0])
+        return {"id": ident, **summary}
+
+    def list_maps(self) -> list[dict[str, Any]]:
+        """Summaries of every stored map, oldest first."""
+        return [
+            {"id": i, **json.loads(s)} for i, s in self._all("SELECT id, summary FROM maps ORDER BY created")
+        ]
+
+    def delete_map(self, ident: str) -> None:
+        """Delete a stored map."""
+        if not self._write("DELETE FROM maps WHERE id = ?", (ident,)):
+            raise NotFound("map", ident)
+
+    # -- trains -----------------------------------------------------------------
+    def add_train(self, name: str, spec: dict) -> str:
+        """Store a validated train spec."""
+        ident = uuid.uuid4().hex
+        self._write("INSERT INTO trains VALUES (?, ?, ?, ?)", (ident, name, time.time(), json.dumps(spec)))
+        return ident
+
+    def train(self, ident: str) -> dict[str, Any]:
+        """A stored train spec."""
+        row = self._one("SELECT spec FROM trains WHERE id = ?", (ident,))
+        if row is None:
+            raise NotFound("train", ident)
+        spec: dict[str, Any] = json.loads(row[0])
+        return spec
+
+    def list_trains(self) -> list[dict[str, Any]]:
+        """Every stored train: id, name and spec."""
+        return [
+            {"id": i, "name": n, "spec": json.loads(s)}
+            for i, n, s in self._all("SELECT id, name, spec FROM trains ORDER BY created")
+        ]
+
+    def delete_train(self, ident: str) -> None:
+        """Delete a stored train."""
+        if not self._write("DELETE FROM trains WHERE id = ?", (ident,)):
+            raise NotFound("train", ident)
+
+    # -- plans ------------------------------------------------------------------
+    def add_plan(self, doc: dict[str, Any]) -> str:
+        """Store a plan document; returns its id."""
+        ident = uuid.uuid4().hex
+        doc = {**doc, "id": ident}
+        self._write(
+            "INSERT INTO plans VALUES (?, ?, ?, ?)",
+            (ident, time.time(), doc["status"], json.dumps(doc)),
+        )
+        return ident
+
+    def plan(self, ident: str) -> dict[str, Any]:
+        """A stored plan document."""
+        row = self._one("SELECT doc FROM plans WHERE id = ?", (ident,))
+        if row is None:
+            raise NotFound("plan", ident)
+        doc: dict[str, Any] = json.loads(row[0])
+        return doc
+
+    def counts(self) -> dict[str, int]:
+        """How many maps, trains and plans are stored."""
+        return {
+            t: int(self._all(f"SELECT COUNT(*) FROM {t}")[0][0])
+            for t in ("maps", "trains", "plans")
+        }

@@ -1,0 +1,275 @@
+"""The REST service, over real HTTP against a real uvicorn on a loopback port."""
+
+from __future__ import annotations
+
+import math
+import statistics
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import pytest
+
+from maps.bundled import bundled_dir
+from planner.problem import Goal
+from service.serialize import plan_from_dict
+from tests.checks import check_plan
+from tests.scenes import TRACTOR, trailer
+from tests.service.server import Server
+
+TRAIN = {
+    "name": "tugger3",
+    "tractor": TRACTOR,
+    "trailers": [trailer("off_axle", 0.5, 0.5, max_hitch_angle=1.3)] * 3,
+}
+DEMO = {
+    "map": {"name": "demo-warehouse"},
+    "train": TRAIN,
+    "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
+    "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
+}
+ROOM = {
+    "type": "FeatureCollection",
+    "features": [
+        {
+            "type": "Feature",
+            "properties": {"role": "boundary"},
+            "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]]]},
+        },
+        {
+            "type": "Feature",
+            "properties": {"role": "obstacle"},
+            "geometry": {
+                "type": "Polygon",
+                "coordinates": [
+                    [[15, 5], [27, 5], [27, 15], [15, 15], [15, 5]],
+                    [[15.3, 5.3], [15.3, 14.7], [26.7, 14.7], [26.7, 5.3], [15.3, 5.3]],
+                ],
+            },
+        },
+    ],
+}
+# Unreachable: inside the walled room.
+STUCK = {
+    "map": {"geojson": ROOM},
+    "train": TRAIN,
+    "start": {"x": 6.0, "y": 3.0, "yaw": 0.0},
+    "goal": {"x": 22.0, "y": 10.0, "yaw": 0.0},
+}
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("data"), workers=2).start()
+    yield srv
+    srv.stop()
+
+
+def test_plan_on_bundled_maps_passes_independent_recheck(server, truths):
+    for name, req in [
+        ("demo-warehouse", DEMO),
+        (
+            "nav2-warehouse",
+            {
+                **DEMO,
+                "map": {"name": "nav2-warehouse"},
+                "start": {"x": 6.0, "y": -23.3, "yaw": 0.0},
+                "goal": {"x": -5.5, "y": -8.0, "yaw": math.pi / 2, "straight_train": True},
+            },
+        ),
+    ]:
+        r = httpx.post(server.url + "/plan", json=req, timeout=60)
+        assert r.status_code == 200, r.text
+        doc = r.json()
+        assert doc["status"] == "solved" and doc["id"]
+        plan = plan_from_dict(doc)
+        goal = Goal(**req["goal"])
+        assert check_plan(truths(name), plan, goal) == [], name
+        again = httpx.get(f"{server.url}/plans/{doc['id']}").json()
+        assert again["poses"] == doc["poses"]
+        fp = httpx.get(f"{server.url}/plans/{doc['id']}/footprints.geojson")
+        assert fp.headers["content-type"] == "application/geo+json"
+        assert [f["properties"]["vehicle"] for f in fp.json()["features"]] == [0, 1, 2, 3, "all"]
+        png = httpx.get(f"{server.url}/plans/{doc['id']}/plan.png", timeout=60)
+        assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
+
+
+def test_no_path_is_200_with_status(server):
+    req = {**STUCK, "options": {"time_limit": 1.0}}
+    r = httpx.post(server.url + "/plan", json=req, timeout=30)
+    assert r.status_code == 200
+    assert r.json()["status"] == "no_path" and "time limit" in r.json()["reason"]
+
+
+def test_concurrent_plans_keep_health_fast(server):
+    latencies: list[float] = []
+    stop = threading.Event()
+
+    def poll_health():
+        with httpx.Client() as c:
+            while not stop.is_set():
+                t = time.perf_counter()
+                assert c.get(server.url + "/health").status_code == 200
+                latencies.append(time.perf_counter() - t)
+                time.sleep(0.02)
+
+    poller = threading.Thread(target=poll_health)
+    poller.start()
+    reqs = [{**DEMO, "options": {"seed": s, "time_limit": 10}} for s in range(1, 9)]
+    with ThreadPoolExecutor(8) as ex:
+        results = list(ex.map(lambda q: httpx.post(server.url + "/plan", json=q, timeout=120), reqs))
+    stop.set()
+    poller.join()
+    assert [r.status_code for r in results] == [200] * 8
+    assert all(r.json()["status"] == "solved" for r in results)
+    assert len(latencies) > 20
+    p95 = statistics.quantiles(latencies, n=20)[-1]
+    assert p95 < 0.05, f"/health p95 {p95 * 1e3:.1f} ms while planning"
+
+
+@pytest.mark.parametrize(
+    ("patch", "status", "needle"),
+    [
+        ({"start": {"x": 10.0, "y": 11.0, "yaw": 0.0}}, 422, "vehicle 0 (tractor)"),
+        ({"goal": {"x": 10.0, "y": 16.0, "yaw": 0.0}}, 422, "goal"),
+        ({"start": {"x": "left", "y": 0, "yaw": 0}}, 422, "start"),
+        ({"options": {"planner": "astar"}}, 422, "planner"),
+        ({"options": {"time_limit": -1}}, 422, "time_limit"),
+        (
+            {"train": {**TRAIN, "trailers": [{**TRAIN["trailers"][0], "link_length": 0}]}},
+            422,
+            "trailers[0].link_length",
+        ),
+        ({"map": {"name": "nav9"}}, 404, "nav9"),
+        ({"map": {"id": "0123"}}, 404, "no map with id"),
+        ({"train": {"id": "abc"}}, 404, "no train with id"),
+        ({"map": {"name": "demo-warehouse", "id": "x"}}, 422, "exactly one"),
+        (
+            {
+                "map": {
+                    "geojson": {
+                        "type": "FeatureCollection",
+                        "features": [
+                            {
+                                "type": "Feature",
+                                "properties": {},
+                                "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [0, 1]]]},
+                            }
+                        ],
+                    }
+                }
+            },
+            422,
+            "ring has 3 points",
+        ),
+    ],
+)
+def test_plan_errors(server, patch, status, needle):
+    r = httpx.post(server.url + "/plan", json={**DEMO, **patch}, timeout=30)
+    assert r.status_code == status, r.text
+    assert needle in r.text
+
+
+def test_body_over_limit_is_413(server):
+    big = {**DEMO, "padding": "x" * 21_000_000}
+    r = httpx.post(server.url + "/plan", json=big, timeout=60)
+    assert r.status_code == 413
+    assert "over the limit" in r.json()["detail"]
+
+
+def test_maps_and_trains_crud_and_survive_a_crash(tmp_path):
+    srv = Server(tmp_path, workers=1).start()
+    try:
+        r = httpx.post(srv.url + "/maps", json={**ROOM, "name": "room"})
+        assert r.status_code == 201, r.text
+        map_id = r.json()["id"]
+        assert r.json()["obstacle_count"] > 0
+        wh = bundled_dir() / "nav2-depot"
+        files = {
+            "yaml": ("depot.yaml", (wh / "depot.yaml").read_bytes()),
+            "image": ("depot.pgm", (wh / "depot.pgm").read_bytes()),
+        }
+        r = httpx.post(srv.url + "/maps", files=files, timeout=30)
+        assert r.status_code == 201, r.text
+        ros_id = r.json()["id"]
+        assert r.json()["resolution_m"] == 0.05
+        t = httpx.post(srv.url + "/trains", json=TRAIN)
+        assert t.status_code == 201
+        train_id = t.json()["id"]
+        bad = httpx.post(srv.url + "/trains", json={**TRAIN, "colour": "red"})
+        assert bad.status_code == 422 and "unknown key(s) colour" in bad.text
+        assert httpx.delete(srv.url + "/maps/nav2-warehouse").status_code == 403
+    finally:
+        srv.kill()  # a crash: nothing answered 201 may be lost
+    srv = Server(tmp_path, workers=1).start()
+    try:
+        names = [m["id"] for m in httpx.get(srv.url + "/maps").json()["maps"]]
+        assert {"nav2-warehouse", map_id, ros_id} <= set(names)
+        assert httpx.get(f"{srv.url}/trains/{train_id}").json()["spec"]["name"] == "tugger3"
+        req = {
+            **STUCK,
+            "map": {"id": map_id},
+            "train": {"id": train_id},
+            "goal": {"x": 12.0, "y": 17.5, "yaw": 0.0},
+            "options": {"time_limit": 10},
+        }
+        r = httpx.post(srv.url + "/plan", json=req, timeout=60)
+        assert r.status_code == 200 and r.json()["status"] == "solved", r.text
+        assert httpx.delete(f"{srv.url}/maps/{map_id}").status_code == 204
+        assert httpx.get(f"{srv.url}/maps/{map_id}").status_code == 404
+        assert httpx.delete(f"{srv.url}/trains/{train_id}").status_code == 204
+        assert httpx.get(f"{srv.url}/trains/{train_id}").status_code == 404
+    finally:
+        srv.stop()
+
+
+def test_queue_full_is_503_and_disconnect_frees_worker(tmp_path):
+    srv = Server(tmp_path, workers=1, queue_size=1).start()
+    try:
+        slow = {**STUCK, "options": {"time_limit": 30}}
+        with httpx.Client(timeout=httpx.Timeout(2.0)) as c, pytest.raises(httpx.ReadTimeout):
+            c.post(srv.url + "/plan", json=slow)  # gives up after 2 s: a disconnect
+        # The first request still holds its slot until the server notices the disconnect.
+        deadline = time.monotonic() + 10
+        while httpx.get(srv.url + "/health").json()["pool"]["in_flight"] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert httpx.get(srv.url + "/health").json()["pool"]["in_flight"] == 0
+        # Fill the one slot, then ask again.
+        results = {}
+
+        def first():
+            results["first"] = httpx.post(
+                srv.url + "/plan", json={**STUCK, "options": {"time_limit": 3}}, timeout=30
+            )
+
+        th = threading.Thread(target=first)
+        th.start()
+        time.sleep(1.0)
+        r = httpx.post(srv.url + "/plan", json=DEMO, timeout=30)
+        th.join()
+        assert r.status_code == 503
+        assert r.headers["retry-after"]
+        assert "queued or running" in r.json()["detail"]
+        assert results["first"].status_code == 200
+    finally:
+        srv.stop()
+
+
+def test_api_key(tmp_path):
+    srv = Server(tmp_path, workers=1, api_key="s3cret").start()
+    try:
+        assert httpx.get(srv.url + "/health").status_code == 200
+        r = httpx.get(srv.url + "/maps")
+        assert r.status_code == 401 and "X-API-Key" in r.json()["detail"]
+        assert httpx.post(srv.url + "/plan", json=DEMO).status_code == 401
+        ok = httpx.get(srv.url + "/maps", headers={"X-API-Key": "s3cret"})
+        assert ok.status_code == 200
+    finally:
+        srv.stop()
+
+
+def test_openapi_served(server):
+    doc = httpx.get(server.url + "/openapi.json").json()
+    assert "/plan" in doc["paths"] and "/maps" in doc["paths"]
+    assert httpx.get(server.url + "/docs").status_code == 200
