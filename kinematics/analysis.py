@@ -24,6 +24,7 @@ __all__ = [
     "Equilibrium",
     "SteadyState",
     "corridor",
+    "extended_path",
     "lateral_offsets",
     "path_coordinates",
     "steady_state",
@@ -230,6 +231,34 @@ def path_coordinates(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarra
     cross = tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]
     offset = np.sign(cross) * np.hypot(rel[:, 0], rel[:, 1])
     return along.reshape(points.shape[:-1]), offset.reshape(points.shape[:-1])
+
+
+def extended_path(tractor: np.ndarray, train: Train) -> np.ndarray:
+    """The tractor's path as a polyline, extended straight back from its start and ahead of its end.
+
+    The trailers start on the backward extension (a train lying straight
+    behind), and the tractor's front reaches past its last pose: without the
+    extensions their distances would be measured to the path's end points.
+
+    Args:
+        tractor: (K, 3) tractor poses.
+        train: The train (its length sets the extensions).
+
+    Returns:
+        (K+2, 2) polyline, metres.
+    """
+    tractor = np.asarray(tractor, dtype=float)
+    back = train.length + 1.0
+    ahead = train.tractor.body.front + 1.0
+    x0, y0, yaw0 = tractor[0]
+    x1, y1, yaw1 = tractor[-1]
+    return np.vstack(
+        [
+            [x0 - back * np.cos(yaw0), y0 - back * np.sin(yaw0)],
+            tractor[:, :2],
+            [x1 + ahead * np.cos(yaw1), y1 + ahead * np.sin(yaw1)],
+        ]
+    )
 
 
 def corridor(poses: np.ndarray, train: Train, path_xy: np.ndarray) -> Corridor:

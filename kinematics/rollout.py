@@ -25,9 +25,12 @@ within 1e-3 rad of a tolerance-1e-10 reference integration of the paper's
 equations on paths whose radius is at least the link length
 (``tests/kinematics/test_rollout.py`` checks it).
 
-The step code is written once against a math backend: Python floats with
-:mod:`math` for one motion (the planner's inner loop, where numpy's per-call
-overhead dominates), numpy columns for a batch of motions.
+The tractrix recurrence is compiled with numba (the planner's inner loop: one
+motion of ~100 samples costs tens of microseconds instead of milliseconds);
+:func:`_tractrix` is the same recurrence in plain Python, kept as the
+readable reference the tests compare the kernel with. The RK4 step code is
+written once against a math backend: Python floats with :mod:`math` for one
+motion, numpy columns for a batch.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import math
 from types import ModuleType
 from typing import Any
 
+import numba
 import numpy as np
 
 from kinematics.train import Train
@@ -91,6 +95,50 @@ def _tractrix(m: ModuleType, X: list, Y: list, T: list, th: list, L: list, D: li
             py = nhy - L[i] * s
             hx[i], hy[i], th[i] = nhx, nhy, t
             out[i].append(t)
+    return out
+
+
+@numba.njit(cache=True, fastmath=False)
+def _tractrix_kernel(
+    X: np.ndarray, Y: np.ndarray, T: np.ndarray, th0: np.ndarray, L: np.ndarray, D: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Compiled :func:`_tractrix` over a batch: X, Y, T (B, K); th0 (B, N) -> (B, K, N)."""
+    b_count, k_count = X.shape
+    n = L.shape[0]
+    out = np.empty((b_count, k_count, n))
+    hx = np.empty(n)
+    hy = np.empty(n)
+    th = np.empty(n)
+    for b in range(b_count):
+        px, py, pt = X[b, 0], Y[b, 0], T[b, 0]
+        for i in range(n):
+            th[i] = th0[b, i]
+            hx[i] = px - D[i] * math.cos(pt)
+            hy[i] = py - D[i] * math.sin(pt)
+            px = hx[i] - L[i] * math.cos(th[i])
+            py = hy[i] - L[i] * math.sin(th[i])
+            pt = th[i]
+            out[b, 0, i] = th[i]
+        for k in range(1, k_count):
+            px, py = X[b, k], Y[b, k]
+            c, s = math.cos(T[b, k]), math.sin(T[b, k])
+            for i in range(n):
+                nhx = px - D[i] * c
+                nhy = py - D[i] * s
+                cx = nhx - hx[i]
+                cy = nhy - hy[i]
+                alpha = math.atan2(cy, cx)
+                psi = th[i] - alpha
+                psi -= 2.0 * math.pi * math.floor((psi + math.pi) / (2.0 * math.pi))
+                # tan(psi/2) shrinks by exp(-s/L): the tractrix law, psi in [-pi, pi).
+                t = alpha + 2.0 * math.atan(
+                    math.tan(0.5 * psi) * math.exp(-math.sqrt(cx * cx + cy * cy) / L[i])
+                )
+                c, s = math.cos(t), math.sin(t)
+                px = nhx - L[i] * c
+                py = nhy - L[i] * s
+                hx[i], hy[i], th[i] = nhx, nhy, t
+                out[b, k, i] = t
     return out
 
 
@@ -249,10 +297,21 @@ def rollout_headings(
     yaws = np.asarray(trailer_yaws, dtype=float)
     if n == 0:
         return np.zeros((*poses.shape[:-1], 0))
+    if not train.steered:
+        b3 = poses if batch else poses[None]
+        th0 = np.ascontiguousarray(np.broadcast_to(yaws, (b3.shape[0], n)), dtype=float)
+        got = _tractrix_kernel(
+            np.ascontiguousarray(b3[..., 0]),
+            np.ascontiguousarray(b3[..., 1]),
+            np.ascontiguousarray(b3[..., 2]),
+            th0,
+            train.link_lengths,
+            train.hitch_offsets,
+        )
+        return got if batch else got[0]
     L = [t.link_length for t in train.trailers]
     D = [t.hitch_offset for t in train.trailers]
     mu = [t.steering_gain if t.hitch == "three_point" else 0.0 for t in train.trailers]
-    steered = train.steered
     th: list[Any]
     cols: list[list[Any]]
     if batch:
@@ -264,10 +323,7 @@ def rollout_headings(
         cols = [poses[:, j].tolist() for j in range(3)]
         th = [float(v) for v in yaws]
         m = math
-    if steered:
-        out = _rk4(m, cols[0], cols[1], cols[2], th, L, D, mu)
-    else:
-        out = _tractrix(m, cols[0], cols[1], cols[2], th, L, D)
+    out = _rk4(m, cols[0], cols[1], cols[2], th, L, D, mu)
     arr = np.array(out, dtype=float)  # (N, K) or (N, K, B)
     return np.moveaxis(arr, 0, -1) if not batch else np.transpose(arr, (2, 1, 0))
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from kinematics.analysis import path_coordinates, tracking_errors
+from kinematics.analysis import extended_path, path_coordinates, tracking_errors
 from kinematics.errors import GoalInCollision, InvalidRequestError, NoPathFound, StartInCollision
 from kinematics.geometry import body_corners
 from kinematics.rollout import chain_positions, wrap_angle
@@ -260,9 +260,7 @@ def _assemble(
 ) -> Plan:
     train = world.train
     footprints, swept = _swept(poses, train)
-    x, y, yaw = poses[0, 0]
-    back = train.length + 1.0
-    path_xy = np.vstack([[x - back * math.cos(yaw), y - back * math.sin(yaw)], poses[:, 0, :2]])
+    path_xy = extended_path(poses[:, 0], train)
     left, right = _corridor_profile(poses, s, train, path_xy)
     hitch = np.abs(wrap_angle(poses[:, :-1, 2] - poses[:, 1:, 2]))
     offtracking = tracking_errors(poses, path_xy).max(axis=0) if train.trailers else np.zeros(0)

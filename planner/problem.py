@@ -90,6 +90,8 @@ class PlanOptions:
         collision_resolution: Largest move of any body point between checks (m).
         motion_range: Longest single tree extension (m of Dubins path).
         goal_bias: Probability of extending towards the goal.
+        goal_shot_range: From new tree states within this Dubins distance (m) of the
+            goal, try one direct curve to it (0 turns it off).
     """
 
     time_limit: float = 5.0
@@ -101,6 +103,7 @@ class PlanOptions:
     collision_resolution: float = 0.05
     motion_range: float = 4.0
     goal_bias: float = 0.15
+    goal_shot_range: float = 25.0
 
     def __post_init__(self) -> None:
         positive = ("time_limit", "collision_resolution", "motion_range")

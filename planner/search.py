@@ -166,12 +166,16 @@ def search(
             vec = read(state)
             return bool(model.world.valid(chain_positions(vec[:3], vec[3:], model.train)[None])[0])
 
+    shooter = _GoalShot(model, lane, options.goal_shot_range)
+
     class Motions(ob.MotionValidator):
         def checkMotion(self, s1: ob.State, s2: ob.State) -> bool:
             a, b = read(s1), read(s2)
             ok, poses = model.motion(a, b)
             if ok:
-                space.copyFromReals(s2, model.state_of(poses[-1]).tolist())
+                reached = model.state_of(poses[-1])
+                arrived = shooter.shoot(reached)
+                space.copyFromReals(s2, (reached if arrived is None else arrived).tolist())
             return ok
 
     arrivals: dict[tuple[float, ...], tuple[float, np.ndarray]] = {}
@@ -184,7 +188,58 @@ def search(
     space.copyFromReals(st, [float(v) for v in start])
     pdef.addStartState(st)
     pdef.setGoal(target)
-    return _solve_geometric(model, si, space, pdef, options, should_stop, lane, read, arrivals)
+    result = _solve_geometric(model, si, space, pdef, options, should_stop, lane, read, arrivals)
+    return shooter.expand(result)
+
+
+class _GoalShot:
+    """Analytic expansion: from a new tree state near the goal, try one Dubins curve to the lane.
+
+    When it works, the tree state is replaced by the arrived state (so OMPL's
+    goal test ends the search) and the state it passed through is remembered,
+    to be put back into the path.
+    """
+
+    def __init__(self, model: MotionModel, lane: GoalLane, reach: float):
+        self.model = model
+        self.lane = lane
+        self.reach = reach
+        g = lane.goal
+        # A straight train needs room to straighten: aim at the lane, not its end.
+        back = min(lane.lane, 1.5 * model.train.length) if g.straight_train else 0.0
+        self.target = np.array([g.x - back * math.cos(g.yaw), g.y - back * math.sin(g.yaw), g.yaw])
+        self.via: dict[tuple[float, ...], np.ndarray] = {}
+        self._count = 0
+
+    @staticmethod
+    def key(state: np.ndarray) -> tuple[float, ...]:
+        return tuple(np.round(state, 9).tolist())
+
+    def shoot(self, state: np.ndarray) -> np.ndarray | None:
+        if self.reach <= 0 or self.model.length(state, self.target) > self.reach:
+            return None
+        self._count += 1
+        if self._count % 2:  # every other candidate: shots are long motions
+            return None
+        ok, poses = self.model.motion(state, self.target)
+        if not ok:
+            return None
+        end = self.model.state_of(poses[-1])
+        if not self.lane.remainder(end)[0]:
+            return None
+        self.via[self.key(end)] = state
+        return end
+
+    def expand(self, result: SearchResult) -> SearchResult:
+        states: list[np.ndarray] = []
+        for st in result.waypoints:
+            via = self.via.get(self.key(st))
+            if via is not None:
+                states.append(via)
+            states.append(st)
+        return SearchResult(
+            tuple(states), result.straight_last, result.time_s, result.motions, result.trajectory
+        )
 
 
 def _goal_region(

@@ -174,9 +174,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     install_handlers(app)
-    app.add_middleware(_BodyLimit, limit=settings.max_body_bytes)  # type: ignore[arg-type]
+    app.add_middleware(_BodyLimit, limit=settings.max_body_bytes)
 
-    app.add_middleware(_AccessLog)  # type: ignore[arg-type]
+    app.add_middleware(_AccessLog)
 
     def runtime(request: Request) -> _Runtime:
         rt: _Runtime = request.app.state.runtime

@@ -7,7 +7,7 @@ and the rest of the package works without it.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -79,7 +79,7 @@ def render_map(grid_map: Any, out: str | Path, title: str = "") -> None:
     plt.close(fig)
 
 
-def render_plan(grid_map: Any, plan: Any, out: str | Path) -> None:
+def render_plan(grid_map: Any, plan: Any, out: str | Path | BinaryIO) -> None:
     """Draw the map, the tractor path, each vehicle's swept footprint and the train at intervals."""
     import shapely
 

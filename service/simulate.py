@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from kinematics.analysis import Corridor, corridor, tracking_errors
+from kinematics.analysis import Corridor, corridor, extended_path, tracking_errors
 from kinematics.errors import InvalidRequestError
 from kinematics.path import DEFAULT_SAMPLE_SPACING, parse_segments, sample_segments
 from kinematics.rollout import rollout
@@ -78,8 +78,6 @@ def simulate(train: Train, reference: dict[str, Any], spacing: float = DEFAULT_S
     """
     poses, s = sample_segments(reference["segments"], reference["start"], spacing)
     train_poses = rollout(poses, train)
-    x, y, yaw = reference["start"]
-    back = train.length + 1.0
-    path_xy = np.vstack([[x - back * np.cos(yaw), y - back * np.sin(yaw)], poses[:, :2]])
+    path_xy = extended_path(poses, train)
     errors = tracking_errors(train_poses, path_xy)
     return Simulation(train_poses, s, errors, corridor(train_poses, train, path_xy))

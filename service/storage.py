@@ -152,7 +152,4 @@ class Store:
 
     def counts(self) -> dict[str, int]:
         """How many maps, trains and plans are stored."""
-        return {
-            t: int(self._all(f"SELECT COUNT(*) FROM {t}")[0][0])
-            for t in ("maps", "trains", "plans")
-        }
+        return {t: int(self._all(f"SELECT COUNT(*) FROM {t}")[0][0]) for t in ("maps", "trains", "plans")}

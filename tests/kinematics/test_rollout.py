@@ -126,3 +126,20 @@ def test_rollout_is_invariant_under_rigid_motions(shift, hitch, radius, angle):
     xy = a[..., :2] @ np.array([[c, s], [-s, c]]) + np.array(shift[:2])
     np.testing.assert_allclose(b[..., :2], xy, atol=1e-6)
     np.testing.assert_allclose(wrap_angle(b[..., 2] - a[..., 2] - shift[2]), 0, atol=1e-6)
+
+
+def test_compiled_tractrix_matches_reference_recurrence():
+    import math as m
+
+    from kinematics.rollout import _tractrix
+
+    train = make_train("off_axle", n=3, link=0.6, offset=0.4)
+    poses, _ = sample_segments([Line(1), Arc(1.3, 2.0), Arc(2.0, -1.0)], spacing=0.04)
+    yaws = [0.1, -0.2, 0.3]
+    ref = np.array(
+        _tractrix(m, *[poses[:, j].tolist() for j in range(3)], list(yaws), [0.6] * 3, [0.4] * 3)
+    ).T
+    from kinematics.rollout import rollout_headings
+
+    got = rollout_headings(poses, train, np.array(yaws), max_step=np.inf)
+    np.testing.assert_allclose(got, ref, atol=1e-12)
