@@ -33,7 +33,7 @@ from maps.model import MapLimits
 from maps.ros import load_ros_map
 from service.errors import QueueFull, ReadOnly, input_error_body, install_handlers
 from service.jobs import init_worker, load_map_ref, run_plan_job
-from service.schemas import PlanRequest, to_job
+from service.schemas import ERROR_RESPONSES, PlanRequest, to_job
 from service.serialize import map_summary, plan_from_dict
 from service.settings import Settings
 from service.storage import NotFound, Store
@@ -172,6 +172,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="Path planning for tugger trains: a tractor towing passive off-axle, "
         "on-axle and three-point trailers. Plans come with every trailer's swept footprint.",
         lifespan=lifespan,
+        responses=ERROR_RESPONSES,
     )
     install_handlers(app)
     app.add_middleware(_BodyLimit, limit=settings.max_body_bytes)

@@ -6,6 +6,7 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from kinematics.errors import InvalidInputError
 from service.storage import NotFound
@@ -50,6 +51,13 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(ReadOnly)
     async def _read_only(_: Request, exc: ReadOnly) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=403)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # A body that cannot even be parsed is invalid input like any other: 422.
+        status = 422 if exc.status_code == 400 else exc.status_code
+        detail = f"request body cannot be parsed: {exc.detail}" if exc.status_code == 400 else exc.detail
+        return JSONResponse({"detail": detail}, status_code=status, headers=exc.headers)
 
     @app.exception_handler(QueueFull)
     async def _full(_: Request, exc: QueueFull) -> JSONResponse:

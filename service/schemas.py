@@ -16,7 +16,16 @@ from planner.problem import (
     PLANNERS,
 )
 
-__all__ = ["GoalIn", "MapRef", "OptionsIn", "PlanRequest", "StartIn", "to_job"]
+__all__ = [
+    "ERROR_RESPONSES",
+    "ErrorBody",
+    "GoalIn",
+    "MapRef",
+    "OptionsIn",
+    "PlanRequest",
+    "StartIn",
+    "to_job",
+]
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 PlannerName = Literal["rrt", "kpiece", "control-rrt", "control-kpiece"]
@@ -113,6 +122,27 @@ class PlanRequest(BaseModel):
     start: StartIn
     goal: GoalIn
     options: OptionsIn = OptionsIn()
+
+
+class ErrorBody(BaseModel):
+    """Every error answer: ``detail`` names the field and the problem.
+
+    A domain error gives an object (``type``, ``message``, ``field``,
+    ``problem``, ``vehicle``); request-shape errors give FastAPI's list of
+    ``{loc, msg, type}``; the rest a sentence.
+    """
+
+    detail: dict[str, Any] | list[Any] | str
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    401: {"model": ErrorBody, "description": "missing or wrong X-API-Key (when the server has one)"},
+    403: {"model": ErrorBody, "description": "a bundled map is read-only"},
+    404: {"model": ErrorBody, "description": "unknown map, train or plan"},
+    413: {"model": ErrorBody, "description": "request body over the limit"},
+    422: {"model": ErrorBody, "description": "invalid input, or a start or goal in collision"},
+    503: {"model": ErrorBody, "description": "planning queue full; retry after Retry-After seconds"},
+}
 
 
 def to_job(

@@ -1,0 +1,126 @@
+"""``trailerplan plan`` as a user runs it: exit codes 0 / 1 / 2, negative coordinates."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from maps.bundled import load_map
+from planner.problem import Goal
+from service.serialize import plan_from_dict
+from tests.checks import check_plan
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def run(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=180
+    )
+
+
+@pytest.mark.parametrize("form", ["split", "joined"])
+def test_plan_solved_with_negative_coordinates(tmp_path, form, truths):
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    poses = {"--start": "6,-23.3,0", "--goal": "-5.5,-8,1.5708"}
+    pose_args = [a for k, v in poses.items() for a in ([k, v] if form == "split" else [f"{k}={v}"])]
+    proc = run(
+        "plan",
+        "--map",
+        "nav2-warehouse",
+        "--train",
+        str(EXAMPLES / "tugger3.yaml"),
+        *pose_args,
+        "--straight-train",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--png",
+        str(png),
+    )
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["status"] == "solved" and summary["out"] == str(out)
+    doc = json.loads(out.read_text())
+    assert doc["inputs"]["start"]["y"] == -23.3
+    goal = Goal(-5.5, -8.0, 1.5708, straight_train=True)
+    assert check_plan(truths("nav2-warehouse"), plan_from_dict(doc), goal) == []
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert load_map("nav2-warehouse").name == doc["inputs"]["map"]["name"]
+
+
+def test_plan_no_path_exits_1(tmp_path):
+    layout = tmp_path / "room.geojson"
+    layout.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "properties": {"role": "boundary"},
+                        "geometry": {
+                            "type": "Polygon",
+                            "coordinates": [[[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]]],
+                        },
+                    },
+                    {
+                        "type": "Feature",
+                        "properties": {},
+                        "geometry": {
+                            "type": "Polygon",
+                            "coordinates": [
+                                [[15, 5], [27, 5], [27, 15], [15, 15], [15, 5]],
+                                [[15.3, 5.3], [15.3, 14.7], [26.7, 14.7], [26.7, 5.3], [15.3, 5.3]],
+                            ],
+                        },
+                    },
+                ],
+            }
+        )
+    )
+    proc = run(
+        "plan",
+        "--map",
+        str(layout),
+        "--train",
+        str(EXAMPLES / "tugger3.yaml"),
+        "--start",
+        "6,3,0",
+        "--goal",
+        "22,10,0",
+        "--time-limit",
+        "1",
+    )
+    assert proc.returncode == 1, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["status"] == "no_path" and "time limit" in doc["reason"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--start", "6,-23.3"], "--start: expected 3 comma-separated numbers"),
+        (["--start", "a,b,c"], "--start: expected numbers"),
+        (["--start", "10,-18,0"], "start: not a valid train pose"),
+        (["--goal-tolerance", "0,0.2"], "goal.tolerance_xy: must be positive"),
+        (["--time-limit", "-2"], "options.time_limit: must be positive"),
+        (["--map", "nowhere.yaml"], "nowhere.yaml: cannot read file"),
+    ],
+)
+def test_plan_invalid_input_exits_2(args, message):
+    base = {
+        "--map": "nav2-warehouse",
+        "--train": str(EXAMPLES / "tugger3.yaml"),
+        "--start": "6,-23.3,0",
+        "--goal": "-5.5,-8,1.5708",
+    }
+    for k, v in zip(args[::2], args[1::2], strict=True):
+        base[k] = v
+    proc = run("plan", *[a for kv in base.items() for a in kv])
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

@@ -1,0 +1,40 @@
+"""schemathesis against the service's own OpenAPI document: no 500, no answer off its schema."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.service.server import Server
+
+
+def test_openapi_fuzzing_finds_no_server_error_or_schema_violation(tmp_path):
+    # Plans that do get through stop after 0.3 s, so fuzzing stays quick.
+    srv = Server(tmp_path, workers=2, max_time_limit=0.3).start()
+    try:
+        st = shutil.which("st", path=str(Path(sys.executable).parent))
+        assert st, "schemathesis is a dev dependency"
+        proc = subprocess.run(
+            [
+                st,
+                "run",
+                srv.url + "/openapi.json",
+                "--checks",
+                "not_a_server_error,response_schema_conformance,status_code_conformance",
+                "--max-examples",
+                "25",
+                "--seed",
+                "1",
+                "--request-timeout",
+                "30",
+                "--phases",
+                "examples,fuzzing",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert proc.returncode == 0, proc.stdout[-4000:]
+        assert " passed" in proc.stdout and "failed" not in proc.stdout.split("SUMMARY")[-1]
+    finally:
+        srv.stop()
