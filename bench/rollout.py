@@ -31,6 +31,9 @@ def main(batch: int = 1000, length: float = 2.0, spacing: float = 0.05) -> None:
         ]
     )
     yaws = tractor[:, :1, 2] + rng.uniform(-0.4, 0.4, (batch, len(train.trailers)))
+    # Warm up: the first call loads (or compiles) the numba kernel.
+    rollout(tractor[:2], train, yaws[:2])
+    rollout(tractor[0], train, yaws[0])
     t = time.perf_counter()
     batched = rollout(tractor, train, yaws)
     t_batch = time.perf_counter() - t
