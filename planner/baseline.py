@@ -22,7 +22,7 @@ from kinematics.path import Arc, Line, sample_segments
 from kinematics.rollout import chain_positions, rollout
 from planner.motion import MotionModel
 from planner.problem import Goal, PlanOptions
-from planner.search import GoalLane, SearchResult, _goal_region, build_space, run_solve
+from planner.search import GoalLane, SearchResult, _goal_region, build_space, run_solve, xy_projection
 
 __all__ = ["PROPAGATION_STEP", "control_search"]
 
@@ -99,9 +99,7 @@ def control_search(
         planner.setGoalBias(options.goal_bias)
     else:
         planner = oc.KPIECE1(si)
-        from planner.search import _XYProjection
-
-        space.registerDefaultProjection(_XYProjection(space, 0.5))
+        space.registerDefaultProjection(xy_projection(space))
     planner.setProblemDefinition(pdef)
     planner.setup()
     elapsed = run_solve(planner, pdef, options, should_stop, lambda: 0)

@@ -32,7 +32,7 @@ from kinematics.rollout import chain_positions, wrap_angle
 from planner.motion import MotionModel
 from planner.problem import Goal, PlanOptions
 
-__all__ = ["GoalLane", "SearchResult", "build_space", "run_solve", "search"]
+__all__ = ["GoalLane", "SearchResult", "build_space", "run_solve", "search", "xy_projection"]
 
 _TRAILER_WEIGHT = 0.1
 
@@ -302,7 +302,7 @@ def _solve_geometric(
         planner = og.KPIECE1(si)
         planner.setRange(options.motion_range)
         planner.setGoalBias(options.goal_bias)
-        space.registerDefaultProjection(_XYProjection(space, model.world.map.resolution * 20))
+        space.registerDefaultProjection(xy_projection(space))
     else:  # pragma: no cover - control planners go through planner.baseline
         raise ValueError(options.planner)
     planner.setProblemDefinition(pdef)
@@ -362,19 +362,10 @@ def run_solve(
     return elapsed
 
 
-class _XYProjection(ob.ProjectionEvaluator):
-    """KPIECE's grid: the tractor's position in cells of ``cell`` metres."""
+def xy_projection(space: ob.CompoundStateSpace) -> ob.ProjectionEvaluator:
+    """KPIECE's grid: the Dubins subspace's own (x, y) projection.
 
-    def __init__(self, space: ob.StateSpace, cell: float):
-        super().__init__(space)
-        self._space = space
-        self.setCellSizes(0, cell)
-        self.setCellSizes(1, cell)
-
-    def getDimension(self) -> int:
-        return 2
-
-    def project(self, state: ob.State, projection: object) -> None:
-        get = self._space.getValueAddressAtIndex
-        projection[0] = get(state, 0)  # type: ignore[index]
-        projection[1] = get(state, 1)  # type: ignore[index]
+    OMPL's evaluator, not a Python subclass: a Python projection held by the
+    space it reads would be a reference cycle through C++ that never frees.
+    """
+    return ob.SubspaceProjectionEvaluator(space, 0)
