@@ -152,10 +152,15 @@ class CollisionWorld:
         return free, hit & ~free
 
     # -- FCL ---------------------------------------------------------------------
-    def _fcl_hit(self, vehicle: int, cx: float, cy: float, yaw: float) -> bool:
+    def _placed(self, vehicle: int, cx: float, cy: float, yaw: float) -> fcl.CollisionObject:
+        """The vehicle's (reused) FCL body, moved to a pose."""
         obj = self._bodies[vehicle]
         obj.setTranslation(np.array([cx, cy, 0.0]))
         obj.setQuatRotation(np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]))
+        return obj
+
+    def _fcl_hit(self, vehicle: int, cx: float, cy: float, yaw: float) -> bool:
+        obj = self._placed(vehicle, cx, cy, yaw)
         data = fcl.CollisionData(request=fcl.CollisionRequest())
         self._manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
@@ -297,9 +302,7 @@ class CollisionWorld:
         return out
 
     def _fcl_distance(self, vehicle: int, cx: float, cy: float, yaw: float) -> float:
-        obj = self._bodies[vehicle]
-        obj.setTranslation(np.array([cx, cy, 0.0]))
-        obj.setQuatRotation(np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]))
+        obj = self._placed(vehicle, cx, cy, yaw)
         data = fcl.DistanceData(request=fcl.DistanceRequest())
         self._manager.distance(obj, data, fcl.defaultDistanceCallback)
         return max(0.0, float(data.result.min_distance))

@@ -186,15 +186,7 @@ def plan(
     try:
         found = search_fn(model, start_state, goal, options, should_stop)
     except NoPathFound as exc:
-        return Plan(
-            status="no_path",
-            poses=np.zeros((0, train.n_vehicles, 3)),
-            s=np.zeros(0),
-            train=train,
-            metrics={"planning_time_s": round(time.perf_counter() - t0, 4)},
-            inputs=inputs,
-            reason=str(exc),
-        )
+        return _no_path(train, inputs, str(exc), t0)
     lane = GoalLane(model, goal)
     waypoints = list(found.waypoints)
     end = waypoints.pop() if found.straight_last else None
@@ -211,15 +203,20 @@ def plan(
         # The shortcut path failed its whole-path check: the first solution stands.
         poses, s, verified = _final(model, lane, first[0], first[1], start_state, found)
         if not verified:
-            return Plan(
-                "no_path",
-                np.zeros((0, train.n_vehicles, 3)),
-                np.zeros(0),
-                train,
-                inputs=inputs,
-                reason="the path failed its final whole-train check",
-            )
+            return _no_path(train, inputs, "the path failed its final whole-train check", t0)
     return _assemble(world, poses, s, inputs, found.time_s, optimize_time, t0, found.motions)
+
+
+def _no_path(train: Train, inputs: dict, reason: str, t0: float) -> Plan:
+    return Plan(
+        status="no_path",
+        poses=np.zeros((0, train.n_vehicles, 3)),
+        s=np.zeros(0),
+        train=train,
+        metrics={"planning_time_s": round(time.perf_counter() - t0, 4)},
+        inputs=inputs,
+        reason=reason,
+    )
 
 
 def _final(

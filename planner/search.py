@@ -35,6 +35,7 @@ from planner.problem import Goal, PlanOptions
 __all__ = ["GoalLane", "SearchResult", "build_space", "run_solve", "search", "xy_projection"]
 
 _TRAILER_WEIGHT = 0.1
+SHOT_EVERY = 2  # every other candidate state tries a shot
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,7 +220,7 @@ class _GoalShot:
         if self.reach <= 0 or self.model.length(state, self.target) > self.reach:
             return None
         self._count += 1
-        if self._count % 2:  # every other candidate: shots are long motions
+        if self._count % SHOT_EVERY:  # shots are long motions: not from every state
             return None
         ok, poses = self.model.motion(state, self.target)
         if not ok:
