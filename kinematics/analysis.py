@@ -176,7 +176,10 @@ def _nearest_on_path(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarra
         lo = np.clip(lo, 0, len(path) - 2)
         a, b = path[lo], path[lo + 1]
         ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", flat - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+        # A zero-length segment (a repeated point) projects everything onto its start.
+        t = np.clip(
+            np.einsum("ij,ij->i", flat - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0, 1
+        )
         q = a + t[:, None] * ab
         d = np.hypot(*(flat - q).T)
         better = d < best

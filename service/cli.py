@@ -208,6 +208,27 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from service.batch import FleetError, load_fleet, print_progress, run_batch
+
+    try:
+        fleet = load_fleet(args.fleet)
+    except FleetError as exc:
+        for problem in exc.problems:
+            print(f"trailerplan batch: error: {args.fleet}: {problem}", file=sys.stderr)
+        return 2
+    summary = run_batch(
+        fleet,
+        Path(args.out),
+        workers=args.workers,
+        cluster=args.cluster,
+        png=args.png,
+        progress=print_progress,
+    )
+    _write_json({k: summary[k] for k in ("counts", "kept_from_earlier_run", "conflicts")}, None)
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trailerplan", description="Path planning for tugger trains with passive trailers."
@@ -241,6 +262,14 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the plan JSON here (stdout gets a summary)")
     p.add_argument("--png", help="draw the plan to this PNG")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("batch", help="plan every mission of a fleet file")
+    p.add_argument("fleet", help="fleet file (YAML or JSON)")
+    p.add_argument("--out", required=True, help="output folder (resumable)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: cores)")
+    p.add_argument("--cluster", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--png", action="store_true", help="a picture per mission and one of all corridors")
+    p.set_defaults(func=_cmd_batch)
 
     p = sub.add_parser("serve", help="run the REST service")
     p.add_argument("--host", help="default 127.0.0.1 (env TRAILERPLAN_HOST)")

@@ -31,6 +31,8 @@ def load_map_ref(ref: dict[str, Any], limits: MapLimits) -> GridMap:
     """A map from a job's reference: ``{"bundled": NAME}``, ``{"geojson": DOC}`` or stored files."""
     if "bundled" in ref:
         return load_map(ref["bundled"], limits)
+    if "path" in ref:
+        return load_map(ref["path"], limits)
     if "geojson" in ref:
         return layout_from_geojson(
             ref["geojson"], limits, name=ref.get("name", "inline"), source=ref.get("source", "inline")
@@ -83,7 +85,10 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
         ``{"ok": plan_doc}`` or ``{"error": {...}}`` for input errors, so the
         server maps them without unpickling exception types.
     """
-    state = WorkerState.current or WorkerState(MapLimits())
+    if WorkerState.current is None:  # a Dask worker, which ran no initializer
+        init_worker(MapLimits())
+    state = WorkerState.current
+    assert state is not None
     try:
         grid_map = load_map_ref(job["map"], state.limits)
         train = train_from_mapping(job["train"], source="train")

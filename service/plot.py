@@ -96,3 +96,27 @@ def render_plan(grid_map: Any, plan: Any, out: str | Path | BinaryIO) -> None:
     ax.set_title(f"{plan.status}: {plan.metrics.get('length_m', 0):.1f} m")
     fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
+
+
+def render_corridors(grid_map: Any, plans: list[tuple[str, Any]], out: str | Path) -> None:
+    """Draw every mission's train footprint on the map, one colour each."""
+    import shapely
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(9, 9))
+    _draw_map(ax, grid_map)
+    cmap = plt.get_cmap("tab20")
+    for k, (ident, plan) in enumerate(plans):
+        for g in getattr(plan.swept, "geoms", [plan.swept]):
+            xy = np.asarray(shapely.get_coordinates(g.exterior))
+            ax.fill(
+                xy[:, 0],
+                xy[:, 1],
+                color=cmap(k % 20),
+                alpha=0.35,
+                lw=0,
+                label=ident if g is not None else None,
+            )
+    ax.set_title(f"{len(plans)} corridors")
+    fig.savefig(out, dpi=120, bbox_inches="tight")
+    plt.close(fig)

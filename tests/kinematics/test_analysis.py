@@ -104,3 +104,10 @@ def test_offtracking_grows_with_number_of_on_axle_links(radius, link, n):
         return
     off = [s.offtracking for s in steady_state(make_train("on_axle", n=n + 1, link=link), radius)]
     assert all(b > a for a, b in itertools.pairwise(off))
+
+
+def test_path_measures_tolerate_repeated_points():
+    from kinematics.analysis import lateral_offsets
+
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    np.testing.assert_allclose(lateral_offsets(np.array([[1.0, 0.5], [1.5, -0.25]]), path), [0.5, -0.25])

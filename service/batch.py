@@ -1,0 +1,387 @@
+"""``trailerplan batch``: plan every mission of a fleet file, locally or on a Dask cluster.
+
+Each finished mission is written at once (atomically) to ``OUT/plans/<id>.json``
+with a hash of its inputs; a second run with the same ``OUT`` keeps every
+mission whose inputs are unchanged, so an interrupted batch loses nothing it
+finished. At the end come ``summary.json`` (with the pairs of missions whose
+swept footprints overlap), ``summary.csv`` and ``footprints.geojson``.
+Missions run through the same worker function as the HTTP service
+(:func:`service.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from kinematics.errors import InvalidInputError, InvalidRequestError
+from kinematics.train import load_train, train_from_mapping, train_to_mapping
+from maps.bundled import BUNDLED, load_map
+from maps.model import MapLimits
+from planner.problem import Goal, PlanOptions
+from service.jobs import init_worker, run_plan_job
+
+__all__ = ["Fleet", "FleetError", "load_fleet", "run_batch"]
+
+_MISSION_KEYS = {"id", "train", "start", "goal", "options"}
+_OPTION_KEYS = {
+    "time_limit",
+    "seed",
+    "clearance_m",
+    "planner",
+    "straight_train",
+    "tolerance_xy",
+    "tolerance_yaw",
+}
+_GOAL_OPTIONS = {"straight_train", "tolerance_xy", "tolerance_yaw"}
+
+
+class FleetError(InvalidRequestError):
+    """A fleet file with one or more errors; ``problems`` lists each, naming the mission and field."""
+
+    def __init__(self, source: str, problems: list[str]):
+        self.problems = problems
+        super().__init__(f"{len(problems)} error(s): " + "; ".join(problems), source=source)
+
+
+@dataclass(frozen=True, slots=True)
+class Fleet:
+    """A validated fleet file: one job per mission (inputs for :func:`run_plan_job`)."""
+
+    source: str
+    map_name: str
+    jobs: tuple[tuple[str, dict[str, Any]], ...]
+
+
+def _pose(value: Any, where: str, problems: list[str]) -> list[float] | None:
+    if (
+        not isinstance(value, list)
+        or len(value) != 3
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    ):
+        problems.append(f"{where}: must be [x, y, yaw] of finite numbers, got {value!r}")
+        return None
+    return [float(v) for v in value]
+
+
+def load_fleet(path: str | Path) -> Fleet:
+    """Read and validate a fleet file (YAML or JSON); every error is collected, not just the first.
+
+    Raises:
+        FleetError: naming each mission and field that is wrong.
+    """
+    path = Path(path)
+    src = str(path)
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=src) from None
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise InvalidRequestError(f"is not valid YAML/JSON ({type(exc).__name__})", source=src) from None
+    if not isinstance(doc, dict):
+        raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)
+    problems: list[str] = []
+    unknown = set(doc) - {"map", "trains", "missions", "defaults"}
+    if unknown:
+        problems.append(f"unknown key(s) {', '.join(sorted(unknown))}")
+    map_ref: dict[str, Any] = {}
+    map_name = str(doc.get("map", ""))
+    if not map_name:
+        problems.append("map: is required (a bundled name or a path)")
+    elif any(b.name == map_name for b in BUNDLED):
+        map_ref = {"bundled": map_name}
+    else:
+        map_path = (path.parent / map_name).resolve()
+        try:
+            load_map(map_path)
+            map_ref = {"path": str(map_path)}
+        except InvalidInputError as exc:
+            problems.append(f"map: {exc}")
+    trains: dict[str, dict[str, Any]] = {}
+    raw_trains = doc.get("trains")
+    if not isinstance(raw_trains, dict) or not raw_trains:
+        problems.append("trains: must map names to train files or inline specs")
+        raw_trains = {}
+    for name, spec in raw_trains.items():
+        try:
+            train = (
+                load_train(path.parent / spec)
+                if isinstance(spec, str)
+                else train_from_mapping(spec, source=f"trains.{name}")
+            )
+            trains[str(name)] = train_to_mapping(train)
+        except InvalidInputError as exc:
+            problems.append(f"trains.{name}: {exc}")
+    defaults = doc.get("defaults") or {}
+    if not isinstance(defaults, dict) or set(defaults) - _OPTION_KEYS:
+        problems.append(f"defaults: must be a mapping of {', '.join(sorted(_OPTION_KEYS))}")
+        defaults = {}
+    missions = doc.get("missions")
+    if not isinstance(missions, list) or not missions:
+        problems.append("missions: must be a non-empty list")
+        missions = []
+    jobs: list[tuple[str, dict[str, Any]]] = []
+    seen: set[str] = set()
+    for i, m in enumerate(missions):
+        where = f"missions[{i}]"
+        if not isinstance(m, dict):
+            problems.append(f"{where}: must be a mapping")
+            continue
+        ident = m.get("id")
+        if not isinstance(ident, str) or not ident or "/" in ident or ident.startswith("."):
+            problems.append(f"{where}.id: must be a non-empty name without '/', got {ident!r}")
+            continue
+        where = f"mission {ident}"
+        if ident in seen:
+            problems.append(f"{where}: duplicate id")
+            continue
+        seen.add(ident)
+        if set(m) - _MISSION_KEYS:
+            problems.append(f"{where}: unknown key(s) {', '.join(sorted(set(m) - _MISSION_KEYS))}")
+        if m.get("train") not in trains:
+            if str(m.get("train")) not in raw_trains:
+                problems.append(f"{where}.train: unknown train {m.get('train')!r}")
+            continue
+        start = _pose(m.get("start"), f"{where}.start", problems)
+        goal = _pose(m.get("goal"), f"{where}.goal", problems)
+        opts = {**defaults, **(m.get("options") or {})}
+        if set(opts) - _OPTION_KEYS:
+            problems.append(f"{where}.options: unknown key(s) {', '.join(sorted(set(opts) - _OPTION_KEYS))}")
+            continue
+        goal_kw = {k: opts.pop(k) for k in list(opts) if k in _GOAL_OPTIONS}
+        if start is None or goal is None:
+            continue
+        try:
+            PlanOptions(**opts)
+            Goal(goal[0], goal[1], goal[2], **goal_kw)
+        except (InvalidInputError, TypeError) as exc:
+            problems.append(f"{where}: {exc}")
+            continue
+        jobs.append(
+            (
+                ident,
+                {
+                    "map": map_ref,
+                    "train": trains[m["train"]],
+                    "start": {"x": start[0], "y": start[1], "yaw": start[2]},
+                    "goal": {"x": goal[0], "y": goal[1], "yaw": goal[2], **goal_kw},
+                    "options": opts,
+                },
+            )
+        )
+    if problems:
+        raise FleetError(src, problems)
+    return Fleet(src, map_name, tuple(jobs))
+
+
+def input_hash(job: dict[str, Any]) -> str:
+    """SHA-256 of a job's inputs (with the map's content, not just its name)."""
+    ref = job["map"]
+    content = load_map(ref.get("bundled") or ref["path"]).content_hash
+    canonical = json.dumps({**job, "map": content}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _result_record(ident: str, digest: str, result: dict[str, Any]) -> dict[str, Any]:
+    if "ok" in result:
+        return {"id": ident, "input_hash": digest, "plan": result["ok"]}
+    return {"id": ident, "input_hash": digest, "error": result["error"]}
+
+
+def _local(jobs: list[tuple[str, dict]], workers: int) -> Iterator[tuple[str, dict]]:
+    with ProcessPoolExecutor(workers, initializer=init_worker, initargs=(MapLimits(),)) as pool:
+        pending = {pool.submit(run_plan_job, job): ident for ident, job in jobs}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield pending.pop(fut), fut.result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+def _dask(jobs: list[tuple[str, dict]], address: str) -> Iterator[tuple[str, dict]]:
+    from distributed import Client, as_completed
+
+    with Client(address, timeout="20s") as client:
+        futures = {
+            client.submit(run_plan_job, job, key=f"trailerplan-{ident}-{i}", pure=False): ident
+            for i, (ident, job) in enumerate(jobs)
+        }
+        for fut in as_completed(list(futures)):
+            yield futures[fut], fut.result()
+
+
+def run_batch(
+    fleet: Fleet,
+    out: Path,
+    workers: int | None = None,
+    cluster: str | None = None,
+    png: bool = False,
+    progress: Callable[[str], None] = lambda line: None,
+) -> dict[str, Any]:
+    """Plan every mission not already planned with the same inputs; write the outputs.
+
+    Returns:
+        The summary written to ``out/summary.json``.
+    """
+    plans_dir = out / "plans"
+    plans_dir.mkdir(parents=True, exist_ok=True)
+    for stale in plans_dir.glob(".*.tmp"):
+        stale.unlink()  # left by a process killed mid-write: never a finished plan
+    digests = {ident: input_hash(job) for ident, job in fleet.jobs}
+    todo = []
+    for ident, job in fleet.jobs:
+        f = plans_dir / f"{ident}.json"
+        if f.exists():
+            try:
+                if json.loads(f.read_text()).get("input_hash") == digests[ident]:
+                    continue
+            except (json.JSONDecodeError, OSError):
+                pass
+        todo.append((ident, job))
+    reused = len(fleet.jobs) - len(todo)
+    t0 = time.monotonic()
+    solved = failed = 0
+    runner = _dask(todo, cluster) if cluster else _local(todo, workers or os.cpu_count() or 1)
+    for done, (ident, result) in enumerate(runner, start=1):
+        record = _result_record(ident, digests[ident], result)
+        _atomic_write(plans_dir / f"{ident}.json", json.dumps(record))
+        ok = "plan" in record and record["plan"]["status"] == "solved"
+        solved += ok
+        failed += not ok
+        rate = done / max(1e-9, time.monotonic() - t0)
+        eta = (len(todo) - done) / rate if rate else 0.0
+        progress(
+            f"[{done}/{len(todo)}] solved {solved} failed {failed} "
+            f"{rate:.2f}/s ETA {eta:.0f}s (kept {reused})"
+        )
+    summary = _summarise(fleet, plans_dir, reused)
+    _atomic_write(out / "summary.json", json.dumps(summary, indent=1))
+    _atomic_write(out / "summary.csv", _csv(summary["missions"]))
+    _atomic_write(out / "footprints.geojson", json.dumps(_footprints(fleet, plans_dir)))
+    if png:
+        _pictures(fleet, plans_dir, out)
+    return summary
+
+
+def _records(fleet: Fleet, plans_dir: Path) -> Iterator[dict[str, Any]]:
+    for ident, _ in fleet.jobs:
+        yield json.loads((plans_dir / f"{ident}.json").read_text())
+
+
+def _summarise(fleet: Fleet, plans_dir: Path, reused: int) -> dict[str, Any]:
+    import shapely
+    import shapely.geometry
+
+    rows = []
+    shapes: list[tuple[str, Any]] = []
+    for rec in _records(fleet, plans_dir):
+        row: dict[str, Any] = {"id": rec["id"]}
+        if "plan" in rec:
+            p = rec["plan"]
+            m = p["metrics"]
+            row.update(
+                status=p["status"],
+                planning_time_s=m.get("planning_time_s"),
+                length_m=m.get("length_m"),
+                corridor_width_m=m.get("corridor_width_m"),
+                error=p.get("reason", ""),
+            )
+            train = [f for f in p["footprints"]["features"] if f["properties"]["vehicle"] == "all"]
+            if train:
+                shapes.append((rec["id"], shapely.geometry.shape(train[0]["geometry"])))
+        else:
+            row.update(
+                status="error",
+                planning_time_s=None,
+                length_m=None,
+                corridor_width_m=None,
+                error=rec["error"]["message"],
+            )
+        rows.append(row)
+    conflicts = []
+    if shapes:
+        geoms = [g for _, g in shapes]
+        tree = shapely.STRtree(geoms)
+        a, b = tree.query(geoms, predicate="intersects")
+        for i, j in zip(a.tolist(), b.tolist(), strict=True):
+            if i < j:
+                area = shapely.area(shapely.intersection(geoms[i], geoms[j]))
+                if area > 1e-6:
+                    conflicts.append(
+                        {"missions": [shapes[i][0], shapes[j][0]], "overlap_m2": round(float(area), 4)}
+                    )
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("solved", "no_path", "error")}
+    return {
+        "fleet": fleet.source,
+        "map": fleet.map_name,
+        "missions": rows,
+        "counts": counts,
+        "kept_from_earlier_run": reused,
+        "conflicts": conflicts,
+    }
+
+
+def _csv(rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, ["id", "status", "planning_time_s", "length_m", "corridor_width_m", "error"])
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def _footprints(fleet: Fleet, plans_dir: Path) -> dict[str, Any]:
+    feats = []
+    for rec in _records(fleet, plans_dir):
+        for f in rec.get("plan", {}).get("footprints", {}).get("features", []):
+            if f["properties"]["vehicle"] == "all":
+                feats.append(
+                    {"type": "Feature", "properties": {"mission": rec["id"]}, "geometry": f["geometry"]}
+                )
+    return {"type": "FeatureCollection", "features": feats}
+
+
+def _pictures(fleet: Fleet, plans_dir: Path, out: Path) -> None:
+    from service.jobs import load_map_ref
+    from service.plot import render_corridors, render_plan
+    from service.serialize import plan_from_dict
+
+    grid_map = None
+    plans = []
+    for (ident, job), rec in zip(fleet.jobs, _records(fleet, plans_dir), strict=True):
+        if "plan" not in rec or rec["plan"]["status"] != "solved":
+            continue
+        grid_map = grid_map or load_map_ref(job["map"], MapLimits())
+        plan = plan_from_dict(rec["plan"])
+        render_plan(grid_map, plan, out / "plans" / f"{ident}.png")
+        plans.append((ident, plan))
+    if grid_map is not None:
+        render_corridors(grid_map, plans, out / "corridors.png")
+
+
+def print_progress(line: str) -> None:
+    """A progress line on stderr, rewritten in place on a terminal."""
+    end = "\r" if sys.stderr.isatty() else "\n"
+    sys.stderr.write(line + end)
+    sys.stderr.flush()

@@ -1,0 +1,165 @@
+"""``trailerplan batch``: real missions, a local pool and a Dask cluster, resume, conflicts, errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from planner.problem import Goal
+from service.batch import FleetError, load_fleet, run_batch
+from service.serialize import plan_from_dict
+from tests.checks import check_plan
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+MISSIONS = [
+    # Built to cross: east along the main aisle, and north from the dock into the cross aisle.
+    {"id": "east", "train": "t3", "start": [6.0, 8.2, 0.0], "goal": [33.0, 8.2, 0.0]},
+    {"id": "north", "train": "t3", "start": [14.5, 2.2, 0.0], "goal": [19.75, 19.5, math.pi / 2]},
+    # Far from both: along the back aisle behind rack row C.
+    {"id": "back", "train": "t3", "start": [26.0, 24.2, 0.0], "goal": [34.0, 24.2, 0.0]},
+]
+
+
+def fleet_file(tmp_path: Path, missions=MISSIONS, **extra) -> Path:
+    doc = {
+        "map": "demo-warehouse",
+        "trains": {"t3": str(EXAMPLES / "tugger3.yaml")},
+        "missions": missions,
+        "defaults": {"time_limit": 8, "seed": 2},
+        **extra,
+    }
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def plans(out: Path) -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in (out / "plans").glob("*.json")}
+
+
+def test_local_batch_outputs_conflicts_and_resume(tmp_path, truths):
+    fleet = load_fleet(fleet_file(tmp_path))
+    out = tmp_path / "out"
+    summary = run_batch(fleet, out, workers=2)
+    assert summary["counts"] == {"solved": 3, "no_path": 0, "error": 0}
+    got = plans(out)
+    for m in MISSIONS:
+        plan = plan_from_dict(got[m["id"]]["plan"])
+        assert check_plan(truths("demo-warehouse"), plan, Goal(*m["goal"])) == [], m["id"]
+    pairs = {tuple(sorted(c["missions"])) for c in summary["conflicts"]}
+    assert ("east", "north") in pairs
+    assert not any("back" in p for p in pairs)
+    csv_rows = (out / "summary.csv").read_text().strip().splitlines()
+    assert csv_rows[0].startswith("id,status") and len(csv_rows) == 4
+    fp = json.loads((out / "footprints.geojson").read_text())
+    assert sorted(f["properties"]["mission"] for f in fp["features"]) == ["back", "east", "north"]
+    # Same inputs: nothing re-planned, same summary.
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "plans").glob("*.json")}
+    again = run_batch(fleet, out, workers=2)
+    assert again["kept_from_earlier_run"] == 3
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "plans").glob("*.json")} == mtimes
+    assert again["missions"] == summary["missions"] and again["conflicts"] == summary["conflicts"]
+    # One mission changed: only it is planned again.
+    changed = [dict(m) for m in MISSIONS]
+    changed[2]["goal"] = [36.0, 24.2, 0.0]
+    third = run_batch(load_fleet(fleet_file(tmp_path, changed)), out, workers=2)
+    assert third["kept_from_earlier_run"] == 2
+    assert plans(out)["back"]["plan"]["inputs"]["goal"]["x"] == 36.0
+
+
+def test_dask_cluster_gives_identical_plans(tmp_path):
+    from distributed import LocalCluster
+
+    fleet = load_fleet(fleet_file(tmp_path, MISSIONS[:2]))
+    run_batch(fleet, tmp_path / "local", workers=2)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        summary = run_batch(fleet, tmp_path / "dask", cluster=cl.scheduler_address)
+    assert summary["counts"]["solved"] == 2
+    local, dask = plans(tmp_path / "local"), plans(tmp_path / "dask")
+    for ident in local:
+        np.testing.assert_array_equal(
+            np.array(local[ident]["plan"]["poses"]), np.array(dask[ident]["plan"]["poses"])
+        )
+
+
+def test_killed_batch_loses_no_finished_plan(tmp_path):
+    path = fleet_file(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "batch", str(path), "--out", str(out), "--workers", "1"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 120
+    while not list((out / "plans").glob("*.json")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = plans(out)
+    assert 1 <= len(finished) < 3
+    for rec in finished.values():
+        assert rec["plan"]["status"] == "solved"  # whole files only
+    proc = subprocess.run(
+        [sys.executable, "-m", "service.cli", "batch", str(path), "--out", str(out), "--workers", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["kept_from_earlier_run"] == len(finished)
+    assert doc["counts"]["solved"] == 3
+    assert not list((out / "plans").glob(".*.tmp"))
+
+
+def test_failed_missions_are_recorded_and_batch_goes_on(tmp_path):
+    missions = [
+        MISSIONS[0],
+        {"id": "into-rack", "train": "t3", "start": [10.0, 11.0, 0.0], "goal": [30.0, 8.2, 0.0]},
+    ]
+    summary = run_batch(load_fleet(fleet_file(tmp_path, missions)), tmp_path / "out", workers=2)
+    rows = {r["id"]: r for r in summary["missions"]}
+    assert rows["east"]["status"] == "solved"
+    assert rows["into-rack"]["status"] == "error"
+    assert "vehicle 0 (tractor)" in rows["into-rack"]["error"]
+
+
+def test_fleet_errors_are_each_reported(tmp_path):
+    missions = [
+        MISSIONS[0],
+        dict(MISSIONS[0]),  # duplicate id
+        {"id": "ghost", "train": "t9", "start": [0, 0, 0], "goal": [1, 1, 0]},
+        {"id": "badpose", "train": "t3", "start": [0, 0], "goal": [1, 1, 0]},
+        {"id": "badopt", "train": "t3", "start": [6, 8.2, 0], "goal": [9, 8.2, 0], "options": {"seed": -1}},
+    ]
+    path = fleet_file(tmp_path, missions)
+    with pytest.raises(FleetError) as info:
+        load_fleet(path)
+    text = "\n".join(info.value.problems)
+    for needle in [
+        "mission east: duplicate id",
+        "mission ghost.train: unknown train 't9'",
+        "mission badpose.start: must be [x, y, yaw]",
+        "mission badopt: options.seed",
+    ]:
+        assert needle in text
+    proc = subprocess.run(
+        [sys.executable, "-m", "service.cli", "batch", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 4 and "Traceback" not in proc.stderr
