@@ -229,6 +229,28 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_vda5050(args: argparse.Namespace) -> int:
+    from service.vda5050 import order_from_plan
+
+    path = Path(args.plan)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=str(path)) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InvalidRequestError(f"is not valid JSON ({exc})", source=str(path)) from None
+    if not isinstance(doc, dict) or not {"status", "poses", "s", "corridor", "inputs"} <= set(doc):
+        raise InvalidRequestError(
+            "is not a trailerplan plan (status, poses, s, corridor, inputs)", source=str(path)
+        )
+    try:
+        order = order_from_plan(doc, args.version, args.manufacturer, args.serial, args.order_id)
+    except InvalidInputError as exc:
+        raise InvalidRequestError(exc.problem, field=exc.field, source=str(path)) from None
+    _write_json(order, args.out)
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trailerplan", description="Path planning for tugger trains with passive trailers."
@@ -270,6 +292,18 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cluster", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--png", action="store_true", help="a picture per mission and one of all corridors")
     p.set_defaults(func=_cmd_batch)
+
+    export = sub.add_parser("export", help="hand plans to dispatch systems").add_subparsers(
+        dest="export_command", required=True, metavar="FORMAT"
+    )
+    p = export.add_parser("vda5050", help="a plan as a VDA 5050 order")
+    p.add_argument("plan", help="plan JSON written by trailerplan plan --out")
+    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"])
+    p.add_argument("--manufacturer", default="trailerplan")
+    p.add_argument("--serial", default="tugger-1")
+    p.add_argument("--order-id", help="default: the plan's id")
+    p.add_argument("--out", help="write the order here instead of stdout")
+    p.set_defaults(func=_cmd_export_vda5050)
 
     p = sub.add_parser("serve", help="run the REST service")
     p.add_argument("--host", help="default 127.0.0.1 (env TRAILERPLAN_HOST)")

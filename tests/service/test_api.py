@@ -9,11 +9,13 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
+import jsonschema
 import pytest
 
 from maps.bundled import bundled_dir
 from planner.problem import Goal
 from service.serialize import plan_from_dict
+from service.vda5050 import load_schema
 from tests.checks import check_plan
 from tests.scenes import TRACTOR, trailer
 from tests.service.server import Server
@@ -91,6 +93,9 @@ def test_plan_on_bundled_maps_passes_independent_recheck(server, truths):
         fp = httpx.get(f"{server.url}/plans/{doc['id']}/footprints.geojson")
         assert fp.headers["content-type"] == "application/geo+json"
         assert [f["properties"]["vehicle"] for f in fp.json()["features"]] == [0, 1, 2, 3, "all"]
+        order = httpx.get(f"{server.url}/plans/{doc['id']}/vda5050", params={"version": "3.0.0"})
+        assert order.status_code == 200
+        jsonschema.validate(order.json(), load_schema("3.0.0"))
         png = httpx.get(f"{server.url}/plans/{doc['id']}/plan.png", timeout=60)
         assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
 
