@@ -251,6 +251,29 @@ def _cmd_export_vda5050(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_factsheet(args: argparse.Namespace) -> int:
+    from kinematics.train import load_train
+    from service.vda5050 import factsheet
+
+    for name in ("speed_max", "acceleration_max", "deceleration_max", "height_max", "max_load_mass"):
+        value = getattr(args, name)
+        if not math.isfinite(value) or value <= 0:
+            raise InvalidRequestError("must be a positive number", field="--" + name.replace("_", "-"))
+    sheet = factsheet(
+        load_train(args.train),
+        args.version,
+        args.manufacturer,
+        args.serial,
+        args.speed_max,
+        args.acceleration_max,
+        args.deceleration_max,
+        args.height_max,
+        args.max_load_mass,
+    )
+    _write_json(sheet, args.out)
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trailerplan", description="Path planning for tugger trains with passive trailers."
@@ -304,6 +327,18 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--order-id", help="default: the plan's id")
     p.add_argument("--out", help="write the order here instead of stdout")
     p.set_defaults(func=_cmd_export_vda5050)
+    p = export.add_parser("factsheet", help="a train as a VDA 5050 factsheet")
+    p.add_argument("train", help="train spec (YAML or JSON)")
+    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"])
+    p.add_argument("--manufacturer", default="trailerplan")
+    p.add_argument("--serial", default="tugger-1")
+    p.add_argument("--speed-max", type=float, default=1.5, help="m/s")
+    p.add_argument("--acceleration-max", type=float, default=0.5, help="m/s^2")
+    p.add_argument("--deceleration-max", type=float, default=0.8, help="m/s^2")
+    p.add_argument("--height-max", type=float, default=1.8, help="m")
+    p.add_argument("--max-load-mass", type=float, default=1000.0, help="kg")
+    p.add_argument("--out", help="write the factsheet here instead of stdout")
+    p.set_defaults(func=_cmd_export_factsheet)
 
     p = sub.add_parser("serve", help="run the REST service")
     p.add_argument("--host", help="default 127.0.0.1 (env TRAILERPLAN_HOST)")

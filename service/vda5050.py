@@ -13,6 +13,7 @@ the goal's tolerances at the last one.
 from __future__ import annotations
 
 import datetime as dt
+import itertools
 import math
 from importlib import resources
 from typing import Any
@@ -52,11 +53,13 @@ def split_edges(tractor: np.ndarray, s: np.ndarray) -> list[tuple[int, int]]:
     dth = np.diff(np.unwrap(tractor[:, 2]))
     kind = np.sign(np.where(np.abs(dth / ds) < _STRAIGHT, 0.0, dth))
     cuts = [0, *(np.flatnonzero(np.diff(kind)) + 1).tolist(), len(kind)]
-    pieces = [[a, b] for a, b in zip(cuts, cuts[1:], strict=False) if b > a]
+    pieces = [[a, b] for a, b in itertools.pairwise(cuts) if b > a]
     # Merge pieces too short to be an edge into their predecessor (or successor).
     merged: list[list[int]] = []
     for a, b in pieces:
-        if (merged and s[b] - s[a] < _MIN_EDGE) or (merged and s[merged[-1][1]] - s[merged[-1][0]] < _MIN_EDGE):
+        if (merged and s[b] - s[a] < _MIN_EDGE) or (
+            merged and s[merged[-1][1]] - s[merged[-1][0]] < _MIN_EDGE
+        ):
             merged[-1][1] = b
         else:
             merged.append([a, b])
@@ -67,7 +70,7 @@ def _nurbs(xy: np.ndarray, s: np.ndarray) -> dict[str, Any]:
     """A clamped cubic (or lower, for few points) NURBS through samples of a path piece."""
     length = float(s[-1] - s[0])
     # Interpolation points every ~0.1 m keep the cubic within a millimetre of arcs of R >= 1 m.
-    n = max(2, min(len(s), int(math.ceil(length / 0.1)) + 1))
+    n = max(2, min(len(s), math.ceil(length / 0.1) + 1))
     pick = np.unique(np.round(np.linspace(0, len(s) - 1, n)).astype(int))
     u = (s[pick] - s[0]) / max(length, 1e-12)
     degree = int(min(3, len(pick) - 1))
@@ -166,4 +169,150 @@ def order_from_plan(
         "orderUpdateId": 0,
         "nodes": nodes,
         "edges": edges,
+    }
+
+
+def load_factsheet_schema(version: str) -> dict[str, Any]:
+    """The official factsheet schema of a VDA 5050 version."""
+    import json
+
+    text = resources.files("service").joinpath(f"vda5050_schemas/{version}/factsheet.schema.json").read_text()
+    schema: dict[str, Any] = json.loads(text)
+    return schema
+
+
+def _envelopes(train: Any) -> list[tuple[str, str, list[tuple[float, float]]]]:
+    """Body rectangles of the straight train in the tractor's frame, then the train's outline."""
+    from kinematics.geometry import body_corners
+    from kinematics.rollout import chain_positions
+
+    pose = chain_positions(np.zeros(3), np.zeros(len(train.trailers)), train)
+    corners = body_corners(pose, train)
+    names = ["tractor"] + [f"trailer {i}" for i in range(1, train.n_vehicles)]
+    out = [
+        (f"vehicle-{v}", names[v], [(round(float(x), 4), round(float(y), 4)) for x, y in corners[v]])
+        for v in range(train.n_vehicles)
+    ]
+    xs, ys = corners[..., 0], corners[..., 1]
+    x0, x1, y0, y1 = float(xs.min()), float(xs.max()), float(ys.min()), float(ys.max())
+    out.append(("train", "straight train, all bodies", [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]))
+    return out
+
+
+def factsheet(
+    train: Any,
+    version: str = "2.1.0",
+    manufacturer: str = "trailerplan",
+    serial: str = "tugger-1",
+    speed_max: float = 1.5,
+    acceleration_max: float = 0.5,
+    deceleration_max: float = 0.8,
+    height_max: float = 1.8,
+    max_load_mass: float = 1000.0,
+    timestamp: str | None = None,
+) -> dict[str, Any]:
+    """A VDA 5050 factsheet for a train: class TUGGER, its dimensions and envelope polygons.
+
+    The dynamic figures (speeds, accelerations, height, load) are not in a
+    train spec: they are arguments with named defaults.
+    """
+    if version not in VERSIONS:
+        raise InvalidRequestError(f"must be one of {', '.join(VERSIONS)}, got {version!r}", field="version")
+    envelopes = _envelopes(train)
+    outline = envelopes[-1][2]
+    length = round(outline[1][0] - outline[0][0], 4)
+    width = round(outline[2][1] - outline[0][1], 4)
+    diff = train.tractor.kind == "differential"
+    if version == "2.1.0":
+        return {
+            "version": version,
+            "manufacturer": manufacturer,
+            "serialNumber": serial,
+            "typeSpecification": {
+                "seriesName": train.name or "trailerplan train",
+                "seriesDescription": f"tractor with {len(train.trailers)} passive trailers",
+                "agvKinematic": "DIFF" if diff else "THREEWHEEL",
+                "agvClass": "TUGGER",
+                "maxLoadMass": max_load_mass,
+                "localizationTypes": ["NATURAL"],
+                "navigationTypes": ["AUTONOMOUS"],
+            },
+            "physicalParameters": {
+                "speedMin": 0.0,
+                "speedMax": speed_max,
+                "accelerationMax": acceleration_max,
+                "decelerationMax": deceleration_max,
+                "heightMax": height_max,
+                "width": width,
+                "length": length,
+            },
+            "protocolLimits": {
+                "maxStringLens": {},
+                "maxArrayLens": {},
+                "timing": {"minOrderInterval": 1.0, "minStateInterval": 1.0},
+            },
+            "protocolFeatures": {
+                "optionalParameters": [
+                    {"parameter": "order.edges.trajectory", "support": "SUPPORTED"},
+                    {"parameter": "order.edges.corridor", "support": "SUPPORTED"},
+                ],
+                "agvActions": [],
+            },
+            "agvGeometry": {
+                "envelopes2d": [
+                    {"set": ident, "description": desc, "polygonPoints": [{"x": x, "y": y} for x, y in pts]}
+                    for ident, desc, pts in envelopes
+                ]
+            },
+            "loadSpecification": {},
+        }
+    kinematic = "DIFFERENTIAL" if diff else "THREE_WHEEL"
+    stamp = timestamp or dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    return {
+        "headerId": 0,
+        "timestamp": stamp,
+        "version": version,
+        "manufacturer": manufacturer,
+        "serialNumber": serial,
+        "typeSpecification": {
+            "seriesName": train.name or "trailerplan train",
+            "seriesDescription": f"tractor with {len(train.trailers)} passive trailers",
+            # The published schema requires "mobileRobotKinematic" but defines
+            # "mobileRobotKinematics": both are sent so either reading finds it.
+            "mobileRobotKinematic": kinematic,
+            "mobileRobotKinematics": kinematic,
+            "mobileRobotClass": "TUGGER",
+            "maximumLoadMass": max_load_mass,
+            "localizationTypes": ["NATURAL"],
+            "navigationTypes": ["FREELY_NAVIGATING"],
+        },
+        "physicalParameters": {
+            "minimumSpeed": 0.0,
+            "maximumSpeed": speed_max,
+            "maximumAcceleration": acceleration_max,
+            "maximumDeceleration": deceleration_max,
+            "minimumHeight": 0.0,
+            "maximumHeight": height_max,
+            "width": width,
+            "length": length,
+        },
+        "protocolLimits": {
+            "maximumStringLengths": {},
+            "maximumArrayLengths": {},
+            "timing": {"minimumOrderInterval": 1.0, "minimumStateInterval": 1.0},
+        },
+        "protocolFeatures": {
+            "optionalParameters": [
+                {"parameter": "order.edges.trajectory", "support": "SUPPORTED"},
+                {"parameter": "order.edges.corridor", "support": "SUPPORTED"},
+            ],
+            "mobileRobotActions": [],
+        },
+        "mobileRobotGeometry": {
+            "envelopes2d": [
+                {"envelope2dId": ident, "description": desc, "vertices": [{"x": x, "y": y} for x, y in pts]}
+                for ident, desc, pts in envelopes
+            ]
+        },
+        "loadSpecification": {},
     }

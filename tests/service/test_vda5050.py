@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import jsonschema
 import numpy as np
@@ -19,6 +20,8 @@ from planner.problem import Goal, PlanOptions, Start
 from service.serialize import plan_to_dict
 from service.vda5050 import FIT_TOLERANCE, load_schema, order_from_plan
 from tests.scenes import benchmark_train
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def basis(i: int, k: int, u: float, t: list[float]) -> float:
@@ -137,7 +140,7 @@ def test_train_footprint_lies_within_the_corridors(plan_doc):
         back.buffer(-c0["rightWidth"], single_sided=True),
     ]
     # Ends: the tractor's front reaches past the last node by its body's front.
-    x1, y1, yaw1 = tractor[-1]
+    x1, y1, _yaw1 = tractor[-1]
     bands.append(shapely.Point(x1, y1).buffer(math.hypot(0.6, 0.3) + 1e-3))
     region = shapely.union_all(bands).buffer(0.01)  # 1 cm: the bands' polygonal approximation
     corners = body_corners(result.poses, result.train).reshape(-1, 4, 2)
@@ -166,3 +169,51 @@ def test_cli_export_and_errors(tmp_path, plan_doc):
     assert proc.returncode == 2 and "no path to export" in proc.stderr
     proc = subprocess.run([*run, str(tmp_path / "none.json")], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "cannot read file" in proc.stderr
+
+
+@pytest.mark.parametrize("version", ["2.1.0", "3.0.0"])
+def test_factsheet_validates_and_carries_the_envelopes(tmp_path, version):
+    from service.vda5050 import load_factsheet_schema
+
+    out = tmp_path / "fs.json"
+    train = str(EXAMPLES / "tugger3.yaml")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "service.cli",
+            "export",
+            "factsheet",
+            train,
+            "--version",
+            version,
+            "--speed-max",
+            "1.2",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    sheet = json.loads(out.read_text())
+    jsonschema.validate(sheet, load_factsheet_schema(version))
+    spec = sheet["typeSpecification"]
+    assert spec.get("agvClass", spec.get("mobileRobotClass")) == "TUGGER"
+    geometry = sheet.get("agvGeometry") or sheet["mobileRobotGeometry"]
+    envs = geometry["envelopes2d"]
+    assert len(envs) == 5  # tractor, three trailers, the train's outline
+    key = "polygonPoints" if version == "2.1.0" else "vertices"
+    areas = [shapely.Polygon([(p["x"], p["y"]) for p in e[key]]).area for e in envs]
+    assert areas[:4] == pytest.approx([0.8 * 0.6, 0.65 * 0.6, 0.65 * 0.6, 0.65 * 0.6])
+    assert areas[4] == pytest.approx(3.95 * 0.6)  # front of the tractor to the last trailer's rear
+    phys = sheet["physicalParameters"]
+    assert phys.get("speedMax", phys.get("maximumSpeed")) == 1.2
+    bad = subprocess.run(
+        [sys.executable, "-m", "service.cli", "export", "factsheet", train, "--speed-max", "-1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert bad.returncode == 2 and "--speed-max: must be a positive number" in bad.stderr
