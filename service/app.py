@@ -18,7 +18,7 @@ from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import Depends, FastAPI, Request, Response
 from fastapi.concurrency import run_in_threadpool
@@ -256,6 +256,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def get_footprints(plan_id: str, request: Request) -> JSONResponse:
         doc = runtime(request).store.plan(plan_id)
         return JSONResponse(doc["footprints"], media_type="application/geo+json")
+
+    @app.get("/plans/{plan_id}/vda5050", dependencies=guarded, summary="The plan as a VDA 5050 order")
+    async def get_vda5050(
+        plan_id: str, request: Request, version: Literal["2.1.0", "3.0.0"] = "2.1.0"
+    ) -> dict[str, Any]:
+        from service.vda5050 import order_from_plan
+
+        return order_from_plan(runtime(request).store.plan(plan_id), version)
 
     @app.get(
         "/plans/{plan_id}/plan.png",
