@@ -107,16 +107,11 @@ def render_corridors(grid_map: Any, plans: list[tuple[str, Any]], out: str | Pat
     _draw_map(ax, grid_map)
     cmap = plt.get_cmap("tab20")
     for k, (ident, plan) in enumerate(plans):
-        for g in getattr(plan.swept, "geoms", [plan.swept]):
+        for j, g in enumerate(getattr(plan.swept, "geoms", [plan.swept])):
             xy = np.asarray(shapely.get_coordinates(g.exterior))
-            ax.fill(
-                xy[:, 0],
-                xy[:, 1],
-                color=cmap(k % 20),
-                alpha=0.35,
-                lw=0,
-                label=ident if g is not None else None,
-            )
+            ax.fill(xy[:, 0], xy[:, 1], color=cmap(k % 20), alpha=0.35, lw=0, label=ident if j == 0 else None)
+    if plans:
+        ax.legend(loc="upper right", fontsize="small")
     ax.set_title(f"{len(plans)} corridors")
     fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)

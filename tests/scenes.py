@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from kinematics.train import Train, train_from_mapping
@@ -42,10 +41,28 @@ def benchmark_train() -> Train:
 
 HITCHES = ("off_axle", "on_axle", "three_point")
 
-# Missions on the bundled maps that a 3-trailer train can drive (tractor poses).
-MISSIONS = {
-    "nav2-warehouse": [
-        ((-6.25, -3.15, math.pi / 2), (-6.25, 6.0, math.pi / 2)),
-        ((2.0, -19.65, 0.0), (-6.25, 0.0, math.pi / 2)),
+# A hall with a closed room in it: the room's floor is free, but no door leads in.
+WALLED_ROOM = {
+    "type": "FeatureCollection",
+    "features": [
+        {
+            "type": "Feature",
+            "properties": {"role": "boundary"},
+            "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]]]},
+        },
+        {
+            "type": "Feature",
+            "properties": {"role": "obstacle"},
+            "geometry": {
+                "type": "Polygon",
+                "coordinates": [
+                    [[15, 5], [27, 5], [27, 15], [15, 15], [15, 5]],
+                    [[15.3, 5.3], [15.3, 14.7], [26.7, 14.7], [26.7, 5.3], [15.3, 5.3]],
+                ],
+            },
+        },
     ],
 }
+# Start in the hall, goal inside the room: unreachable.
+WALLED_START = (6.0, 3.0, 0.0)
+WALLED_GOAL = (22.0, 10.0, 0.0)

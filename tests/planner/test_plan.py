@@ -12,7 +12,7 @@ from maps.layout import layout_from_geojson
 from planner.plan import plan
 from planner.problem import Goal, PlanOptions, Start
 from tests.checks import check_plan
-from tests.scenes import TRACTOR, benchmark_train, make_train
+from tests.scenes import WALLED_ROOM, benchmark_train, make_train
 
 # demo-warehouse: from the dock area, left into the cross aisle between the rack blocks.
 DEMO = (Start(6.0, 4.0, 0.0), Goal(19.75, 19.5, math.pi / 2))
@@ -119,28 +119,7 @@ def test_goal_in_collision_or_off_map(goal, geometry_cache):
 
 
 def _walled_room_layout():
-    """A hall with a closed room in it: the room's floor is free but no door leads in."""
-    outer = [[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]]
-    wall = [[15, 5], [27, 5], [27, 15], [15, 15], [15, 5]]
-    inside = [[15.3, 5.3], [15.3, 14.7], [26.7, 14.7], [26.7, 5.3], [15.3, 5.3]]
-    return layout_from_geojson(
-        {
-            "type": "FeatureCollection",
-            "features": [
-                {
-                    "type": "Feature",
-                    "properties": {"role": "boundary"},
-                    "geometry": {"type": "Polygon", "coordinates": [outer]},
-                },
-                {
-                    "type": "Feature",
-                    "properties": {"role": "obstacle"},
-                    "geometry": {"type": "Polygon", "coordinates": [wall, inside]},
-                },
-            ],
-        },
-        name="walled-room",
-    )
+    return layout_from_geojson(WALLED_ROOM, name="walled-room")
 
 
 def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
@@ -191,4 +170,3 @@ def test_bad_options_name_the_field():
         Goal(0, 0, 0, tolerance_xy=0)
     with pytest.raises(InvalidRequestError, match="start.x"):
         Start(float("nan"), 0, 0)
-    assert TRACTOR["kind"] == "car"

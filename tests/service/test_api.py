@@ -17,7 +17,7 @@ from planner.problem import Goal
 from service.serialize import plan_from_dict
 from service.vda5050 import load_schema
 from tests.checks import check_plan
-from tests.scenes import TRACTOR, trailer
+from tests.scenes import TRACTOR, WALLED_ROOM, trailer
 from tests.service.server import Server
 
 TRAIN = {
@@ -31,27 +31,7 @@ DEMO = {
     "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
     "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
 }
-ROOM = {
-    "type": "FeatureCollection",
-    "features": [
-        {
-            "type": "Feature",
-            "properties": {"role": "boundary"},
-            "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]]]},
-        },
-        {
-            "type": "Feature",
-            "properties": {"role": "obstacle"},
-            "geometry": {
-                "type": "Polygon",
-                "coordinates": [
-                    [[15, 5], [27, 5], [27, 15], [15, 15], [15, 5]],
-                    [[15.3, 5.3], [15.3, 14.7], [26.7, 14.7], [26.7, 5.3], [15.3, 5.3]],
-                ],
-            },
-        },
-    ],
-}
+ROOM = WALLED_ROOM
 # Unreachable: inside the walled room.
 STUCK = {
     "map": {"geojson": ROOM},

@@ -11,6 +11,7 @@ from maps.bundled import load_map
 from planner.problem import Goal
 from service.serialize import plan_from_dict
 from tests.checks import check_plan
+from tests.scenes import WALLED_ROOM
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -54,34 +55,7 @@ def test_plan_solved_with_negative_coordinates(tmp_path, form, truths):
 
 def test_plan_no_path_exits_1(tmp_path):
     layout = tmp_path / "room.geojson"
-    layout.write_text(
-        json.dumps(
-            {
-                "type": "FeatureCollection",
-                "features": [
-                    {
-                        "type": "Feature",
-                        "properties": {"role": "boundary"},
-                        "geometry": {
-                            "type": "Polygon",
-                            "coordinates": [[[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]]],
-                        },
-                    },
-                    {
-                        "type": "Feature",
-                        "properties": {},
-                        "geometry": {
-                            "type": "Polygon",
-                            "coordinates": [
-                                [[15, 5], [27, 5], [27, 15], [15, 15], [15, 5]],
-                                [[15.3, 5.3], [15.3, 14.7], [26.7, 14.7], [26.7, 5.3], [15.3, 5.3]],
-                            ],
-                        },
-                    },
-                ],
-            }
-        )
-    )
+    layout.write_text(json.dumps(WALLED_ROOM))
     proc = run(
         "plan",
         "--map",
