@@ -230,15 +230,11 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_vda5050(args: argparse.Namespace) -> int:
+    from service.serialize import read_json_file
     from service.vda5050 import order_from_plan
 
     path = Path(args.plan)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=str(path)) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InvalidRequestError(f"is not valid JSON ({exc})", source=str(path)) from None
+    doc = read_json_file(path)
     if not isinstance(doc, dict) or not {"status", "poses", "s", "corridor", "inputs"} <= set(doc):
         raise InvalidRequestError(
             "is not a trailerplan plan (status, poses, s, corridor, inputs)", source=str(path)

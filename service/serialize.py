@@ -7,7 +7,23 @@ from typing import Any
 from maps.geometry import MapGeometry
 from maps.model import GridMap
 
-__all__ = ["map_summary"]
+__all__ = ["footprints_geojson", "map_summary", "plan_from_dict", "plan_to_dict", "read_json_file"]
+
+
+def read_json_file(path: Any) -> Any:
+    """Parse a JSON file, or raise an ``InvalidRequestError`` naming the file and the problem."""
+    import json
+    from pathlib import Path
+
+    from kinematics.errors import InvalidRequestError
+
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=str(path)) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InvalidRequestError(f"is not valid JSON ({exc})", source=str(path)) from None
 
 
 def map_summary(m: GridMap, geometry: MapGeometry | None = None) -> dict[str, Any]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,6 +13,7 @@ from kinematics.errors import InvalidRequestError
 from kinematics.path import DEFAULT_SAMPLE_SPACING, parse_segments, sample_segments
 from kinematics.rollout import rollout
 from kinematics.train import Train
+from service.serialize import read_json_file
 
 __all__ = ["Simulation", "load_reference", "simulate"]
 
@@ -21,12 +21,7 @@ __all__ = ["Simulation", "load_reference", "simulate"]
 def load_reference(path: str | Path) -> dict[str, Any]:
     """Read a reference file ``{"segments": [...], "start"?: [x, y, yaw]}``."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=str(path)) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InvalidRequestError(f"is not valid JSON ({exc})", source=str(path)) from None
+    doc = read_json_file(path)
     if not isinstance(doc, dict):
         raise InvalidRequestError("must be a JSON object", source=str(path))
     unknown = set(doc) - {"segments", "start"}
