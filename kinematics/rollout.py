@@ -346,9 +346,9 @@ def chain_positions(tractor_poses: np.ndarray, headings: np.ndarray, train: Trai
     D = train.hitch_offsets[:, None]
     L = train.link_lengths[:, None]
     step = D * u[..., :-1, :] + L * u[..., 1:, :]  # (..., N, 2)
-    xy = tractor_poses[..., None, :2] - np.concatenate(
-        [np.zeros_like(step[..., :1, :]), np.cumsum(step, axis=-2)], axis=-2
-    )
+    # The tractor's own offset is zero; built explicitly so a train without trailers works.
+    origin = np.zeros((*step.shape[:-2], 1, 2))
+    xy = tractor_poses[..., None, :2] - np.concatenate([origin, np.cumsum(step, axis=-2)], axis=-2)
     return np.concatenate([xy, wrap_angle(yaw)[..., None]], axis=-1)
 
 

@@ -143,3 +143,16 @@ def test_compiled_tractrix_matches_reference_recurrence():
 
     got = rollout_headings(poses, train, np.array(yaws), max_step=np.inf)
     np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+def test_tractor_without_trailers():
+    from kinematics.rollout import chain_positions
+    from kinematics.train import train_from_mapping
+    from tests.scenes import TRACTOR
+
+    train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
+    poses, _ = sample_segments([Line(1.0), Arc(2.0, 1.0)], spacing=0.05)
+    out = rollout(poses, train)
+    assert out.shape == (len(poses), 1, 3)
+    np.testing.assert_allclose(out[:, 0], np.column_stack([poses[:, :2], wrap_angle(poses[:, 2])]))
+    assert chain_positions(np.zeros((5, 3)), np.zeros((5, 0)), train).shape == (5, 1, 3)

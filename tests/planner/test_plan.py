@@ -12,7 +12,7 @@ from maps.layout import layout_from_geojson
 from planner.plan import plan
 from planner.problem import Goal, PlanOptions, Start
 from tests.checks import check_plan
-from tests.scenes import WALLED_ROOM, benchmark_train, make_train
+from tests.scenes import TRACTOR, WALLED_GOAL, WALLED_ROOM, WALLED_START, benchmark_train, make_train
 
 # demo-warehouse: from the dock area, left into the cross aisle between the rack blocks.
 DEMO = (Start(6.0, 4.0, 0.0), Goal(19.75, 19.5, math.pi / 2))
@@ -85,6 +85,18 @@ def test_differential_tractor_turns_in_place(geometry_cache, truths):
     assert check_plan(truths("demo-warehouse"), result, goal) == []
 
 
+def test_tractor_alone_plans(geometry_cache, truths):
+    from kinematics.train import train_from_mapping
+
+    train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
+    start, goal = DEMO
+    result = plan(load_map("demo-warehouse"), train, start, goal, PlanOptions(seed=2), cache=geometry_cache)
+    assert result.solved, result.reason
+    assert result.poses.shape[1:] == (1, 3)
+    assert result.metrics["max_offtracking_m"] == []
+    assert check_plan(truths("demo-warehouse"), result, goal) == []
+
+
 def test_clearance_margin_is_kept(geometry_cache, truths):
     start, goal = DEMO
     result = plan(
@@ -128,8 +140,8 @@ def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
     result = plan(
         m,
         benchmark_train(),
-        Start(6.0, 3.0, 0.0),
-        Goal(22.0, 10.0, 0.0),
+        Start(*WALLED_START),
+        Goal(*WALLED_GOAL),
         PlanOptions(time_limit=1.5, seed=1),
         cache=geometry_cache,
     )
@@ -151,8 +163,8 @@ def test_cancel_stops_search(geometry_cache):
     result = plan(
         _walled_room_layout(),
         benchmark_train(),
-        Start(6.0, 3.0, 0.0),
-        Goal(22.0, 10.0, 0.0),
+        Start(*WALLED_START),
+        Goal(*WALLED_GOAL),
         PlanOptions(time_limit=30),
         cache=geometry_cache,
         should_stop=stop,
