@@ -187,10 +187,9 @@ def load_fleet(path: str | Path) -> Fleet:
     return Fleet(src, map_name, tuple(jobs))
 
 
-def input_hash(job: dict[str, Any]) -> str:
-    """SHA-256 of a job's inputs (with the map's content, not just its name)."""
-    ref = job["map"]
-    content = load_map(ref.get("bundled") or ref["path"]).content_hash
+def input_hash(job: dict[str, Any], map_hash: str) -> str:
+    """SHA-256 of a job's inputs, with the map's content hash standing in for its reference."""
+    content = map_hash
     canonical = json.dumps({**job, "map": content}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(canonical.encode()).hexdigest()
 
@@ -249,7 +248,10 @@ def run_batch(
     plans_dir.mkdir(parents=True, exist_ok=True)
     for stale in plans_dir.glob(".*.tmp"):
         stale.unlink()  # left by a process killed mid-write: never a finished plan
-    digests = {ident: input_hash(job) for ident, job in fleet.jobs}
+    # A fleet has one map: read it once, not once per mission.
+    ref = fleet.jobs[0][1]["map"] if fleet.jobs else {}
+    map_hash = load_map(ref.get("bundled") or ref["path"]).content_hash if ref else ""
+    digests = {ident: input_hash(job, map_hash) for ident, job in fleet.jobs}
     todo = []
     for ident, job in fleet.jobs:
         f = plans_dir / f"{ident}.json"
