@@ -12,10 +12,10 @@ import time
 import numpy as np
 from common import benchmark_train, emit
 
-from kinematics.rollout import chain_positions
-from maps.bundled import load_map
-from maps.geometry import GeometryCache
-from planner.collision import CollisionWorld
+from trailerplan.kinematics.rollout import chain_positions
+from trailerplan.maps.bundled import load_map
+from trailerplan.maps.geometry import GeometryCache
+from trailerplan.planner.collision import CollisionWorld
 
 
 def planner_shaped_poses(world: CollisionWorld, n: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]:

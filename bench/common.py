@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from kinematics.rollout import chain_positions
-from kinematics.train import Train, train_from_mapping
-from maps.bundled import route_graph_path
+from trailerplan.kinematics.rollout import chain_positions
+from trailerplan.kinematics.train import Train, train_from_mapping
+from trailerplan.maps.bundled import route_graph_path
 
 BENCH_DIR = Path(__file__).resolve().parent
 MISSIONS_DIR = BENCH_DIR / "missions"

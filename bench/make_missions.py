@@ -18,11 +18,11 @@ import sys
 import numpy as np
 from common import MISSIONS_DIR, benchmark_train, load_graph, route_distances, straight_pose
 
-from maps.bundled import load_map
-from maps.geometry import GeometryCache
-from planner.collision import CollisionWorld
-from planner.plan import plan
-from planner.problem import Goal, PlanOptions, Start
+from trailerplan.maps.bundled import load_map
+from trailerplan.maps.geometry import GeometryCache
+from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.plan import plan
+from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 
 def main(map_name: str, count: int, seed: int = 2026) -> None:

@@ -24,11 +24,11 @@ from common import MISSIONS_DIR, benchmark_train, emit, percentile
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from maps.bundled import load_map
-from maps.geometry import GeometryCache
-from planner.plan import plan
-from planner.problem import Goal, PlanOptions, Start
 from tests.checks import MapTruth, check_plan
+from trailerplan.maps.bundled import load_map
+from trailerplan.maps.geometry import GeometryCache
+from trailerplan.planner.plan import plan
+from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 
 def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: float, seed: int) -> dict:

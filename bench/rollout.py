@@ -10,8 +10,8 @@ import time
 import numpy as np
 from common import benchmark_train, emit
 
-from kinematics.path import Arc, sample_segments
-from kinematics.rollout import rollout
+from trailerplan.kinematics.path import Arc, sample_segments
+from trailerplan.kinematics.rollout import rollout
 
 
 def main(batch: int = 1000, length: float = 2.0, spacing: float = 0.05) -> None:

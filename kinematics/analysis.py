@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinematics.errors import InvalidRequestError
-from kinematics.geometry import body_corners
-from kinematics.path import Arc, sample_segments
-from kinematics.rollout import rollout
-from kinematics.train import Train
+from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.kinematics.geometry import body_corners
+from trailerplan.kinematics.path import Arc, sample_segments
+from trailerplan.kinematics.rollout import rollout
+from trailerplan.kinematics.train import Train
 
 __all__ = [
     "Corridor",

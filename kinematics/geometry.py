@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics.train import Train
+from trailerplan.kinematics.train import Train
 
 __all__ = ["body_centres", "body_corners", "body_half_extents", "hitch_points"]
 

@@ -42,7 +42,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from kinematics.train import Train
+from trailerplan.kinematics.train import Train
 
 __all__ = [
     "DEFAULT_MAX_STEP",

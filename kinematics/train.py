@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from kinematics.errors import InvalidTrainError
+from trailerplan.kinematics.errors import InvalidTrainError
 
 __all__ = [
     "DEFAULT_MAX_HITCH_ANGLE",

@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from kinematics.errors import InvalidMapError
-from maps.layout import load_layout
-from maps.model import DEFAULT_LIMITS, GridMap, MapLimits
-from maps.ros import load_ros_map
+from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.maps.layout import load_layout
+from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+from trailerplan.maps.ros import load_ros_map
 
 __all__ = ["BUNDLED", "BundledMap", "bundled_dir", "load_map", "route_graph_path"]
 

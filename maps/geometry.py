@@ -10,7 +10,7 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
-from maps.model import GridMap
+from trailerplan.maps.model import GridMap
 
 __all__ = ["GeometryCache", "MapGeometry", "build_geometry", "merge_rectangles"]
 

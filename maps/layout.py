@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import shapely
 
-from kinematics.errors import InvalidMapError
-from maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
 
 __all__ = ["LAYOUT_MARGIN", "layout_from_geojson", "load_layout", "rasterize"]
 

@@ -11,8 +11,8 @@ import numpy as np
 import yaml
 from PIL import Image
 
-from kinematics.errors import InvalidMapError
-from maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
 
 __all__ = ["load_ros_map", "occupancy_from_image"]
 

@@ -17,12 +17,19 @@ import ompl.base as ob
 import ompl.control as oc
 import ompl.util as ou
 
-from kinematics.errors import NoPathFound
-from kinematics.path import Arc, Line, sample_segments
-from kinematics.rollout import chain_positions, rollout
-from planner.motion import MotionModel
-from planner.problem import Goal, PlanOptions
-from planner.search import GoalLane, SearchResult, _goal_region, build_space, run_solve, xy_projection
+from trailerplan.kinematics.errors import NoPathFound
+from trailerplan.kinematics.path import Arc, Line, sample_segments
+from trailerplan.kinematics.rollout import chain_positions, rollout
+from trailerplan.planner.motion import MotionModel
+from trailerplan.planner.problem import Goal, PlanOptions
+from trailerplan.planner.search import (
+    GoalLane,
+    SearchResult,
+    _goal_region,
+    build_space,
+    run_solve,
+    xy_projection,
+)
 
 __all__ = ["PROPAGATION_STEP", "control_search"]
 

@@ -1,7 +1,7 @@
 """The full-train collision world: every body against the map, itself and its hitches.
 
 FCL is the checker of record. Before it, a conservative pre-check decides
-what it can from the map's distance fields (see :mod:`maps.geometry`): a body
+what it can from the map's distance fields (see :mod:`trailerplan.maps.geometry`): a body
 whose circumscribed disc is clear of every touched cell is free; a body whose
 inscribed disc holds the centre of a cell wholly inside an obstacle is hit.
 Only the bodies it cannot decide go to FCL. Obstacles in FCL are the map's
@@ -22,11 +22,11 @@ from dataclasses import dataclass, field
 import fcl
 import numpy as np
 
-from kinematics.geometry import body_centres, body_corners
-from kinematics.rollout import wrap_angle
-from kinematics.train import Train
-from maps.geometry import MapGeometry
-from maps.model import GridMap
+from trailerplan.kinematics.geometry import body_centres, body_corners
+from trailerplan.kinematics.rollout import wrap_angle
+from trailerplan.kinematics.train import Train
+from trailerplan.maps.geometry import MapGeometry
+from trailerplan.maps.model import GridMap
 
 __all__ = ["CheckStats", "CollisionWorld"]
 

@@ -14,10 +14,10 @@ import math
 import numpy as np
 import ompl.base as ob
 
-from kinematics.geometry import body_corners
-from kinematics.rollout import rollout, subdivide, wrap_angle
-from kinematics.train import Train
-from planner.collision import CollisionWorld
+from trailerplan.kinematics.geometry import body_corners
+from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
+from trailerplan.kinematics.train import Train
+from trailerplan.planner.collision import CollisionWorld
 
 __all__ = ["MIN_DUBINS_RADIUS", "MotionModel"]
 

@@ -11,18 +11,18 @@ from typing import Any
 import numpy as np
 import shapely
 
-from kinematics.analysis import extended_path, path_coordinates, tracking_errors
-from kinematics.errors import GoalInCollision, InvalidRequestError, NoPathFound, StartInCollision
-from kinematics.geometry import body_corners
-from kinematics.rollout import chain_positions, wrap_angle
-from kinematics.train import Train, train_to_mapping
-from maps.geometry import GeometryCache, build_geometry
-from maps.model import GridMap
-from planner.collision import CollisionWorld
-from planner.motion import MotionModel
-from planner.problem import Goal, PlanOptions, Start
-from planner.search import GoalLane, search
-from planner.smooth import shortcut
+from trailerplan.kinematics.analysis import extended_path, path_coordinates, tracking_errors
+from trailerplan.kinematics.errors import GoalInCollision, InvalidRequestError, NoPathFound, StartInCollision
+from trailerplan.kinematics.geometry import body_corners
+from trailerplan.kinematics.rollout import chain_positions, wrap_angle
+from trailerplan.kinematics.train import Train, train_to_mapping
+from trailerplan.maps.geometry import GeometryCache, build_geometry
+from trailerplan.maps.model import GridMap
+from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.motion import MotionModel
+from trailerplan.planner.problem import Goal, PlanOptions, Start
+from trailerplan.planner.search import GoalLane, search
+from trailerplan.planner.smooth import shortcut
 
 __all__ = ["Plan", "plan"]
 
@@ -178,7 +178,7 @@ def plan(
     _check_start_goal(world, start_state, goal)
     inputs = _inputs(grid_map, train, start, goal, options)
     if options.planner.startswith("control-"):
-        from planner.baseline import control_search
+        from trailerplan.planner.baseline import control_search
 
         search_fn: Callable[..., Any] = control_search
     else:

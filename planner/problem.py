@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-from kinematics.errors import InvalidRequestError
+from trailerplan.kinematics.errors import InvalidRequestError
 
 __all__ = [
     "DEFAULT_GOAL_TOLERANCE_XY",

@@ -27,10 +27,10 @@ import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
-from kinematics.errors import NoPathFound, PlanningTimeout
-from kinematics.rollout import chain_positions, wrap_angle
-from planner.motion import MotionModel
-from planner.problem import Goal, PlanOptions
+from trailerplan.kinematics.errors import NoPathFound, PlanningTimeout
+from trailerplan.kinematics.rollout import chain_positions, wrap_angle
+from trailerplan.planner.motion import MotionModel
+from trailerplan.planner.problem import Goal, PlanOptions
 
 __all__ = ["GoalLane", "SearchResult", "build_space", "run_solve", "search", "xy_projection"]
 

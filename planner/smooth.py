@@ -7,9 +7,9 @@ import time
 
 import numpy as np
 
-from kinematics.rollout import wrap_angle
-from planner.motion import MotionModel
-from planner.search import GoalLane
+from trailerplan.kinematics.rollout import wrap_angle
+from trailerplan.planner.motion import MotionModel
+from trailerplan.planner.search import GoalLane
 
 __all__ = ["shortcut"]
 

@@ -24,19 +24,19 @@ from fastapi import Depends, FastAPI, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from kinematics.errors import InvalidMapError, InvalidRequestError
-from kinematics.train import train_from_mapping, train_to_mapping
-from maps.bundled import BUNDLED, load_map
-from maps.geometry import build_geometry
-from maps.layout import layout_from_geojson
-from maps.model import MapLimits
-from maps.ros import load_ros_map
-from service.errors import QueueFull, ReadOnly, input_error_body, install_handlers
-from service.jobs import init_worker, load_map_ref, run_plan_job
-from service.schemas import ERROR_RESPONSES, PlanRequest, to_job
-from service.serialize import map_summary, plan_from_dict
-from service.settings import Settings
-from service.storage import NotFound, Store
+from trailerplan.kinematics.errors import InvalidMapError, InvalidRequestError
+from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
+from trailerplan.maps.bundled import BUNDLED, load_map
+from trailerplan.maps.geometry import build_geometry
+from trailerplan.maps.layout import layout_from_geojson
+from trailerplan.maps.model import MapLimits
+from trailerplan.maps.ros import load_ros_map
+from trailerplan.service.errors import QueueFull, ReadOnly, input_error_body, install_handlers
+from trailerplan.service.jobs import init_worker, load_map_ref, run_plan_job
+from trailerplan.service.schemas import ERROR_RESPONSES, PlanRequest, to_job
+from trailerplan.service.serialize import map_summary, plan_from_dict
+from trailerplan.service.settings import Settings
+from trailerplan.service.storage import NotFound, Store
 
 __all__ = ["create_app"]
 
@@ -261,7 +261,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def get_vda5050(
         plan_id: str, request: Request, version: Literal["2.1.0", "3.0.0"] = "2.1.0"
     ) -> dict[str, Any]:
-        from service.vda5050 import order_from_plan
+        from trailerplan.service.vda5050 import order_from_plan
 
         return order_from_plan(runtime(request).store.plan(plan_id), version)
 
@@ -421,7 +421,7 @@ def _ros_upload(
 
 
 def _render(rt: _Runtime, doc: dict[str, Any]) -> bytes:
-    from service.plot import render_plan
+    from trailerplan.service.plot import render_plan
 
     ref = doc["inputs"]["map"].get("ref") or {"bundled": doc["inputs"]["map"]["name"]}
     if "source" in ref and str(ref["source"]).startswith("stored:"):

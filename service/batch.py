@@ -27,12 +27,12 @@ from typing import Any
 
 import yaml
 
-from kinematics.errors import InvalidInputError, InvalidRequestError
-from kinematics.train import load_train, train_from_mapping, train_to_mapping
-from maps.bundled import BUNDLED, load_map
-from maps.model import MapLimits
-from planner.problem import Goal, PlanOptions
-from service.jobs import init_worker, run_plan_job
+from trailerplan.kinematics.errors import InvalidInputError, InvalidRequestError
+from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
+from trailerplan.maps.bundled import BUNDLED, load_map
+from trailerplan.maps.model import MapLimits
+from trailerplan.planner.problem import Goal, PlanOptions
+from trailerplan.service.jobs import init_worker, run_plan_job
 
 __all__ = ["Fleet", "FleetError", "load_fleet", "run_batch"]
 
@@ -365,9 +365,9 @@ def _footprints(fleet: Fleet, plans_dir: Path) -> dict[str, Any]:
 
 
 def _pictures(fleet: Fleet, plans_dir: Path, out: Path) -> None:
-    from service.jobs import load_map_ref
-    from service.plot import render_corridors, render_plan
-    from service.serialize import plan_from_dict
+    from trailerplan.service.jobs import load_map_ref
+    from trailerplan.service.plot import render_corridors, render_plan
+    from trailerplan.service.serialize import plan_from_dict
 
     grid_map = None
     plans = []

@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from kinematics.errors import InvalidInputError, InvalidRequestError, PlanningError
-from planner.problem import PLANNERS, PlanOptions
+from trailerplan.kinematics.errors import InvalidInputError, InvalidRequestError, PlanningError
+from trailerplan.planner.problem import PLANNERS, PlanOptions
 
 __all__ = ["main", "parse_pose"]
 
@@ -73,8 +73,8 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from kinematics.analysis import steady_state
-    from kinematics.train import load_train
+    from trailerplan.kinematics.analysis import steady_state
+    from trailerplan.kinematics.train import load_train
 
     train = load_train(args.train)
     states = steady_state(train, args.radius)
@@ -98,14 +98,14 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from kinematics.train import load_train
-    from service.simulate import load_reference, simulate
+    from trailerplan.kinematics.train import load_train
+    from trailerplan.service.simulate import load_reference, simulate
 
     train = load_train(args.train)
     reference = load_reference(args.reference)
     result = simulate(train, reference)
     if args.png:
-        from service.plot import render_simulation
+        from trailerplan.service.plot import render_simulation
 
         render_simulation(result.poses, train, args.png)
     _write_json(result.to_dict(), args.out)
@@ -113,17 +113,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_maps_list(args: argparse.Namespace) -> int:
-    from maps.bundled import BUNDLED, load_map
-    from service.serialize import map_summary
+    from trailerplan.maps.bundled import BUNDLED, load_map
+    from trailerplan.service.serialize import map_summary
 
     _write_json({"maps": [map_summary(load_map(b.name)) for b in BUNDLED]}, None)
     return 0
 
 
 def _cmd_maps_info(args: argparse.Namespace) -> int:
-    from maps.bundled import load_map
-    from maps.geometry import build_geometry
-    from service.serialize import map_summary
+    from trailerplan.maps.bundled import load_map
+    from trailerplan.maps.geometry import build_geometry
+    from trailerplan.service.serialize import map_summary
 
     m = load_map(args.map)
     _write_json(map_summary(m, build_geometry(m)), None)
@@ -131,8 +131,8 @@ def _cmd_maps_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_maps_render(args: argparse.Namespace) -> int:
-    from maps.bundled import load_map
-    from service.plot import render_map
+    from trailerplan.maps.bundled import load_map
+    from trailerplan.service.plot import render_map
 
     m = load_map(args.map)
     render_map(m, args.out, title=m.name)
@@ -141,11 +141,11 @@ def _cmd_maps_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from kinematics.train import load_train
-    from maps.bundled import load_map
-    from planner.plan import plan
-    from planner.problem import Goal, PlanOptions, Start
-    from service.serialize import plan_to_dict
+    from trailerplan.kinematics.train import load_train
+    from trailerplan.maps.bundled import load_map
+    from trailerplan.planner.plan import plan
+    from trailerplan.planner.problem import Goal, PlanOptions, Start
+    from trailerplan.service.serialize import plan_to_dict
 
     start = parse_pose(args.start, "--start")
     goal = parse_pose(args.goal, "--goal")
@@ -166,7 +166,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         options,
     )
     if args.png:
-        from service.plot import render_plan
+        from trailerplan.service.plot import render_plan
 
         render_plan(grid_map, result, args.png)
     doc = plan_to_dict(result)
@@ -186,8 +186,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from service.app import create_app
-    from service.settings import Settings
+    from trailerplan.service.app import create_app
+    from trailerplan.service.settings import Settings
 
     overrides = {
         k: v
@@ -209,7 +209,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from service.batch import FleetError, load_fleet, print_progress, run_batch
+    from trailerplan.service.batch import FleetError, load_fleet, print_progress, run_batch
 
     try:
         fleet = load_fleet(args.fleet)
@@ -230,8 +230,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_vda5050(args: argparse.Namespace) -> int:
-    from service.serialize import read_json_file
-    from service.vda5050 import order_from_plan
+    from trailerplan.service.serialize import read_json_file
+    from trailerplan.service.vda5050 import order_from_plan
 
     path = Path(args.plan)
     doc = read_json_file(path)
@@ -248,8 +248,8 @@ def _cmd_export_vda5050(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_factsheet(args: argparse.Namespace) -> int:
-    from kinematics.train import load_train
-    from service.vda5050 import factsheet
+    from trailerplan.kinematics.train import load_train
+    from trailerplan.service.vda5050 import factsheet
 
     for name in ("speed_max", "acceleration_max", "deceleration_max", "height_max", "max_load_mass"):
         value = getattr(args, name)

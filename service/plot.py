@@ -11,9 +11,9 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from kinematics.errors import InvalidRequestError
-from kinematics.geometry import body_corners
-from kinematics.train import Train
+from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.kinematics.geometry import body_corners
+from trailerplan.kinematics.train import Train
 
 __all__ = ["render_map", "render_plan", "render_simulation"]
 

@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from planner.problem import (
+from trailerplan.planner.problem import (
     DEFAULT_GOAL_TOLERANCE_XY,
     DEFAULT_GOAL_TOLERANCE_YAW,
     PLANNERS,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from maps.geometry import MapGeometry
-from maps.model import GridMap
+from trailerplan.maps.geometry import MapGeometry
+from trailerplan.maps.model import GridMap
 
 __all__ = ["footprints_geojson", "map_summary", "plan_from_dict", "plan_to_dict", "read_json_file"]
 
@@ -15,7 +15,7 @@ def read_json_file(path: Any) -> Any:
     import json
     from pathlib import Path
 
-    from kinematics.errors import InvalidRequestError
+    from trailerplan.kinematics.errors import InvalidRequestError
 
     path = Path(path)
     try:
@@ -103,13 +103,13 @@ def plan_to_dict(plan: Any) -> dict[str, Any]:
 
 
 def plan_from_dict(doc: dict[str, Any]) -> Any:
-    """Rebuild a :class:`planner.plan.Plan` from its JSON (for drawing a stored plan)."""
+    """Rebuild a :class:`trailerplan.planner.plan.Plan` from its JSON (for drawing a stored plan)."""
     import numpy as np
     import shapely
     import shapely.geometry
 
-    from kinematics.train import train_from_mapping
-    from planner.plan import Plan
+    from trailerplan.kinematics.train import train_from_mapping
+    from trailerplan.planner.plan import Plan
 
     train = train_from_mapping(doc["inputs"]["train"])
     feats = doc["footprints"]["features"]

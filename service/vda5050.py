@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from kinematics.errors import InvalidRequestError
+from trailerplan.kinematics.errors import InvalidRequestError
 
 __all__ = ["FIT_TOLERANCE", "VERSIONS", "load_schema", "order_from_plan", "split_edges"]
 
@@ -35,7 +35,11 @@ def load_schema(version: str) -> dict[str, Any]:
     """The official order schema of a VDA 5050 version (shipped with the package, MIT)."""
     import json
 
-    text = resources.files("service").joinpath(f"vda5050_schemas/{version}/order.schema.json").read_text()
+    text = (
+        resources.files("trailerplan.service")
+        .joinpath(f"vda5050_schemas/{version}/order.schema.json")
+        .read_text()
+    )
     schema: dict[str, Any] = json.loads(text)
     return schema
 
@@ -176,15 +180,19 @@ def load_factsheet_schema(version: str) -> dict[str, Any]:
     """The official factsheet schema of a VDA 5050 version."""
     import json
 
-    text = resources.files("service").joinpath(f"vda5050_schemas/{version}/factsheet.schema.json").read_text()
+    text = (
+        resources.files("trailerplan.service")
+        .joinpath(f"vda5050_schemas/{version}/factsheet.schema.json")
+        .read_text()
+    )
     schema: dict[str, Any] = json.loads(text)
     return schema
 
 
 def _envelopes(train: Any) -> list[tuple[str, str, list[tuple[float, float]]]]:
     """Body rectangles of the straight train in the tractor's frame, then the train's outline."""
-    from kinematics.geometry import body_corners
-    from kinematics.rollout import chain_positions
+    from trailerplan.kinematics.geometry import body_corners
+    from trailerplan.kinematics.rollout import chain_positions
 
     pose = chain_positions(np.zeros(3), np.zeros(len(train.trailers)), train)
     corners = body_corners(pose, train)

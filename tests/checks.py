@@ -14,8 +14,8 @@ import math
 import numpy as np
 import shapely
 
-from kinematics.geometry import body_corners
-from kinematics.rollout import rollout, subdivide, wrap_angle
+from trailerplan.kinematics.geometry import body_corners
+from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
 
 
 class MapTruth:

@@ -1,8 +1,8 @@
 import pytest
 
-from maps.bundled import load_map
-from maps.geometry import GeometryCache
 from tests.checks import MapTruth
+from trailerplan.maps.bundled import load_map
+from trailerplan.maps.geometry import GeometryCache
 
 
 @pytest.fixture(scope="session")

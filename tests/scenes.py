@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from kinematics.train import Train, train_from_mapping
+from trailerplan.kinematics.train import Train, train_from_mapping
 
 TRACTOR = {"kind": "car", "min_turning_radius": 1.2, "front": 0.6, "rear": 0.2, "width": 0.6}
 TRAILER_BODY = {"front": 0.3, "rear": 0.35, "width": 0.6}

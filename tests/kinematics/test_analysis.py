@@ -6,11 +6,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kinematics.analysis import steady_state
-from kinematics.errors import InvalidRequestError
-from kinematics.path import Arc, Line
-from service.simulate import simulate
 from tests.scenes import make_train
+from trailerplan.kinematics.analysis import steady_state
+from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.kinematics.path import Arc, Line
+from trailerplan.service.simulate import simulate
 
 DIFF = {"kind": "differential", "front": 0.4, "rear": 0.4, "width": 0.5}
 
@@ -107,7 +107,7 @@ def test_offtracking_grows_with_number_of_on_axle_links(radius, link, n):
 
 
 def test_path_measures_tolerate_repeated_points():
-    from kinematics.analysis import lateral_offsets
+    from trailerplan.kinematics.analysis import lateral_offsets
 
     path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     np.testing.assert_allclose(lateral_offsets(np.array([[1.0, 0.5], [1.5, -0.25]]), path), [0.5, -0.25])

@@ -6,9 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from kinematics.path import Arc, Line, sample_segments
-from kinematics.rollout import rollout, wrap_angle
 from tests.scenes import HITCHES, make_train
+from trailerplan.kinematics.path import Arc, Line, sample_segments
+from trailerplan.kinematics.rollout import rollout, wrap_angle
 
 
 def _curvature_profile(segments):
@@ -131,7 +131,7 @@ def test_rollout_is_invariant_under_rigid_motions(shift, hitch, radius, angle):
 def test_compiled_tractrix_matches_reference_recurrence():
     import math as m
 
-    from kinematics.rollout import _tractrix
+    from trailerplan.kinematics.rollout import _tractrix
 
     train = make_train("off_axle", n=3, link=0.6, offset=0.4)
     poses, _ = sample_segments([Line(1), Arc(1.3, 2.0), Arc(2.0, -1.0)], spacing=0.04)
@@ -139,16 +139,16 @@ def test_compiled_tractrix_matches_reference_recurrence():
     ref = np.array(
         _tractrix(m, *[poses[:, j].tolist() for j in range(3)], list(yaws), [0.6] * 3, [0.4] * 3)
     ).T
-    from kinematics.rollout import rollout_headings
+    from trailerplan.kinematics.rollout import rollout_headings
 
     got = rollout_headings(poses, train, np.array(yaws), max_step=np.inf)
     np.testing.assert_allclose(got, ref, atol=1e-12)
 
 
 def test_tractor_without_trailers():
-    from kinematics.rollout import chain_positions
-    from kinematics.train import train_from_mapping
     from tests.scenes import TRACTOR
+    from trailerplan.kinematics.rollout import chain_positions
+    from trailerplan.kinematics.train import train_from_mapping
 
     train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
     poses, _ = sample_segments([Line(1.0), Arc(2.0, 1.0)], spacing=0.05)

@@ -3,9 +3,9 @@ import json
 
 import pytest
 
-from kinematics.errors import InvalidTrainError
-from kinematics.train import load_train, train_from_mapping, train_to_mapping
 from tests.scenes import TRACTOR, trailer
+from trailerplan.kinematics.errors import InvalidTrainError
+from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
 
 BASE = {
     "name": "t",

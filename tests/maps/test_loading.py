@@ -5,12 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinematics.errors import InvalidMapError
-from maps.bundled import BUNDLED, bundled_dir, load_map
-from maps.geometry import GeometryCache, merge_rectangles
-from maps.layout import layout_from_geojson, load_layout
-from maps.model import MapLimits
-from maps.ros import load_ros_map
+from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.maps.bundled import BUNDLED, bundled_dir, load_map
+from trailerplan.maps.geometry import GeometryCache, merge_rectangles
+from trailerplan.maps.layout import layout_from_geojson, load_layout
+from trailerplan.maps.model import MapLimits
+from trailerplan.maps.ros import load_ros_map
 
 WAREHOUSE = bundled_dir() / "nav2-warehouse"
 

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import shapely
 
-from kinematics.geometry import body_corners
-from kinematics.rollout import chain_positions
-from maps.bundled import load_map
-from maps.geometry import GeometryCache
-from planner.collision import CollisionWorld
 from tests.scenes import benchmark_train, make_train
+from trailerplan.kinematics.geometry import body_corners
+from trailerplan.kinematics.rollout import chain_positions
+from trailerplan.maps.bundled import load_map
+from trailerplan.maps.geometry import GeometryCache
+from trailerplan.planner.collision import CollisionWorld
 
 CACHE = GeometryCache()
 

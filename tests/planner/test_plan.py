@@ -6,13 +6,13 @@ import time
 import numpy as np
 import pytest
 
-from kinematics.errors import GoalInCollision, InvalidRequestError, StartInCollision
-from maps.bundled import load_map
-from maps.layout import layout_from_geojson
-from planner.plan import plan
-from planner.problem import Goal, PlanOptions, Start
 from tests.checks import check_plan
 from tests.scenes import TRACTOR, WALLED_GOAL, WALLED_ROOM, WALLED_START, benchmark_train, make_train
+from trailerplan.kinematics.errors import GoalInCollision, InvalidRequestError, StartInCollision
+from trailerplan.maps.bundled import load_map
+from trailerplan.maps.layout import layout_from_geojson
+from trailerplan.planner.plan import plan
+from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 # demo-warehouse: from the dock area, left into the cross aisle between the rack blocks.
 DEMO = (Start(6.0, 4.0, 0.0), Goal(19.75, 19.5, math.pi / 2))
@@ -86,7 +86,7 @@ def test_differential_tractor_turns_in_place(geometry_cache, truths):
 
 
 def test_tractor_alone_plans(geometry_cache, truths):
-    from kinematics.train import train_from_mapping
+    from trailerplan.kinematics.train import train_from_mapping
 
     train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
     start, goal = DEMO

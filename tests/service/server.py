@@ -35,7 +35,7 @@ class Server:
             [
                 sys.executable,
                 "-m",
-                "service.cli",
+                "trailerplan.service.cli",
                 "serve",
                 "--port",
                 str(self.port),

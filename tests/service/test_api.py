@@ -12,13 +12,13 @@ import httpx
 import jsonschema
 import pytest
 
-from maps.bundled import bundled_dir
-from planner.problem import Goal
-from service.serialize import plan_from_dict
-from service.vda5050 import load_schema
 from tests.checks import check_plan
 from tests.scenes import TRACTOR, WALLED_ROOM, trailer
 from tests.service.server import Server
+from trailerplan.maps.bundled import bundled_dir
+from trailerplan.planner.problem import Goal
+from trailerplan.service.serialize import plan_from_dict
+from trailerplan.service.vda5050 import load_schema
 
 TRAIN = {
     "name": "tugger3",

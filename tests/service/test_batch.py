@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import yaml
 
-from planner.problem import Goal
-from service.batch import FleetError, load_fleet, run_batch
-from service.serialize import plan_from_dict
 from tests.checks import check_plan
+from trailerplan.planner.problem import Goal
+from trailerplan.service.batch import FleetError, load_fleet, run_batch
+from trailerplan.service.serialize import plan_from_dict
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -97,7 +97,17 @@ def test_killed_batch_loses_no_finished_plan(tmp_path):
     path = fleet_file(tmp_path)
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "batch", str(path), "--out", str(out), "--workers", "1"],
+        [
+            sys.executable,
+            "-m",
+            "trailerplan.service.cli",
+            "batch",
+            str(path),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,
@@ -112,7 +122,17 @@ def test_killed_batch_loses_no_finished_plan(tmp_path):
     for rec in finished.values():
         assert rec["plan"]["status"] == "solved"  # whole files only
     proc = subprocess.run(
-        [sys.executable, "-m", "service.cli", "batch", str(path), "--out", str(out), "--workers", "2"],
+        [
+            sys.executable,
+            "-m",
+            "trailerplan.service.cli",
+            "batch",
+            str(path),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -156,7 +176,7 @@ def test_fleet_errors_are_each_reported(tmp_path):
     ]:
         assert needle in text
     proc = subprocess.run(
-        [sys.executable, "-m", "service.cli", "batch", str(path), "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "trailerplan.service.cli", "batch", str(path), "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
         timeout=120,

@@ -7,18 +7,18 @@ from pathlib import Path
 
 import pytest
 
-from maps.bundled import load_map
-from planner.problem import Goal
-from service.serialize import plan_from_dict
 from tests.checks import check_plan
 from tests.scenes import WALLED_ROOM
+from trailerplan.maps.bundled import load_map
+from trailerplan.planner.problem import Goal
+from trailerplan.service.serialize import plan_from_dict
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def run(*args):
     return subprocess.run(
-        [sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=180
+        [sys.executable, "-m", "trailerplan.service.cli", *args], capture_output=True, text=True, timeout=180
     )
 
 
