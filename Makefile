@@ -18,7 +18,7 @@ run: $(STAMP)
 	$(BIN)/trailerplan serve --host 127.0.0.1 --port 8000
 
 test: $(STAMP)
-	$(BIN)/ruff check trailerplan/__init__.py kinematics maps planner service tests bench
+	$(BIN)/ruff check trailerplan/__init__.py trailerplan/errors.py kinematics maps planner service tests bench docs
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 

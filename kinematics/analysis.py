@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.path import Arc, sample_segments
 from trailerplan.kinematics.rollout import rollout

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.errors import InvalidRequestError
 
 __all__ = ["DEFAULT_SAMPLE_SPACING", "Arc", "Line", "Segment", "parse_segments", "sample_segments"]
 

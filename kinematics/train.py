@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from trailerplan.kinematics.errors import InvalidTrainError
+from trailerplan.errors import InvalidTrainError, suggest, yaml_problem
 
 __all__ = [
     "DEFAULT_MAX_HITCH_ANGLE",
@@ -186,13 +186,21 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
     return value
 
 
+def _close(value: Any, choices: tuple[str, ...]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(str(value), choices, n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 def _check_keys(d: Any, allowed: set[str], where: str, source: str | None) -> Mapping[str, Any]:
     if not isinstance(d, Mapping):
         raise InvalidTrainError("must be a mapping", field=where, source=source)
-    unknown = sorted(set(d) - allowed)
+    unknown = sorted(map(str, set(d) - allowed))
     if unknown:
         raise InvalidTrainError(
-            f"unknown key(s) {', '.join(map(str, unknown))}; allowed: {', '.join(sorted(allowed))}",
+            f"unknown key {unknown[0]!r}{suggest(unknown[0], allowed)}"
+            + (f" (and {len(unknown) - 1} more unknown)" if len(unknown) > 1 else ""),
             field=where,
             source=source,
         )
@@ -226,7 +234,7 @@ def train_from_mapping(spec: Any, source: str | None = None) -> Train:
     kind = tr.get("kind", "car")
     if kind not in TRACTOR_KINDS:
         raise InvalidTrainError(
-            f"must be one of {', '.join(TRACTOR_KINDS)}, got {kind!r}",
+            f"must be one of {', '.join(TRACTOR_KINDS)}, got {kind!r}{_close(kind, TRACTOR_KINDS)}",
             field="tractor.kind",
             source=source,
         )
@@ -253,7 +261,7 @@ def train_from_mapping(spec: Any, source: str | None = None) -> Train:
         hitch = t.get("hitch")
         if hitch not in HITCH_TYPES:
             raise InvalidTrainError(
-                f"must be one of {', '.join(HITCH_TYPES)}, got {hitch!r}",
+                f"must be one of {', '.join(HITCH_TYPES)}, got {hitch!r}{_close(hitch, HITCH_TYPES)}",
                 field=f"{where}.hitch",
                 source=source,
             )
@@ -345,6 +353,5 @@ def load_train(path: str | Path) -> Train:
     try:
         spec = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InvalidTrainError(f"is not valid YAML/JSON ({first})", source=str(path)) from None
+        raise InvalidTrainError(f"is not valid YAML/JSON ({yaml_problem(exc)})", source=str(path)) from None
     return train_from_mapping(spec, source=str(path))

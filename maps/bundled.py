@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.errors import InvalidMapError, suggest
 from trailerplan.maps.layout import load_layout
 from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
 from trailerplan.maps.ros import load_ros_map
@@ -78,9 +78,10 @@ def load_map(ref: str | Path, limits: MapLimits = DEFAULT_LIMITS) -> GridMap:
         return load_ros_map(path, limits)
     if suffix in (".geojson", ".json"):
         return load_layout(path, limits)
-    names = ", ".join(b.name for b in BUNDLED)
     if not path.exists():
-        raise InvalidMapError(f"no bundled map or file of that name; bundled: {names}", source=text)
+        raise InvalidMapError(
+            f"no bundled map or file of that name{suggest(text, (b.name for b in BUNDLED))}", source=text
+        )
     raise InvalidMapError(
         "unknown map type: expected a map_server .yaml or a GeoJSON .geojson/.json", source=text
     )

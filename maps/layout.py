@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.errors import InvalidMapError, yaml_problem
 from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
 
 __all__ = ["LAYOUT_MARGIN", "layout_from_geojson", "load_layout", "rasterize"]
@@ -43,7 +43,7 @@ def load_layout(path: str | Path, limits: MapLimits = DEFAULT_LIMITS, name: str 
     try:
         doc = json.loads(raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InvalidMapError(f"is not valid JSON ({exc})", source=str(path)) from None
+        raise InvalidMapError(f"is not valid JSON ({yaml_problem(exc)})", source=str(path)) from None
     return layout_from_geojson(doc, limits, name=name or path.stem, source=str(path))
 
 
@@ -112,6 +112,7 @@ def layout_from_geojson(
             source=src,
         )
     blocking: list[shapely.Geometry] = []
+    named: list[tuple[str, str, shapely.Geometry]] = []
     boundary: shapely.Geometry | None = None
     vertices = 0
     for i, f in enumerate(feats):
@@ -150,6 +151,8 @@ def layout_from_geojson(
         vertices += int(shapely.get_num_coordinates(shape))
         if vertices > limits.max_vertices:
             raise InvalidMapError(f"layout has over {limits.max_vertices} vertices (the limit)", source=src)
+        label = props.get("name") or props.get("id") or f.get("id") or where
+        named.append((str(label)[:120], str(role), shape))
         if role == "boundary":
             if boundary is not None:
                 raise InvalidMapError(
@@ -199,6 +202,7 @@ def layout_from_geojson(
         content_hash=hashlib.sha256(canonical + f"|{res}".encode()).hexdigest(),
         obstacles=blocked_geom,
         feature_count=len(feats),
+        features=tuple(named),
     )
 
 

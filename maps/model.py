@@ -49,6 +49,8 @@ class GridMap:
         obstacles: Exact blocked geometry within the extent, or ``None`` for a
             raster map (whose cells are the exact geometry).
         content_hash: SHA-256 of the map's defining bytes; caches key on it.
+        features: A layout's named features ``(label, role, polygon)``, for
+            error messages that name what a pose hits (empty for rasters).
     """
 
     name: str
@@ -61,6 +63,7 @@ class GridMap:
     content_hash: str
     obstacles: shapely.Geometry | None = None
     feature_count: int = field(default=0)
+    features: tuple[tuple[str, str, shapely.Geometry], ...] = ()
 
     @property
     def shape(self) -> tuple[int, int]:

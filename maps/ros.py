@@ -11,7 +11,7 @@ import numpy as np
 import yaml
 from PIL import Image
 
-from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.errors import InvalidMapError, suggest, yaml_problem
 from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
 
 __all__ = ["load_ros_map", "occupancy_from_image"]
@@ -76,12 +76,12 @@ def load_ros_map(
     except OSError as exc:
         raise InvalidMapError(f"cannot read file ({exc.strerror})", source=src) from None
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InvalidMapError(f"is not valid YAML ({type(exc).__name__})", source=src) from None
+        raise InvalidMapError(f"is not valid YAML ({yaml_problem(exc)})", source=src) from None
     if not isinstance(doc, dict):
         raise InvalidMapError("must be a YAML mapping", source=src)
-    unknown = sorted(set(doc) - _KEYS)
+    unknown = sorted(map(str, set(doc) - _KEYS))
     if unknown:
-        raise InvalidMapError(f"unknown key(s) {', '.join(unknown)}", source=src)
+        raise InvalidMapError(f"unknown key {unknown[0]!r}{suggest(unknown[0], _KEYS)}", source=src)
     if not isinstance(doc.get("image"), str) or not doc["image"]:
         raise InvalidMapError("is required and must be a file name", field="image", source=src)
     resolution = _num(doc, "resolution", src)

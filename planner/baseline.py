@@ -17,7 +17,7 @@ import ompl.base as ob
 import ompl.control as oc
 import ompl.util as ou
 
-from trailerplan.kinematics.errors import NoPathFound
+from trailerplan.errors import NoPathFound
 from trailerplan.kinematics.path import Arc, Line, sample_segments
 from trailerplan.kinematics.rollout import chain_positions, rollout
 from trailerplan.planner.motion import MotionModel

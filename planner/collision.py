@@ -256,9 +256,12 @@ class CollisionWorld:
         """Why one train pose (N+1, 3) is invalid, vehicle by vehicle; empty if it is valid."""
         pose = np.asarray(pose, dtype=float)[None]
         reasons = []
-        names = ["tractor"] + [f"trailer {i}" for i in range(1, self.train.n_vehicles)]
+        from trailerplan.planner.diagnose import describe_map_hit, vehicle_names
+
+        names = vehicle_names(self.train)
         for v in np.flatnonzero(self.map_hits(pose)[0]):
-            reasons.append(f"vehicle {v} ({names[v]}) overlaps an obstacle or leaves the map")
+            what = describe_map_hit(self.map, self.train, pose[0], int(v), self.clearance)
+            reasons.append(f"vehicle {v} ({names[v]}) {what}")
         for p in np.flatnonzero(self.self_hits(pose)[0]):
             i, j = self._pairs[p]
             reasons.append(f"vehicles {i} and {j} ({names[i]}, {names[j]}) overlap each other")

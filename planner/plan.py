@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import shapely
 
+from trailerplan.errors import GoalInCollision, InvalidRequestError, NoPathFound, StartInCollision
 from trailerplan.kinematics.analysis import extended_path, path_coordinates, tracking_errors
-from trailerplan.kinematics.errors import GoalInCollision, InvalidRequestError, NoPathFound, StartInCollision
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.rollout import chain_positions, wrap_angle
 from trailerplan.kinematics.train import Train, train_to_mapping
@@ -61,6 +61,12 @@ class Plan:
         """Whether a path was found."""
         return self.status == "solved"
 
+    def to_dict(self) -> dict[str, Any]:
+        """The plan JSON: the document ``trailerplan plan --out`` writes and ``POST /plan`` returns."""
+        from trailerplan.planner.document import plan_to_dict
+
+        return plan_to_dict(self)
+
 
 def _start_state(start: Start, train: Train) -> np.ndarray:
     n = len(train.trailers)
@@ -98,7 +104,10 @@ def _check_start_goal(world: CollisionWorld, start: np.ndarray, goal: Goal) -> N
                 vehicle=world.first_bad_vehicle(straight),
             )
     elif world.map_hits(straight[None])[0, 0]:
-        raise GoalInCollision("the tractor overlaps an obstacle or lies off the map there", vehicle=0)
+        from trailerplan.planner.diagnose import describe_map_hit
+
+        what = describe_map_hit(world.map, train, straight, 0, world.clearance)
+        raise GoalInCollision(f"the tractor {what}", vehicle=0)
 
 
 _SWEPT_GROUP = 4
@@ -186,7 +195,7 @@ def plan(
     try:
         found = search_fn(model, start_state, goal, options, should_stop)
     except NoPathFound as exc:
-        return _no_path(train, inputs, str(exc), t0)
+        return _no_path(train, inputs, str(exc), t0, exc)
     lane = GoalLane(model, goal)
     waypoints = list(found.waypoints)
     end = waypoints.pop() if found.straight_last else None
@@ -207,13 +216,19 @@ def plan(
     return _assemble(world, poses, s, inputs, found.time_s, optimize_time, t0, found.motions)
 
 
-def _no_path(train: Train, inputs: dict, reason: str, t0: float) -> Plan:
+def _no_path(train: Train, inputs: dict, reason: str, t0: float, exc: NoPathFound | None = None) -> Plan:
+    metrics: dict[str, Any] = {"planning_time_s": round(time.perf_counter() - t0, 4)}
+    metrics["stop_cause"] = exc.cause if exc is not None else "final_check_failed"
+    if exc is not None and exc.motions is not None:
+        metrics["motions_checked"] = exc.motions
+    if exc is not None and exc.closest_m is not None:
+        metrics["closest_approach_m"] = round(exc.closest_m, 4)
     return Plan(
         status="no_path",
         poses=np.zeros((0, train.n_vehicles, 3)),
         s=np.zeros(0),
         train=train,
-        metrics={"planning_time_s": round(time.perf_counter() - t0, 4)},
+        metrics=metrics,
         inputs=inputs,
         reason=reason,
     )

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.errors import InvalidRequestError, suggest
 
 __all__ = [
     "DEFAULT_GOAL_TOLERANCE_XY",
@@ -31,6 +31,17 @@ def _finite(name: str, value: Any) -> float:
     return float(value)
 
 
+def _yaw(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if abs(v) > 2 * math.pi:
+        raise InvalidRequestError(
+            f"yaw is in radians and must lie within [-2π, 2π], got {v:g}"
+            f" (if that was degrees: {math.radians(v):.4f} rad)",
+            field=name,
+        )
+    return v
+
+
 @dataclass(frozen=True, slots=True)
 class Start:
     """Tractor pose (m, m, rad) and optional trailer headings (rad; default straight behind)."""
@@ -41,11 +52,12 @@ class Start:
     trailer_yaws: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        for f in ("x", "y", "yaw"):
+        for f in ("x", "y"):
             _finite(f"start.{f}", getattr(self, f))
+        _yaw("start.yaw", self.yaw)
         if self.trailer_yaws is not None:
             for i, v in enumerate(self.trailer_yaws):
-                _finite(f"start.trailer_yaws[{i}]", v)
+                _yaw(f"start.trailer_yaws[{i}]", v)
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,8 +79,9 @@ class Goal:
     straight_tolerance: float = DEFAULT_STRAIGHT_TOLERANCE
 
     def __post_init__(self) -> None:
-        for f in ("x", "y", "yaw"):
+        for f in ("x", "y"):
             _finite(f"goal.{f}", getattr(self, f))
+        _yaw("goal.yaw", self.yaw)
         for f in ("tolerance_xy", "tolerance_yaw", "straight_tolerance"):
             if _finite(f"goal.{f}", getattr(self, f)) <= 0:
                 raise InvalidRequestError("must be positive", field=f"goal.{f}")
@@ -112,7 +125,7 @@ class PlanOptions:
             if f.name == "planner":
                 if v not in PLANNERS:
                     raise InvalidRequestError(
-                        f"must be one of {', '.join(PLANNERS)}, got {v!r}", field="options.planner"
+                        f"unknown planner {v!r}{suggest(v, PLANNERS)}", field="options.planner"
                     )
             elif f.name in ("seed", "optimize_iterations"):
                 if isinstance(v, bool) or not isinstance(v, int) or v < (1 if f.name == "seed" else 0):

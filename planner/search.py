@@ -27,7 +27,7 @@ import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
-from trailerplan.kinematics.errors import NoPathFound, PlanningTimeout
+from trailerplan.errors import NoPathFound, PlanningTimeout
 from trailerplan.kinematics.rollout import chain_positions, wrap_angle
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions
@@ -64,6 +64,12 @@ class GoalLane:
         self.lane = (2.0 if goal.straight_train else 1.0) * train.length
         self._u = np.array([math.cos(goal.yaw), math.sin(goal.yaw)])
         self._g = np.array([goal.x, goal.y])
+        self.closest_m = math.inf
+        self.lane_tries = 0
+
+    def note(self, state: np.ndarray) -> None:
+        """Remember how close a reached tractor pose came to the goal (for the no-path reason)."""
+        self.closest_m = min(self.closest_m, math.hypot(*(self._g - state[:2])))
 
     def coarse_distance(self, state: np.ndarray) -> float:
         """Distance of a state from the lane (0 on it within tolerance), cheap."""
@@ -86,6 +92,7 @@ class GoalLane:
         g = self.goal
         if self.coarse_distance(state) > 0:
             return False, 0.0, state
+        self.lane_tries += 1
         heading = np.array([math.cos(state[2]), math.sin(state[2])])
         rel = self._g - state[:2]
         ahead = float(rel @ heading)
@@ -175,6 +182,7 @@ def search(
             ok, poses = model.motion(a, b)
             if ok:
                 reached = model.state_of(poses[-1])
+                lane.note(reached)
                 arrived = shooter.shoot(reached)
                 space.copyFromReals(s2, (reached if arrived is None else arrived).tolist())
             return ok
@@ -310,7 +318,9 @@ def _solve_geometric(
     planner.setup()
 
     motions_before = model.motions_checked
-    elapsed = run_solve(planner, pdef, options, should_stop, lambda: model.motions_checked - motions_before)
+    elapsed = run_solve(
+        planner, pdef, options, should_stop, lambda: model.motions_checked - motions_before, lane
+    )
     motions = model.motions_checked - motions_before
     path = pdef.getSolutionPath()
     states = [read(path.getState(i)) for i in range(path.getStateCount())]
@@ -333,6 +343,7 @@ def run_solve(
     options: PlanOptions,
     should_stop: Callable[[], bool],
     tried: Callable[[], int],
+    lane: GoalLane | None = None,
 ) -> float:
     """Solve until an exact solution, the time limit or a cancel; returns the seconds taken.
 
@@ -355,11 +366,24 @@ def run_solve(
     planner.solve(ob.PlannerTerminationCondition(done))
     elapsed = time.perf_counter() - t0
     if not pdef.hasExactSolution():
+        motions = tried()
+        closest = lane.closest_m if lane is not None and math.isfinite(lane.closest_m) else None
         if stopped["cancel"]:
-            raise NoPathFound(f"planning was cancelled after {elapsed:.2f} s")
-        raise PlanningTimeout(
-            f"no path within the time limit of {options.time_limit} s ({tried()} motions tried)"
-        )
+            raise NoPathFound(
+                f"planning was cancelled after {elapsed:.2f} s", cause="cancelled", motions=motions,
+                closest_m=closest,
+            )
+        parts = [f"no path within the time limit of {options.time_limit:g} s", f"{motions} motions tried"]
+        if closest is not None:
+            parts.append(f"closest approach {closest:.2f} m from the goal")
+        if lane is not None and lane.lane_tries:
+            parts.append(
+                f"{lane.lane_tries} states reached the goal's approach lane but its straight "
+                "remainder was blocked or left the train bent"
+            )
+        elif closest is not None and lane is not None and closest <= lane.lane:
+            parts.append("no state lined up with the goal's approach lane")
+        raise PlanningTimeout("; ".join(parts), cause="time_limit", motions=motions, closest_m=closest)
     return elapsed
 
 

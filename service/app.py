@@ -24,17 +24,19 @@ from fastapi import Depends, FastAPI, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from trailerplan.kinematics.errors import InvalidMapError, InvalidRequestError
+from trailerplan import __version__
+from trailerplan.errors import InvalidMapError, InvalidRequestError, yaml_problem
 from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.geometry import build_geometry
 from trailerplan.maps.layout import layout_from_geojson
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.ros import load_ros_map
+from trailerplan.planner.document import plan_from_dict
 from trailerplan.service.errors import QueueFull, ReadOnly, input_error_body, install_handlers
 from trailerplan.service.jobs import init_worker, load_map_ref, run_plan_job
 from trailerplan.service.schemas import ERROR_RESPONSES, PlanRequest, to_job
-from trailerplan.service.serialize import map_summary, plan_from_dict
+from trailerplan.service.serialize import map_summary
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store
 
@@ -168,7 +170,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(
         title="trailerplan",
-        version="0.1.0",
+        version=__version__,
         description="Path planning for tugger trains: a tractor towing passive off-axle, "
         "on-axle and three-point trailers. Plans come with every trailer's swept footprint.",
         lifespan=lifespan,
@@ -405,7 +407,7 @@ def _ros_upload(
     try:
         doc = yaml.safe_load(yaml_bytes.decode("utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InvalidMapError(f"is not valid YAML ({type(exc).__name__})", source="yaml") from None
+        raise InvalidMapError(f"is not valid YAML ({yaml_problem(exc)})", source="yaml") from None
     if not isinstance(doc, dict):
         raise InvalidMapError("must be a YAML mapping", source="yaml")
     image = Path(image_name or str(doc.get("image") or "map.pgm")).name

@@ -27,11 +27,12 @@ from typing import Any
 
 import yaml
 
-from trailerplan.kinematics.errors import InvalidInputError, InvalidRequestError
+from trailerplan.errors import InvalidInputError, InvalidRequestError, suggest, yaml_problem
 from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
-from trailerplan.planner.problem import Goal, PlanOptions
+from trailerplan.planner.document import COORDINATE_SYSTEM, union_feature
+from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.service.jobs import init_worker, run_plan_job
 
 __all__ = ["Fleet", "FleetError", "load_fleet", "run_batch"]
@@ -66,6 +67,14 @@ class Fleet:
     jobs: tuple[tuple[str, dict[str, Any]], ...]
 
 
+_FLEET_KEYS = {"map", "trains", "missions", "defaults"}
+
+
+def _unknown_keys(doc: dict[Any, Any], allowed: set[str], where: str) -> list[str]:
+    prefix = f"{where}: " if where else ""
+    return [f"{prefix}unknown key {k!r}{suggest(k, allowed)}" for k in sorted(map(str, set(doc) - allowed))]
+
+
 def _pose(value: Any, where: str, problems: list[str]) -> list[float] | None:
     if (
         not isinstance(value, list)
@@ -90,13 +99,11 @@ def load_fleet(path: str | Path) -> Fleet:
     except OSError as exc:
         raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=src) from None
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InvalidRequestError(f"is not valid YAML/JSON ({type(exc).__name__})", source=src) from None
+        raise InvalidRequestError(f"is not valid YAML/JSON ({yaml_problem(exc)})", source=src) from None
     if not isinstance(doc, dict):
         raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)
     problems: list[str] = []
-    unknown = set(doc) - {"map", "trains", "missions", "defaults"}
-    if unknown:
-        problems.append(f"unknown key(s) {', '.join(sorted(unknown))}")
+    problems.extend(_unknown_keys(doc, _FLEET_KEYS, ""))
     map_ref: dict[str, Any] = {}
     map_name = str(doc.get("map", ""))
     if not map_name:
@@ -126,8 +133,11 @@ def load_fleet(path: str | Path) -> Fleet:
         except InvalidInputError as exc:
             problems.append(f"trains.{name}: {exc}")
     defaults = doc.get("defaults") or {}
-    if not isinstance(defaults, dict) or set(defaults) - _OPTION_KEYS:
-        problems.append(f"defaults: must be a mapping of {', '.join(sorted(_OPTION_KEYS))}")
+    if not isinstance(defaults, dict):
+        problems.append(f"defaults: must be a mapping of options ({', '.join(sorted(_OPTION_KEYS))})")
+        defaults = {}
+    elif set(defaults) - _OPTION_KEYS:
+        problems.extend(_unknown_keys(defaults, _OPTION_KEYS, "defaults"))
         defaults = {}
     missions = doc.get("missions")
     if not isinstance(missions, list) or not missions:
@@ -149,23 +159,29 @@ def load_fleet(path: str | Path) -> Fleet:
             problems.append(f"{where}: duplicate id")
             continue
         seen.add(ident)
-        if set(m) - _MISSION_KEYS:
-            problems.append(f"{where}: unknown key(s) {', '.join(sorted(set(m) - _MISSION_KEYS))}")
+        problems.extend(_unknown_keys(m, _MISSION_KEYS, where))
         if m.get("train") not in trains:
             if str(m.get("train")) not in raw_trains:
-                problems.append(f"{where}.train: unknown train {m.get('train')!r}")
+                problems.append(
+                    f"{where}.train: unknown train {m.get('train')!r}{suggest(m.get('train'), raw_trains)}"
+                )
             continue
         start = _pose(m.get("start"), f"{where}.start", problems)
         goal = _pose(m.get("goal"), f"{where}.goal", problems)
-        opts = {**defaults, **(m.get("options") or {})}
+        own = m.get("options") or {}
+        if not isinstance(own, dict):
+            problems.append(f"{where}.options: must be a mapping")
+            continue
+        opts = {**defaults, **own}
         if set(opts) - _OPTION_KEYS:
-            problems.append(f"{where}.options: unknown key(s) {', '.join(sorted(set(opts) - _OPTION_KEYS))}")
+            problems.extend(_unknown_keys(opts, _OPTION_KEYS, f"{where}.options"))
             continue
         goal_kw = {k: opts.pop(k) for k in list(opts) if k in _GOAL_OPTIONS}
         if start is None or goal is None:
             continue
         try:
             PlanOptions(**opts)
+            Start(start[0], start[1], start[2])
             Goal(goal[0], goal[1], goal[2], **goal_kw)
         except (InvalidInputError, TypeError) as exc:
             problems.append(f"{where}: {exc}")
@@ -238,8 +254,12 @@ def run_batch(
     cluster: str | None = None,
     png: bool = False,
     progress: Callable[[str], None] = lambda line: None,
+    vda5050: str | None = None,
 ) -> dict[str, Any]:
     """Plan every mission not already planned with the same inputs; write the outputs.
+
+    With ``vda5050`` (a version), every solved mission's order is written to
+    ``out/orders/<id>.json`` too.
 
     Returns:
         The summary written to ``out/summary.json``.
@@ -284,7 +304,19 @@ def run_batch(
     _atomic_write(out / "footprints.geojson", json.dumps(_footprints(fleet, plans_dir)))
     if png:
         _pictures(fleet, plans_dir, out)
+    if vda5050:
+        _orders(fleet, plans_dir, out / "orders", vda5050)
     return summary
+
+
+def _orders(fleet: Fleet, plans_dir: Path, orders_dir: Path, version: str) -> None:
+    from trailerplan.service.vda5050 import order_from_plan
+
+    orders_dir.mkdir(parents=True, exist_ok=True)
+    for rec in _records(fleet, plans_dir):
+        if "plan" in rec and rec["plan"]["status"] == "solved":
+            order = order_from_plan(rec["plan"], version, order_id=rec["id"])
+            _atomic_write(orders_dir / f"{rec['id']}.json", json.dumps(order))
 
 
 def _records(fleet: Fleet, plans_dir: Path) -> Iterator[dict[str, Any]]:
@@ -310,9 +342,9 @@ def _summarise(fleet: Fleet, plans_dir: Path, reused: int) -> dict[str, Any]:
                 corridor_width_m=m.get("corridor_width_m"),
                 error=p.get("reason", ""),
             )
-            train = [f for f in p["footprints"]["features"] if f["properties"]["vehicle"] == "all"]
-            if train:
-                shapes.append((rec["id"], shapely.geometry.shape(train[0]["geometry"])))
+            train = union_feature(p)
+            if train is not None:
+                shapes.append((rec["id"], shapely.geometry.shape(train["geometry"])))
         else:
             row.update(
                 status="error",
@@ -356,18 +388,17 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 def _footprints(fleet: Fleet, plans_dir: Path) -> dict[str, Any]:
     feats = []
     for rec in _records(fleet, plans_dir):
-        for f in rec.get("plan", {}).get("footprints", {}).get("features", []):
-            if f["properties"]["vehicle"] == "all":
-                feats.append(
-                    {"type": "Feature", "properties": {"mission": rec["id"]}, "geometry": f["geometry"]}
-                )
-    return {"type": "FeatureCollection", "features": feats}
+        f = union_feature(rec.get("plan", {}))
+        if f is not None:
+            props = {"mission": rec["id"], "frame": "map", "units": "m"}
+            feats.append({"type": "Feature", "properties": props, "geometry": f["geometry"]})
+    return {"type": "FeatureCollection", "coordinate_system": COORDINATE_SYSTEM, "features": feats}
 
 
 def _pictures(fleet: Fleet, plans_dir: Path, out: Path) -> None:
+    from trailerplan.planner.document import plan_from_dict
     from trailerplan.service.jobs import load_map_ref
     from trailerplan.service.plot import render_corridors, render_plan
-    from trailerplan.service.serialize import plan_from_dict
 
     grid_map = None
     plans = []

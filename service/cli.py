@@ -1,7 +1,13 @@
 """The ``trailerplan`` command line.
 
-Exit codes: 0 success, 1 no path within the limit (``plan``), 2 invalid input
-(a one-line message on stderr naming the file, field and problem).
+Exit codes (:func:`trailerplan.errors.exit_code` maps errors to them):
+
+- 0: success (``batch``: every mission solved);
+- 1: no path within the limit (``plan``), or at least one mission of a
+  ``batch`` got ``no_path`` or an error (``summary.json`` says which);
+- 2: invalid input, an invalid fleet file, or an output path that cannot be
+  written, with one line on stderr naming the file, field and problem. Output
+  paths are checked before any planning starts.
 """
 
 from __future__ import annotations
@@ -11,17 +17,65 @@ import json
 import math
 import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from trailerplan.kinematics.errors import InvalidInputError, InvalidRequestError, PlanningError
-from trailerplan.planner.problem import PLANNERS, PlanOptions
+from trailerplan.errors import InvalidInputError, InvalidRequestError, PlanningError, exit_code
+from trailerplan.planner.problem import (
+    DEFAULT_GOAL_TOLERANCE_XY,
+    DEFAULT_GOAL_TOLERANCE_YAW,
+    PLANNERS,
+    PlanOptions,
+)
 
 __all__ = ["main", "parse_pose"]
 
 # Options whose values may start with '-' (negative warehouse coordinates).
-_POSE_OPTIONS = ("--start", "--goal", "--goal-tolerance")
+_POSE_OPTIONS = ("--start", "--goal", "--goal-tolerance", "--start-trailers")
+
+
+def _version() -> str:
+    from trailerplan import __version__
+
+    return __version__
+
+
+def check_output_file(path: str | None, flag: str) -> None:
+    """Refuse, before any work, an output file that cannot be written.
+
+    Raises:
+        InvalidRequestError: naming the flag and the path.
+    """
+    if not path:
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise InvalidRequestError(f"{path} is a directory, not a file", field=flag)
+    parent = target.parent
+    if not parent.is_dir():
+        raise InvalidRequestError(f"cannot write {path}: folder {parent} does not exist", field=flag)
+    _probe(parent, path, flag)
+
+
+def check_output_dir(path: str, flag: str) -> None:
+    """Create an output folder (and its parents) now, or refuse it before any work."""
+    target = Path(path)
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidRequestError(f"cannot create folder {path} ({exc.strerror})", field=flag) from None
+    _probe(target, path, flag)
+
+
+def _probe(folder: Path, path: str, flag: str) -> None:
+    # Writing a file is the only test that holds for root, read-only mounts and ACLs alike.
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".trailerplan-probe-"):
+            pass
+    except OSError as exc:
+        raise InvalidRequestError(f"cannot write {path} ({exc.strerror})", field=flag) from None
 
 
 def parse_pose(text: str, field: str, n: int = 3) -> tuple[float, ...]:
@@ -101,6 +155,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from trailerplan.kinematics.train import load_train
     from trailerplan.service.simulate import load_reference, simulate
 
+    check_output_file(args.out, "--out")
+    check_output_file(args.png, "--png")
     train = load_train(args.train)
     reference = load_reference(args.reference)
     result = simulate(train, reference)
@@ -134,6 +190,7 @@ def _cmd_maps_render(args: argparse.Namespace) -> int:
     from trailerplan.maps.bundled import load_map
     from trailerplan.service.plot import render_map
 
+    check_output_file(args.out, "--out")
     m = load_map(args.map)
     render_map(m, args.out, title=m.name)
     _write_json({"map": m.name, "png": args.out}, None)
@@ -143,28 +200,47 @@ def _cmd_maps_render(args: argparse.Namespace) -> int:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from trailerplan.kinematics.train import load_train
     from trailerplan.maps.bundled import load_map
+    from trailerplan.planner.document import plan_to_dict
     from trailerplan.planner.plan import plan
     from trailerplan.planner.problem import Goal, PlanOptions, Start
-    from trailerplan.service.serialize import plan_to_dict
 
+    check_output_file(args.out, "--out")
+    check_output_file(args.png, "--png")
     start = parse_pose(args.start, "--start")
     goal = parse_pose(args.goal, "--goal")
-    tol = parse_pose(args.goal_tolerance, "--goal-tolerance", n=2) if args.goal_tolerance else None
+    tol = parse_pose(args.goal_tolerance, "--goal-tolerance", n=2)
+    trailer_yaws = None
+    if args.start_trailers:
+        n = len(args.start_trailers.split(","))
+        trailer_yaws = parse_pose(args.start_trailers, "--start-trailers", n=n)
     train = load_train(args.train)
     grid_map = load_map(args.map)
     options = PlanOptions(
         time_limit=args.time_limit, seed=args.seed, clearance_m=args.clearance, planner=args.planner
     )
-    goal_kw: dict[str, Any] = {"straight_train": args.straight_train}
-    if tol is not None:
-        goal_kw.update(tolerance_xy=tol[0], tolerance_yaw=tol[1])
-    result = plan(
-        grid_map,
-        train,
-        Start(start[0], start[1], start[2]),
-        Goal(goal[0], goal[1], goal[2], **goal_kw),
-        options,
-    )
+    try:
+        start_v = Start(start[0], start[1], start[2], trailer_yaws)
+    except InvalidInputError as exc:
+        flag = "--start-trailers" if "trailer_yaws" in (exc.field or "") else "--start"
+        raise InvalidRequestError(exc.problem, field=flag) from None
+    try:
+        goal_v = Goal(
+            goal[0],
+            goal[1],
+            goal[2],
+            tolerance_xy=tol[0],
+            tolerance_yaw=tol[1],
+            straight_train=args.straight_train,
+        )
+    except InvalidInputError as exc:
+        flag = "--goal" if exc.field in ("goal.x", "goal.y", "goal.yaw") else "--goal-tolerance"
+        raise InvalidRequestError(exc.problem, field=flag) from None
+    try:
+        result = plan(grid_map, train, start_v, goal_v, options)
+    except InvalidInputError as exc:
+        if exc.field == "start.trailer_yaws":
+            raise InvalidRequestError(exc.problem, field="--start-trailers") from None
+        raise
     if args.png:
         from trailerplan.service.plot import render_plan
 
@@ -211,12 +287,15 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 def _cmd_batch(args: argparse.Namespace) -> int:
     from trailerplan.service.batch import FleetError, load_fleet, print_progress, run_batch
 
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise InvalidRequestError(f"must lie in 1..256, got {args.workers}", field="--workers")
     try:
         fleet = load_fleet(args.fleet)
     except FleetError as exc:
         for problem in exc.problems:
             print(f"trailerplan batch: error: {args.fleet}: {problem}", file=sys.stderr)
         return 2
+    check_output_dir(args.out, "--out")
     summary = run_batch(
         fleet,
         Path(args.out),
@@ -224,21 +303,26 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         cluster=args.cluster,
         png=args.png,
         progress=print_progress,
+        vda5050=args.vda5050,
     )
     _write_json({k: summary[k] for k in ("counts", "kept_from_earlier_run", "conflicts")}, None)
+    failed = [r["id"] for r in summary["missions"] if r["status"] != "solved"]
+    if failed:
+        print(
+            f"trailerplan batch: {len(failed)} mission(s) not solved: {', '.join(failed)} (see summary.json)",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
 def _cmd_export_vda5050(args: argparse.Namespace) -> int:
-    from trailerplan.service.serialize import read_json_file
+    from trailerplan.planner.document import read_plan_file
     from trailerplan.service.vda5050 import order_from_plan
 
+    check_output_file(args.out, "--out")
     path = Path(args.plan)
-    doc = read_json_file(path)
-    if not isinstance(doc, dict) or not {"status", "poses", "s", "corridor", "inputs"} <= set(doc):
-        raise InvalidRequestError(
-            "is not a trailerplan plan (status, poses, s, corridor, inputs)", source=str(path)
-        )
+    doc = read_plan_file(path)
     try:
         order = order_from_plan(doc, args.version, args.manufacturer, args.serial, args.order_id)
     except InvalidInputError as exc:
@@ -251,6 +335,7 @@ def _cmd_export_factsheet(args: argparse.Namespace) -> int:
     from trailerplan.kinematics.train import load_train
     from trailerplan.service.vda5050 import factsheet
 
+    check_output_file(args.out, "--out")
     for name in ("speed_max", "acceleration_max", "deceleration_max", "height_max", "max_load_mass"):
         value = getattr(args, name)
         if not math.isfinite(value) or value <= 0:
@@ -270,18 +355,42 @@ def _cmd_export_factsheet(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_completion(args: argparse.Namespace) -> int:
+    import shtab
+
+    sys.stdout.write(shtab.complete(_build_parser(), shell=args.shell) + "\n")
+    return 0
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows every default in ``--help``, but not the noise of ``None`` and ``False``."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default in (None, False) or action.default is argparse.SUPPRESS:
+            return action.help or ""
+        return super()._get_help_string(action) or ""
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="trailerplan", description="Path planning for tugger trains with passive trailers."
+        prog="trailerplan",
+        description="Path planning for tugger trains with passive trailers. "
+        "Poses are X,Y,YAW in metres and radians.",
+        epilog="Exit codes: 0 success, 1 no path (or a batch mission not solved), 2 invalid input.",
+        formatter_class=_Formatter,
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("analyze", help="steady state of a train on a circle")
+    def command(name: str, help_: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help_, description=help_, formatter_class=_Formatter)
+
+    p = command("analyze", "steady state of a train on a circle")
     p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
     p.add_argument("--radius", required=True, type=float, help="tractor path radius (m)")
     p.set_defaults(func=_cmd_analyze)
 
-    p = sub.add_parser("simulate", help="drive a train along a line/arc reference")
+    p = command("simulate", "drive a train along a line/arc reference")
     p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
     p.add_argument("--reference", required=True, help='JSON {"segments": [...]}')
     p.add_argument("--out", help="write the JSON here instead of stdout")
@@ -289,45 +398,72 @@ def _build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     defaults = PlanOptions()
-    p = sub.add_parser("plan", help="plan a path for a train on a map")
+    p = command("plan", "plan a path for a train on a map")
     p.add_argument("--map", required=True, help="a bundled map name or a .yaml/.geojson path")
     p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
     p.add_argument("--start", required=True, help="tractor start X,Y,YAW (m, m, rad)")
+    p.add_argument(
+        "--start-trailers", help="start headings Y1,Y2,... of trailers 1..N (rad; default: straight behind)"
+    )
     p.add_argument("--goal", required=True, help="tractor goal X,Y,YAW (m, m, rad)")
-    p.add_argument("--goal-tolerance", help="XY,YAW tolerance (default 0.3,0.2)")
+    p.add_argument(
+        "--goal-tolerance",
+        default=f"{DEFAULT_GOAL_TOLERANCE_XY},{DEFAULT_GOAL_TOLERANCE_YAW}",
+        help="XY,YAW goal tolerance (m, rad)",
+    )
     p.add_argument("--straight-train", action="store_true", help="every hitch straight at the goal")
-    p.add_argument("--time-limit", type=float, default=defaults.time_limit, help="seconds")
-    p.add_argument("--seed", type=int, default=defaults.seed)
-    p.add_argument("--clearance", type=float, default=defaults.clearance_m, help="margin (m)")
-    p.add_argument("--planner", default=defaults.planner, choices=PLANNERS)
+    p.add_argument("--time-limit", type=float, default=defaults.time_limit, help="search time limit (s)")
+    p.add_argument("--seed", type=int, default=defaults.seed, help="the same seed gives the same plan")
+    p.add_argument(
+        "--clearance", type=float, default=defaults.clearance_m, help="safety margin around every body (m)"
+    )
+    p.add_argument("--planner", default=defaults.planner, choices=PLANNERS, help="search algorithm")
     p.add_argument("--out", help="write the plan JSON here (stdout gets a summary)")
     p.add_argument("--png", help="draw the plan to this PNG")
     p.set_defaults(func=_cmd_plan)
 
-    p = sub.add_parser("batch", help="plan every mission of a fleet file")
+    p = command("batch", "plan every mission of a fleet file")
     p.add_argument("fleet", help="fleet file (YAML or JSON)")
     p.add_argument("--out", required=True, help="output folder (resumable)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: cores)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     p.add_argument("--cluster", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--png", action="store_true", help="a picture per mission and one of all corridors")
+    p.add_argument(
+        "--vda5050",
+        nargs="?",
+        const="2.1.0",
+        choices=["2.1.0", "3.0.0"],
+        help="also write each solved mission's VDA 5050 order to OUT/orders/ID.json (version 2.1.0 "
+        "if none is given)",
+    )
     p.set_defaults(func=_cmd_batch)
 
-    export = sub.add_parser("export", help="hand plans to dispatch systems").add_subparsers(
+    export = command("export", "hand plans to dispatch systems").add_subparsers(
         dest="export_command", required=True, metavar="FORMAT"
     )
-    p = export.add_parser("vda5050", help="a plan as a VDA 5050 order")
-    p.add_argument("plan", help="plan JSON written by trailerplan plan --out")
-    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"])
-    p.add_argument("--manufacturer", default="trailerplan")
-    p.add_argument("--serial", default="tugger-1")
+    p = export.add_parser(
+        "vda5050",
+        help="a plan as a VDA 5050 order",
+        description="a plan as a VDA 5050 order",
+        formatter_class=_Formatter,
+    )
+    p.add_argument("plan", help="plan JSON (from plan --out, or a batch's OUT/plans/ID.json)")
+    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"], help="VDA 5050 version")
+    p.add_argument("--manufacturer", default="trailerplan", help="the vehicle's manufacturer")
+    p.add_argument("--serial", default="tugger-1", help="the vehicle's serial number")
     p.add_argument("--order-id", help="default: the plan's id")
     p.add_argument("--out", help="write the order here instead of stdout")
     p.set_defaults(func=_cmd_export_vda5050)
-    p = export.add_parser("factsheet", help="a train as a VDA 5050 factsheet")
+    p = export.add_parser(
+        "factsheet",
+        help="a train as a VDA 5050 factsheet",
+        description="a train as a VDA 5050 factsheet",
+        formatter_class=_Formatter,
+    )
     p.add_argument("train", help="train spec (YAML or JSON)")
-    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"])
-    p.add_argument("--manufacturer", default="trailerplan")
-    p.add_argument("--serial", default="tugger-1")
+    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"], help="VDA 5050 version")
+    p.add_argument("--manufacturer", default="trailerplan", help="the vehicle's manufacturer")
+    p.add_argument("--serial", default="tugger-1", help="the vehicle's serial number")
     p.add_argument("--speed-max", type=float, default=1.5, help="m/s")
     p.add_argument("--acceleration-max", type=float, default=0.5, help="m/s^2")
     p.add_argument("--deceleration-max", type=float, default=0.8, help="m/s^2")
@@ -336,14 +472,14 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the factsheet here instead of stdout")
     p.set_defaults(func=_cmd_export_factsheet)
 
-    p = sub.add_parser("serve", help="run the REST service")
+    p = command("serve", "run the REST service")
     p.add_argument("--host", help="default 127.0.0.1 (env TRAILERPLAN_HOST)")
-    p.add_argument("--port", type=int, help="default 8000")
+    p.add_argument("--port", type=int, help="default 8000 (env TRAILERPLAN_PORT)")
     p.add_argument("--data-dir", help="where the SQLite file lives (default ./data)")
-    p.add_argument("--workers", type=int, help="planning worker processes (default: cores)")
+    p.add_argument("--workers", type=int, help="planning worker processes (default: one per core)")
     p.set_defaults(func=_cmd_serve)
 
-    maps = sub.add_parser("maps", help="list, inspect and draw maps").add_subparsers(
+    maps = command("maps", "list, inspect and draw maps").add_subparsers(
         dest="maps_command", required=True, metavar="ACTION"
     )
     p = maps.add_parser("list", help="the bundled maps")
@@ -355,6 +491,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("map", help="a bundled name or a .yaml/.geojson path")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.set_defaults(func=_cmd_maps_render)
+
+    p = command("completion", 'print a shell completion script (e.g. eval "$(trailerplan completion bash)")')
+    p.add_argument("shell", choices=["bash", "zsh", "tcsh"], help="the shell")
+    p.set_defaults(func=_cmd_completion)
     return parser
 
 
@@ -364,12 +504,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(_join_pose_values(sys.argv[1:] if argv is None else argv))
     try:
         code: int = args.func(args)
-    except InvalidInputError as exc:
-        print(f"trailerplan {args.command}: error: {exc}", file=sys.stderr)
-        return 2
     except PlanningError as exc:
         print(f"trailerplan {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return exit_code(exc)
     except KeyboardInterrupt:
         print(f"trailerplan {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -8,7 +8,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from trailerplan.kinematics.errors import InvalidInputError
+from trailerplan.errors import InvalidInputError
 from trailerplan.service.storage import NotFound
 
 __all__ = ["QueueFull", "ReadOnly", "input_error_body", "install_handlers"]

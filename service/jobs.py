@@ -13,16 +13,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from trailerplan.kinematics.errors import InvalidInputError
+from trailerplan.errors import InvalidInputError
 from trailerplan.kinematics.train import train_from_mapping
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.geometry import GeometryCache
 from trailerplan.maps.layout import layout_from_geojson
 from trailerplan.maps.model import GridMap, MapLimits
 from trailerplan.maps.ros import load_ros_map
+from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
-from trailerplan.service.serialize import plan_to_dict
 
 __all__ = ["WorkerState", "init_worker", "load_map_ref", "run_plan_job"]
 

@@ -11,7 +11,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.train import Train
 

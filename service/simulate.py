@@ -8,12 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.analysis import Corridor, corridor, extended_path, tracking_errors
-from trailerplan.kinematics.errors import InvalidRequestError
 from trailerplan.kinematics.path import DEFAULT_SAMPLE_SPACING, parse_segments, sample_segments
 from trailerplan.kinematics.rollout import rollout
 from trailerplan.kinematics.train import Train
-from trailerplan.service.serialize import read_json_file
+from trailerplan.planner.document import read_json_file
 
 __all__ = ["Simulation", "load_reference", "simulate"]
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from trailerplan.kinematics.errors import InvalidRequestError
+from trailerplan.errors import InvalidRequestError
 
 __all__ = ["FIT_TOLERANCE", "VERSIONS", "load_schema", "order_from_plan", "split_edges"]
 

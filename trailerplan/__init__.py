@@ -1,7 +1,206 @@
 """trailerplan: path planning for tugger trains.
 
 A tractor towing passive off-axle, on-axle and three-point trailers, planned
-with OMPL and checked with FCL for full-train clearance. The subpackages are
-:mod:`trailerplan.kinematics`, :mod:`trailerplan.maps`,
-:mod:`trailerplan.planner` and :mod:`trailerplan.service`.
+with OMPL and checked with FCL for full-train clearance. This module is the
+Python API; the CLI (``trailerplan plan``) and the REST service
+(``POST /plan``) call the same planning function.
+
+>>> import trailerplan
+>>> warehouse = trailerplan.load_map("demo-warehouse")
+>>> train = trailerplan.load_train("examples/tugger3.yaml")  # doctest: +SKIP
+>>> train = trailerplan.load_train({
+...     "tractor": {"kind": "car", "min_turning_radius": 1.2, "front": 0.6, "rear": 0.2, "width": 0.6},
+...     "trailers": [{"hitch": "off_axle", "hitch_offset": 0.5, "link_length": 0.5,
+...                   "front": 0.3, "rear": 0.35, "width": 0.6}] * 2})
+>>> result = trailerplan.plan(warehouse, train, start=(6, 4, 0), goal=(19.75, 19.5, 1.5708),
+...                           straight_train=True, seed=3)
+>>> result.status
+'solved'
+>>> result.poses.shape[1:]          # samples x (tractor + 2 trailers) x [x, y, yaw]
+(3, 3)
+>>> 20 < result.metrics["length_m"] < 40
+True
+>>> sorted(result.to_dict())[:4]    # the same JSON as `trailerplan plan --out`
+['corridor', 'footprints', 'inputs', 'metrics']
+
+Bad input raises from the error tree, naming the field:
+
+>>> trailerplan.plan(warehouse, train, start=(6, 4, 0), goal=(19.75, 19.5, 90))  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+  ...
+trailerplan.errors.InvalidRequestError: goal.yaw: yaw is in radians ... (if that was degrees: 1.5708 rad)
 """
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from trailerplan.errors import (
+    GoalInCollision,
+    InvalidInputError,
+    InvalidMapError,
+    InvalidRequestError,
+    InvalidTrainError,
+    NoPathFound,
+    PlanningError,
+    PlanningTimeout,
+    StartInCollision,
+    suggest,
+)
+from trailerplan.kinematics.train import Train
+from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+from trailerplan.planner.plan import Plan
+from trailerplan.planner.problem import Goal, PlanOptions, Start
+
+__version__ = "0.2.0"
+
+__all__ = [
+    "Goal",
+    "GoalInCollision",
+    "GridMap",
+    "InvalidInputError",
+    "InvalidMapError",
+    "InvalidRequestError",
+    "InvalidTrainError",
+    "MapLimits",
+    "NoPathFound",
+    "Plan",
+    "PlanOptions",
+    "PlanningError",
+    "PlanningTimeout",
+    "Start",
+    "StartInCollision",
+    "Train",
+    "__version__",
+    "load_map",
+    "load_train",
+    "plan",
+]
+
+_GOAL_KEYS = ("tolerance_xy", "tolerance_yaw", "straight_train", "straight_tolerance")
+_OPTION_KEYS = tuple(f.name for f in fields(PlanOptions))
+
+
+def load_map(
+    source: str | Path | Mapping[str, Any] | GridMap, limits: MapLimits = DEFAULT_LIMITS
+) -> GridMap:
+    """A map from a bundled name, a map_server ``.yaml``, a ``.geojson`` layout, or a GeoJSON mapping.
+
+    >>> load_map("nav2-depot").kind
+    'ros'
+    >>> load_map({"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {},
+    ...     "geometry": {"type": "Polygon",
+    ...                  "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]]}}]}).kind
+    'geojson'
+    >>> load_map("nav2-warehous")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+      ...
+    trailerplan.errors.InvalidMapError: nav2-warehous: ... did you mean 'nav2-warehouse'? valid: ...
+
+    Raises:
+        InvalidMapError: an unknown name, an unreadable or invalid file, or a map over ``limits``.
+    """
+    if isinstance(source, GridMap):
+        return source
+    if isinstance(source, Mapping):
+        from trailerplan.maps.layout import layout_from_geojson
+
+        return layout_from_geojson(dict(source), limits)
+    from trailerplan.maps.bundled import load_map as load
+
+    return load(source, limits)
+
+
+def load_train(source: str | Path | Mapping[str, Any] | Train) -> Train:
+    """A train from a YAML/JSON spec file or a spec mapping (every key: ``docs/trains.md``).
+
+    >>> load_train({"tractor": {"kind": "differential", "front": 0.5, "rear": 0.5, "width": 0.6}}).n_vehicles
+    1
+
+    Raises:
+        InvalidTrainError: naming the field and the problem.
+    """
+    from trailerplan.kinematics.train import load_train as load
+    from trailerplan.kinematics.train import train_from_mapping
+
+    if isinstance(source, Train):
+        return source
+    if isinstance(source, Mapping):
+        return train_from_mapping(source, source="train")
+    return load(source)
+
+
+def _start(value: Start | Sequence[float] | Mapping[str, Any]) -> Start:
+    if isinstance(value, Start):
+        return value
+    if isinstance(value, Mapping):
+        return Start(**value)
+    if isinstance(value, Sequence) and len(value) == 3:
+        x, y, yaw = value
+        return Start(x, y, yaw)
+    raise InvalidRequestError("must be a Start, (x, y, yaw) or a mapping", field="start")
+
+
+def _goal(value: Goal | Sequence[float] | Mapping[str, Any], extra: dict[str, Any]) -> Goal:
+    if isinstance(value, Goal):
+        if extra:
+            raise InvalidRequestError(
+                f"{', '.join(extra)} belong in the Goal when a Goal is given", field="goal"
+            )
+        return value
+    if isinstance(value, Mapping):
+        return Goal(**{**value, **extra})
+    if isinstance(value, Sequence) and len(value) == 3:
+        x, y, yaw = value
+        return Goal(x, y, yaw, **extra)
+    raise InvalidRequestError("must be a Goal, (x, y, yaw) or a mapping", field="goal")
+
+
+def plan(
+    map: str | Path | Mapping[str, Any] | GridMap,
+    train: str | Path | Mapping[str, Any] | Train,
+    *,
+    start: Start | Sequence[float] | Mapping[str, Any],
+    goal: Goal | Sequence[float] | Mapping[str, Any],
+    **options: Any,
+) -> Plan:
+    """Plan a path the whole train can drive; the function the CLI and the service call.
+
+    Args:
+        map: A :class:`GridMap` or anything :func:`load_map` takes.
+        train: A :class:`Train` or anything :func:`load_train` takes.
+        start: The tractor's start ``(x, y, yaw)`` (m, m, rad), or a :class:`Start`
+            (which can also set the trailers' headings).
+        goal: The tractor's goal ``(x, y, yaw)``, or a :class:`Goal`.
+        **options: Goal tolerances (``tolerance_xy``, ``tolerance_yaw``,
+            ``straight_train``, ``straight_tolerance``) when ``goal`` is a tuple,
+            and any :class:`PlanOptions` field (``time_limit``, ``seed``,
+            ``clearance_m``, ``planner``, ...).
+
+    Returns:
+        A :class:`Plan`: ``status`` is ``solved`` or ``no_path`` (with a ``reason``).
+
+    >>> plan("demo-warehouse", {"tractor": {"kind": "car", "min_turning_radius": 1.2,
+    ...      "front": 0.6, "rear": 0.2, "width": 0.6}}, start=(6, 4, 0), goal=(12, 4, 0), sed=3)
+    ... # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+      ...
+    trailerplan.errors.InvalidRequestError: options: unknown option 'sed'; did you mean 'seed'? valid: ...
+
+    Raises:
+        InvalidInputError: an invalid map, train, pose or option (the message names it).
+        StartInCollision, GoalInCollision: the pose is blocked (the message names what blocks it).
+    """
+    from trailerplan.planner.plan import plan as run
+
+    unknown = [k for k in options if k not in _OPTION_KEYS and k not in _GOAL_KEYS]
+    if unknown:
+        raise InvalidRequestError(
+            f"unknown option {unknown[0]!r}{suggest(unknown[0], _OPTION_KEYS + _GOAL_KEYS)}", field="options"
+        )
+    goal_kw = {k: v for k, v in options.items() if k in _GOAL_KEYS}
+    opts = PlanOptions(**{k: v for k, v in options.items() if k in _OPTION_KEYS})
+    return run(load_map(map), load_train(train), _start(start), _goal(goal, goal_kw), opts)

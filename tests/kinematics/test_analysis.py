@@ -7,8 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.scenes import make_train
+from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.analysis import steady_state
-from trailerplan.kinematics.errors import InvalidRequestError
 from trailerplan.kinematics.path import Arc, Line
 from trailerplan.service.simulate import simulate
 

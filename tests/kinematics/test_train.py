@@ -4,7 +4,7 @@ import json
 import pytest
 
 from tests.scenes import TRACTOR, trailer
-from trailerplan.kinematics.errors import InvalidTrainError
+from trailerplan.errors import InvalidTrainError
 from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
 
 BASE = {
@@ -44,8 +44,8 @@ DELETE = object()
         (("trailers", 0, "max_hitch_angle"), 3.2, "trailers[0].max_hitch_angle", "(0, pi)"),
         (("trailers", 0, "max_hitch_angle"), 0.0, "trailers[0].max_hitch_angle", "(0, pi)"),
         (("tractor", "min_turning_radius"), 0.0, "tractor.min_turning_radius", "positive for a car"),
-        (("tractor", "wheels"), 4, "tractor", "unknown key(s) wheels"),
-        (("trailers", 1, "colour"), "red", "trailers[1]", "unknown key(s) colour"),
+        (("tractor", "wheels"), 4, "tractor", "unknown key 'wheels'"),
+        (("trailers", 1, "colour"), "red", "trailers[1]", "unknown key 'colour'"),
         (("trailers", 0, "link_length"), float("nan"), "trailers[0].link_length", "must be finite"),
         (("trailers", 0, "front"), float("inf"), "trailers[0].front", "must be finite"),
         (("trailers", 0, "hitch"), "ball", "trailers[0].hitch", "must be one of"),

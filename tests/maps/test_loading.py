@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trailerplan.kinematics.errors import InvalidMapError
+from trailerplan.errors import InvalidMapError
 from trailerplan.maps.bundled import BUNDLED, bundled_dir, load_map
 from trailerplan.maps.geometry import GeometryCache, merge_rectangles
 from trailerplan.maps.layout import layout_from_geojson, load_layout
@@ -65,7 +65,7 @@ def _copy_warehouse(tmp_path, **yaml_overrides):
         ({"image": None}, "image: is required"),
         ({"origin": [0, 0]}, "origin: must be [x, y, yaw]"),
         ({"mode": "raw"}, "mode: must be trinary or scale"),
-        ({"colour": "red"}, "unknown key(s) colour"),
+        ({"colour": "red"}, "unknown key 'colour'"),
     ],
 )
 def test_bad_ros_maps_name_file_and_problem(tmp_path, overrides, message):

@@ -8,7 +8,7 @@ import pytest
 
 from tests.checks import check_plan
 from tests.scenes import TRACTOR, WALLED_GOAL, WALLED_ROOM, WALLED_START, benchmark_train, make_train
-from trailerplan.kinematics.errors import GoalInCollision, InvalidRequestError, StartInCollision
+from trailerplan.errors import GoalInCollision, InvalidRequestError, StartInCollision
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.layout import layout_from_geojson
 from trailerplan.planner.plan import plan

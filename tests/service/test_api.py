@@ -16,8 +16,8 @@ from tests.checks import check_plan
 from tests.scenes import TRACTOR, WALLED_ROOM, trailer
 from tests.service.server import Server
 from trailerplan.maps.bundled import bundled_dir
+from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
-from trailerplan.service.serialize import plan_from_dict
 from trailerplan.service.vda5050 import load_schema
 
 TRAIN = {
@@ -72,7 +72,7 @@ def test_plan_on_bundled_maps_passes_independent_recheck(server, truths):
         assert again["poses"] == doc["poses"]
         fp = httpx.get(f"{server.url}/plans/{doc['id']}/footprints.geojson")
         assert fp.headers["content-type"] == "application/geo+json"
-        assert [f["properties"]["vehicle"] for f in fp.json()["features"]] == [0, 1, 2, 3, "all"]
+        assert [f["properties"].get("vehicle") for f in fp.json()["features"]] == [0, 1, 2, 3, None]
         order = httpx.get(f"{server.url}/plans/{doc['id']}/vda5050", params={"version": "3.0.0"})
         assert order.status_code == 200
         jsonschema.validate(order.json(), load_schema("3.0.0"))
@@ -183,7 +183,7 @@ def test_maps_and_trains_crud_and_survive_a_crash(tmp_path):
         assert t.status_code == 201
         train_id = t.json()["id"]
         bad = httpx.post(srv.url + "/trains", json={**TRAIN, "colour": "red"})
-        assert bad.status_code == 422 and "unknown key(s) colour" in bad.text
+        assert bad.status_code == 422 and "unknown key 'colour'" in bad.text
         assert httpx.delete(srv.url + "/maps/nav2-warehouse").status_code == 403
     finally:
         srv.kill()  # a crash: nothing answered 201 may be lost

@@ -16,9 +16,9 @@ import pytest
 import yaml
 
 from tests.checks import check_plan
+from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
 from trailerplan.service.batch import FleetError, load_fleet, run_batch
-from trailerplan.service.serialize import plan_from_dict
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 

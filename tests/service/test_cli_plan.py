@@ -10,8 +10,8 @@ import pytest
 from tests.checks import check_plan
 from tests.scenes import WALLED_ROOM
 from trailerplan.maps.bundled import load_map
+from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
-from trailerplan.service.serialize import plan_from_dict
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -80,7 +80,7 @@ def test_plan_no_path_exits_1(tmp_path):
         (["--start", "6,-23.3"], "--start: expected 3 comma-separated numbers"),
         (["--start", "a,b,c"], "--start: expected numbers"),
         (["--start", "10,-18,0"], "start: not a valid train pose"),
-        (["--goal-tolerance", "0,0.2"], "goal.tolerance_xy: must be positive"),
+        (["--goal-tolerance", "0,0.2"], "--goal-tolerance: must be positive"),
         (["--time-limit", "-2"], "options.time_limit: must be positive"),
         (["--map", "nowhere.yaml"], "nowhere.yaml: cannot read file"),
     ],

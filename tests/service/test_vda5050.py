@@ -16,9 +16,9 @@ import shapely
 from tests.scenes import benchmark_train
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.maps.bundled import load_map
+from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
-from trailerplan.service.serialize import plan_to_dict
 from trailerplan.service.vda5050 import FIT_TOLERANCE, load_schema, order_from_plan
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"

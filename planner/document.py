@@ -1,0 +1,180 @@
+"""The plan as a JSON document: one format for the CLI, the service, the batch runner and the API.
+
+A batch writes each mission as a *record* ``{"id", "input_hash", "plan"}``;
+:func:`read_plan_file` accepts that as well as a plain plan, so every command
+that reads a plan reads both.
+
+Footprints are GeoJSON with counter-clockwise exterior rings (RFC 7946
+§3.1.6), but their coordinates are local planar metres in the map's frame,
+not WGS 84: every feature says so in its properties, and the collection in
+its ``coordinate_system`` member.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+import shapely.geometry
+
+from trailerplan.errors import InvalidRequestError
+
+__all__ = [
+    "COORDINATE_SYSTEM",
+    "footprints_geojson",
+    "geojson_polygon",
+    "plan_from_dict",
+    "plan_to_dict",
+    "read_json_file",
+    "read_plan_file",
+    "union_feature",
+    "unwrap_plan",
+]
+
+COORDINATE_SYSTEM = {
+    "frame": "map",
+    "units": "m",
+    "description": "local planar coordinates in metres in the map's frame (x east, y north), "
+    "not WGS 84 longitude/latitude",
+}
+_FRAME_PROPS = {"frame": "map", "units": "m"}
+_PLAN_KEYS = {"status", "poses", "s", "corridor", "inputs"}
+
+
+def _round(a: Any, digits: int = 4) -> Any:
+    return np.round(np.asarray(a, dtype=float), digits).tolist()
+
+
+def geojson_polygon(geom: shapely.Geometry) -> dict[str, Any]:
+    """A (multi)polygon as GeoJSON geometry, exteriors counter-clockwise, to 0.1 mm.
+
+    It is grown by the rounding first, so the served polygon still holds
+    every point of ``geom``.
+    """
+    grown = shapely.set_precision(shapely.buffer(geom, 2e-4), 1e-4)
+    return dict(shapely.geometry.mapping(shapely.orient_polygons(grown, exterior_cw=False)))
+
+
+def footprints_geojson(plan: Any) -> dict[str, Any]:
+    """GeoJSON FeatureCollection: each vehicle's swept polygon, then their union.
+
+    Vehicle features carry ``"vehicle": i`` (0 the tractor) and
+    ``"union": false``; the union carries ``"union": true`` and the list of
+    ``vehicles`` it covers.
+    """
+    names = ["tractor"] + [f"trailer {i}" for i in range(1, plan.train.n_vehicles)]
+    feats = []
+    for v, geom in enumerate(plan.footprints):
+        props = {"vehicle": v, "name": names[v], "union": False, "area_m2": round(geom.area, 4)}
+        feats.append(
+            {"type": "Feature", "properties": {**props, **_FRAME_PROPS}, "geometry": geojson_polygon(geom)}
+        )
+    if plan.footprints:
+        props = {
+            "name": "train",
+            "union": True,
+            "vehicles": list(range(len(plan.footprints))),
+            "area_m2": round(plan.swept.area, 4),
+        }
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {**props, **_FRAME_PROPS},
+                "geometry": geojson_polygon(plan.swept),
+            }
+        )
+    return {"type": "FeatureCollection", "coordinate_system": COORDINATE_SYSTEM, "features": feats}
+
+
+def plan_to_dict(plan: Any) -> dict[str, Any]:
+    """The plan JSON the CLI writes and the service returns (DESIGN §2)."""
+    doc: dict[str, Any] = {
+        "status": plan.status,
+        "poses": _round(plan.poses, 5),
+        "s": _round(plan.s, 5),
+        "footprints": footprints_geojson(plan),
+        "corridor": {
+            "s": _round(plan.s, 4),
+            "left_m": _round(plan.corridor_left),
+            "right_m": _round(plan.corridor_right),
+        },
+        "metrics": plan.metrics,
+        "inputs": plan.inputs,
+    }
+    if plan.reason:
+        doc["reason"] = plan.reason
+    return doc
+
+
+def _is_union(feature: dict[str, Any]) -> bool:
+    return bool(feature["properties"].get("union"))
+
+
+def union_feature(doc: dict[str, Any]) -> dict[str, Any] | None:
+    """The whole train's footprint feature of a plan document, if it has one."""
+    return next((f for f in doc.get("footprints", {}).get("features", []) if _is_union(f)), None)
+
+
+def plan_from_dict(doc: dict[str, Any]) -> Any:
+    """Rebuild a :class:`trailerplan.planner.plan.Plan` from its JSON (for drawing a stored plan)."""
+    from trailerplan.kinematics.train import train_from_mapping
+    from trailerplan.planner.plan import Plan
+
+    train = train_from_mapping(doc["inputs"]["train"])
+    feats = doc["footprints"]["features"]
+    per_vehicle = tuple(shapely.geometry.shape(f["geometry"]) for f in feats if not _is_union(f))
+    union = [shapely.geometry.shape(f["geometry"]) for f in feats if _is_union(f)]
+    poses = np.asarray(doc["poses"], dtype=float).reshape(-1, train.n_vehicles, 3)
+    return Plan(
+        status=doc["status"],
+        poses=poses,
+        s=np.asarray(doc["s"], dtype=float),
+        train=train,
+        footprints=per_vehicle,
+        swept=union[0] if union else shapely.Polygon(),
+        metrics=doc.get("metrics", {}),
+        inputs=doc.get("inputs", {}),
+        reason=doc.get("reason", ""),
+    )
+
+
+def unwrap_plan(doc: Any, source: str) -> dict[str, Any]:
+    """The plan inside a document: a plain plan, or a batch record's ``plan``.
+
+    Raises:
+        InvalidRequestError: neither, or a batch record of a mission that failed.
+    """
+    if isinstance(doc, dict) and "input_hash" in doc and "id" in doc:
+        if "plan" not in doc:
+            message = (doc.get("error") or {}).get("message", "no plan")
+            raise InvalidRequestError(f"batch mission {doc['id']!r} has no plan: {message}", source=source)
+        doc = doc["plan"]
+    if not isinstance(doc, dict) or not set(doc) >= _PLAN_KEYS:
+        raise InvalidRequestError(
+            "is not a trailerplan plan (status, poses, s, corridor, inputs) nor a batch plan record",
+            source=source,
+        )
+    return doc
+
+
+def read_json_file(path: str | Path) -> Any:
+    """Parse a JSON file, or raise an ``InvalidRequestError`` naming the file and the problem."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=str(path)) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InvalidRequestError(f"is not valid JSON ({exc})", source=str(path)) from None
+
+
+def read_plan_file(path: str | Path) -> dict[str, Any]:
+    """Read a plan file: ``trailerplan plan --out``'s plan or ``batch``'s ``plans/<id>.json``.
+
+    Raises:
+        InvalidRequestError: unreadable, not JSON, or not a plan.
+    """
+    return unwrap_plan(read_json_file(path), str(path))
