@@ -34,6 +34,11 @@ __all__ = [
 ]
 
 HITCH_TYPES = ("off_axle", "on_axle", "three_point")
+# Ranges every spec obeys: lengths from 1 mm to 100 m, names of at most 200 characters.
+MIN_LENGTH = 0.001
+MAX_LENGTH = 100.0
+MAX_NAME = 200
+MAX_TRAILERS = 64
 TRACTOR_KINDS = ("car", "differential")
 DEFAULT_MAX_HITCH_ANGLE = math.pi / 2
 DEFAULT_STEERING_GAIN = 0.5
@@ -179,11 +184,28 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
         raise InvalidTrainError("is required", field=f"{where}.{key}", source=source)
     value = d[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InvalidTrainError(f"must be a number, got {value!r}", field=f"{where}.{key}", source=source)
-    value = float(value)
+        raise InvalidTrainError(
+            f"must be a number, got {_show(value)}", field=f"{where}.{key}", source=source
+        )
+    try:
+        value = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        raise InvalidTrainError(
+            "must be finite, got a number too large", field=f"{where}.{key}", source=source
+        ) from None
     if not math.isfinite(value):
         raise InvalidTrainError(f"must be finite, got {value}", field=f"{where}.{key}", source=source)
+    hi = kw.get("max", MAX_LENGTH)
+    if abs(value) > hi:
+        raise InvalidTrainError(
+            f"must be at most {hi:g}, got {value:g}", field=f"{where}.{key}", source=source
+        )
     return value
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _close(value: Any, choices: tuple[str, ...]) -> str:
@@ -211,18 +233,23 @@ def _body(d: Mapping[str, Any], where: str, source: str | None) -> Body:
     values = {}
     for key in _BODY_KEYS:
         value = _number(d, key, where, source)
-        if value <= 0:
-            raise InvalidTrainError(f"must be positive, got {value}", field=f"{where}.{key}", source=source)
+        if value < MIN_LENGTH:
+            raise InvalidTrainError(
+                f"must be at least {MIN_LENGTH} m (1 mm), got {value:g}",
+                field=f"{where}.{key}",
+                source=source,
+            )
         values[key] = value
     return Body(**values)
 
 
-def train_from_mapping(spec: Any, source: str | None = None) -> Train:
+def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int = MAX_TRAILERS) -> Train:
     """Build and validate a :class:`Train` from a parsed spec.
 
     Args:
         spec: The parsed YAML/JSON document.
         source: File name used in error messages.
+        max_trailers: Most trailers accepted (the service sets its own, lower, limit).
 
     Raises:
         InvalidTrainError: naming the field and the problem.
@@ -254,6 +281,10 @@ def train_from_mapping(spec: Any, source: str | None = None) -> Train:
     raw = spec.get("trailers", [])
     if not isinstance(raw, list):
         raise InvalidTrainError("must be a list", field="trailers", source=source)
+    if len(raw) > max_trailers:
+        raise InvalidTrainError(
+            f"has {len(raw)} trailers, over the limit of {max_trailers}", field="trailers", source=source
+        )
     trailers = []
     for i, t in enumerate(raw):
         where = f"trailers[{i}]"
@@ -266,9 +297,11 @@ def train_from_mapping(spec: Any, source: str | None = None) -> Train:
                 source=source,
             )
         link = _number(t, "link_length", where, source)
-        if link <= 0:
+        if link < MIN_LENGTH:
             raise InvalidTrainError(
-                f"must be positive, got {link}", field=f"{where}.link_length", source=source
+                f"must be at least {MIN_LENGTH} m (1 mm), got {link:g}",
+                field=f"{where}.link_length",
+                source=source,
             )
         offset = _number(t, "hitch_offset", where, source, default=0.0)
         if offset < 0:
@@ -312,6 +345,14 @@ def train_from_mapping(spec: Any, source: str | None = None) -> Train:
     name = spec.get("name", "")
     if not isinstance(name, str):
         raise InvalidTrainError("must be a string", field="name", source=source)
+    if len(name) > MAX_NAME:
+        raise InvalidTrainError(
+            f"must be at most {MAX_NAME} characters, got {len(name)}", field="name", source=source
+        )
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:  # a lone surrogate, which no JSON answer could carry
+        raise InvalidTrainError("is not valid Unicode text", field="name", source=source) from None
     return Train(tractor=tractor, trailers=tuple(trailers), name=name)
 
 
@@ -352,6 +393,6 @@ def load_train(path: str | Path) -> Train:
         raise InvalidTrainError("is not UTF-8 text", source=str(path)) from None
     try:
         spec = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+    except (json.JSONDecodeError, yaml.YAMLError, ValueError, RecursionError) as exc:
         raise InvalidTrainError(f"is not valid YAML/JSON ({yaml_problem(exc)})", source=str(path)) from None
     return train_from_mapping(spec, source=str(path))

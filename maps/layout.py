@@ -21,7 +21,7 @@ import numpy as np
 import shapely
 
 from trailerplan.errors import InvalidMapError, yaml_problem
-from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+from trailerplan.maps.model import DEFAULT_LIMITS, MAX_COORDINATE, GridMap, MapLimits, as_finite
 
 __all__ = ["LAYOUT_MARGIN", "layout_from_geojson", "load_layout", "rasterize"]
 
@@ -42,7 +42,7 @@ def load_layout(path: str | Path, limits: MapLimits = DEFAULT_LIMITS, name: str 
         raise InvalidMapError(f"cannot read file ({exc.strerror})", source=str(path)) from None
     try:
         doc = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, over-long integers, deep nesting
         raise InvalidMapError(f"is not valid JSON ({yaml_problem(exc)})", source=str(path)) from None
     return layout_from_geojson(doc, limits, name=name or path.stem, source=str(path))
 
@@ -58,9 +58,12 @@ def _ring(coords: Any, where: str, src: str) -> list[tuple[float, float]]:
             or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in p[:2])
         ):
             raise InvalidMapError(f"point {j} must be [x, y] numbers", field=where, source=src)
-        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
-            raise InvalidMapError(f"point {j} is not finite: {p}", field=where, source=src)
-        pts.append((float(p[0]), float(p[1])))
+        x, y = as_finite(p[0]), as_finite(p[1])
+        if x is None or y is None:
+            raise InvalidMapError(
+                f"point {j} must be finite and within ±{MAX_COORDINATE:g} m", field=where, source=src
+            )
+        pts.append((x, y))
     if len(pts) < 4:
         raise InvalidMapError(
             f"ring has {len(pts)} points, a closed polygon needs at least 4", field=where, source=src

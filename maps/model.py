@@ -18,7 +18,31 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-__all__ = ["DEFAULT_LIMITS", "GridMap", "MapLimits"]
+__all__ = [
+    "DEFAULT_LIMITS",
+    "MAX_COORDINATE",
+    "MAX_RESOLUTION",
+    "MIN_RESOLUTION",
+    "GridMap",
+    "MapLimits",
+    "as_finite",
+]
+
+# Ranges every map obeys: coordinates within a kilometre-scale plant, cells of 1 mm to 10 m.
+MAX_COORDINATE = 1.0e6
+MIN_RESOLUTION = 0.001
+MAX_RESOLUTION = 10.0
+
+
+def as_finite(value: object) -> float | None:
+    """``value`` as a float if it is a finite number (not a bool) within ±MAX_COORDINATE, else ``None``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        v = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        return None
+    return v if abs(v) <= MAX_COORDINATE else None
 
 
 @dataclass(frozen=True, slots=True)

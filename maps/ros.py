@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import math
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +11,15 @@ import yaml
 from PIL import Image
 
 from trailerplan.errors import InvalidMapError, suggest, yaml_problem
-from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
+from trailerplan.maps.model import (
+    DEFAULT_LIMITS,
+    MAX_COORDINATE,
+    MAX_RESOLUTION,
+    MIN_RESOLUTION,
+    GridMap,
+    MapLimits,
+    as_finite,
+)
 
 __all__ = ["load_ros_map", "occupancy_from_image"]
 
@@ -22,10 +29,14 @@ _KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thr
 def _num(doc: dict[str, Any], key: str, src: str) -> float:
     if key not in doc:
         raise InvalidMapError("is required", field=key, source=src)
-    v = doc[key]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise InvalidMapError(f"must be a finite number, got {v!r}", field=key, source=src)
-    return float(v)
+    v = as_finite(doc[key])
+    if v is None:
+        raise InvalidMapError(
+            f"must be a finite number within ±{MAX_COORDINATE:g}",
+            field=key,
+            source=src,
+        )
+    return v
 
 
 def occupancy_from_image(
@@ -75,7 +86,7 @@ def load_ros_map(
         doc = yaml.safe_load(raw.decode("utf-8"))
     except OSError as exc:
         raise InvalidMapError(f"cannot read file ({exc.strerror})", source=src) from None
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+    except (yaml.YAMLError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise InvalidMapError(f"is not valid YAML ({yaml_problem(exc)})", source=src) from None
     if not isinstance(doc, dict):
         raise InvalidMapError("must be a YAML mapping", source=src)
@@ -85,15 +96,17 @@ def load_ros_map(
     if not isinstance(doc.get("image"), str) or not doc["image"]:
         raise InvalidMapError("is required and must be a file name", field="image", source=src)
     resolution = _num(doc, "resolution", src)
-    if resolution <= 0:
-        raise InvalidMapError(f"must be positive, got {resolution}", field="resolution", source=src)
+    if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
+        raise InvalidMapError(
+            f"must lie in [{MIN_RESOLUTION}, {MAX_RESOLUTION}] m, got {resolution:g}",
+            field="resolution",
+            source=src,
+        )
     origin = doc.get("origin")
-    if (
-        not isinstance(origin, list)
-        or len(origin) != 3
-        or not all(isinstance(v, int | float) and math.isfinite(v) for v in origin)
-    ):
-        raise InvalidMapError("must be [x, y, yaw] of finite numbers", field="origin", source=src)
+    if not isinstance(origin, list) or len(origin) != 3 or not all(as_finite(v) is not None for v in origin):
+        raise InvalidMapError(
+            f"must be [x, y, yaw] of finite numbers within ±{MAX_COORDINATE:g} m", field="origin", source=src
+        )
     if origin[2] != 0:
         raise InvalidMapError(f"rotated maps are not supported (yaw {origin[2]})", field="origin", source=src)
     occ = _num(doc, "occupied_thresh", src)
@@ -142,9 +155,25 @@ def _decode_image(
     free: float,
 ) -> np.ndarray:
     import io
+    import warnings
 
     try:
-        with Image.open(io.BytesIO(data)) as img:
+        with warnings.catch_warnings():
+            # Our own cell limit, checked on the header below, is the one that applies.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img = Image.open(io.BytesIO(data))
+    except Image.DecompressionBombError:
+        raise InvalidMapError(
+            f"image {image_name} declares more pixels than any map may have (limit {limits.max_cells} cells)",
+            field="image",
+            source=src,
+        ) from None
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise InvalidMapError(
+            f"image {image_name} cannot be decoded ({exc})", field="image", source=src
+        ) from None
+    try:
+        with img:
             w, h = img.size
             if w * h > limits.max_cells:
                 raise InvalidMapError(

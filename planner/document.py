@@ -167,7 +167,7 @@ def read_json_file(path: str | Path) -> Any:
         return json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=str(path)) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, over-long integers, deep nesting
         raise InvalidRequestError(f"is not valid JSON ({exc})", source=str(path)) from None
 
 

@@ -82,6 +82,23 @@ def _start_state(start: Start, train: Train) -> np.ndarray:
     return np.concatenate([[start.x, start.y, float(wrap_angle(start.yaw))], wrap_angle(trailers)])
 
 
+# How far outside the map's extent a start or goal may lie before it is refused as a
+# field out of range rather than diagnosed as "off the map".
+_REACH_MARGIN_M = 100.0
+
+
+def _check_in_reach(grid_map: GridMap, start: Start, goal: Goal) -> None:
+    xmin, ymin, xmax, ymax = grid_map.extent
+    m = _REACH_MARGIN_M
+    for name, x, y in (("start", start.x, start.y), ("goal", goal.x, goal.y)):
+        for axis, v, lo, hi in (("x", x, xmin, xmax), ("y", y, ymin, ymax)):
+            if not lo - m <= v <= hi + m:
+                raise InvalidRequestError(
+                    f"must lie within the map's extent {lo:.2f}..{hi:.2f} m plus {m:g} m, got {v:g}",
+                    field=f"{name}.{axis}",
+                )
+
+
 def _pose(state: np.ndarray, train: Train) -> np.ndarray:
     return chain_positions(state[:3], state[3:], train)
 
@@ -183,6 +200,7 @@ def plan(
     geometry = cache.get(grid_map) if cache is not None else build_geometry(grid_map)
     world = CollisionWorld(grid_map, geometry, train, options.clearance_m)
     model = MotionModel(world, options.collision_resolution)
+    _check_in_reach(grid_map, start, goal)
     start_state = _start_state(start, train)
     _check_start_goal(world, start_state, goal)
     inputs = _inputs(grid_map, train, start, goal, options)

@@ -20,6 +20,11 @@ __all__ = [
 DEFAULT_GOAL_TOLERANCE_XY = 0.3
 DEFAULT_GOAL_TOLERANCE_YAW = 0.2
 DEFAULT_STRAIGHT_TOLERANCE = 0.1
+# Upper ends of the ranges (the HTTP edge's schema reads these too: one source of truth).
+MAX_TOLERANCE_XY = 10.0
+MAX_TOLERANCE_YAW = math.pi
+MAX_CLEARANCE = 2.0
+MAX_TIME_LIMIT = 3600.0
 # Geometric planners search Dubins x SO2^N with trailer-writing motions; the
 # control planners propagate random controls (the baseline).
 PLANNERS = ("rrt", "kpiece", "control-rrt", "control-kpiece")
@@ -82,9 +87,17 @@ class Goal:
         for f in ("x", "y"):
             _finite(f"goal.{f}", getattr(self, f))
         _yaw("goal.yaw", self.yaw)
-        for f in ("tolerance_xy", "tolerance_yaw", "straight_tolerance"):
-            if _finite(f"goal.{f}", getattr(self, f)) <= 0:
+        caps = {
+            "tolerance_xy": MAX_TOLERANCE_XY,
+            "tolerance_yaw": MAX_TOLERANCE_YAW,
+            "straight_tolerance": math.pi,
+        }
+        for f, cap in caps.items():
+            v = _finite(f"goal.{f}", getattr(self, f))
+            if v <= 0:
                 raise InvalidRequestError("must be positive", field=f"goal.{f}")
+            if v > cap:
+                raise InvalidRequestError(f"must be at most {cap:g}, got {v:g}", field=f"goal.{f}")
         if not isinstance(self.straight_train, bool):
             raise InvalidRequestError("must be true or false", field="goal.straight_train")
 
@@ -140,5 +153,17 @@ class PlanOptions:
                     )
         if not 0 <= self.goal_bias <= 1:
             raise InvalidRequestError("must lie in [0, 1]", field="options.goal_bias")
+        if self.clearance_m > MAX_CLEARANCE:
+            raise InvalidRequestError(f"must be at most {MAX_CLEARANCE:g} m", field="options.clearance_m")
+        if self.time_limit > MAX_TIME_LIMIT:
+            raise InvalidRequestError(f"must be at most {MAX_TIME_LIMIT:g} s", field="options.time_limit")
+        for name in ("optimize_time", "motion_range", "goal_shot_range"):
+            if getattr(self, name) > 1000:
+                raise InvalidRequestError("must be at most 1000", field=f"options.{name}")
+        if self.seed > 2**31 - 1 or self.optimize_iterations > 100_000:
+            raise InvalidRequestError(
+                "is too large",
+                field="options.seed" if self.seed > 2**31 - 1 else "options.optimize_iterations",
+            )
         if self.collision_resolution > 0.2:
             raise InvalidRequestError("must be at most 0.2 m", field="options.collision_resolution")

@@ -370,7 +370,9 @@ def run_solve(
         closest = lane.closest_m if lane is not None and math.isfinite(lane.closest_m) else None
         if stopped["cancel"]:
             raise NoPathFound(
-                f"planning was cancelled after {elapsed:.2f} s", cause="cancelled", motions=motions,
+                f"planning was cancelled after {elapsed:.2f} s",
+                cause="cancelled",
+                motions=motions,
                 closest_m=closest,
             )
         parts = [f"no path within the time limit of {options.time_limit:g} s", f"{motions} motions tried"]

@@ -7,15 +7,14 @@ plans); the server's event loop only parses, queues, stores and answers.
 from __future__ import annotations
 
 import asyncio
-import base64
+import hmac
 import io
 import json
 import logging
 import multiprocessing
-import tempfile
 import time
+import uuid
 from collections.abc import AsyncIterator, Callable
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any, Literal
@@ -25,16 +24,22 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from trailerplan import __version__
-from trailerplan.errors import InvalidMapError, InvalidRequestError, yaml_problem
+from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
-from trailerplan.maps.geometry import build_geometry
-from trailerplan.maps.layout import layout_from_geojson
 from trailerplan.maps.model import MapLimits
-from trailerplan.maps.ros import load_ros_map
 from trailerplan.planner.document import plan_from_dict
-from trailerplan.service.errors import QueueFull, ReadOnly, input_error_body, install_handlers
-from trailerplan.service.jobs import init_worker, load_map_ref, run_plan_job
+from trailerplan.service.errors import (
+    QueueFull,
+    ReadOnly,
+    Unauthorized,
+    error_body,
+    input_error_body,
+    install_handlers,
+    request_id,
+)
+from trailerplan.service.jobs import geojson_upload_job, load_map_ref, ros_upload_job, run_plan_job
+from trailerplan.service.pool import PlanningPool
 from trailerplan.service.schemas import ERROR_RESPONSES, PlanRequest, to_job
 from trailerplan.service.serialize import map_summary
 from trailerplan.service.settings import Settings
@@ -52,11 +57,8 @@ class _Runtime:
         self.settings = settings
         self.limits = MapLimits(max_cells=settings.max_map_cells, max_features=settings.max_map_features)
         self.store = Store(settings.sqlite_path())
-        ctx = multiprocessing.get_context("spawn")
-        self.pool = ProcessPoolExecutor(
-            settings.workers, mp_context=ctx, initializer=init_worker, initargs=(self.limits,)
-        )
-        self.manager = ctx.Manager()
+        self.pool = PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
+        self.manager = multiprocessing.get_context("spawn").Manager()
         self.in_flight = 0
         self._bundled: list[dict[str, Any]] | None = None
 
@@ -68,7 +70,7 @@ class _Runtime:
         return self._bundled
 
     def close(self) -> None:
-        self.pool.shutdown(wait=False, cancel_futures=True)
+        self.pool.shutdown()
         self.manager.shutdown()
         self.store.close()
 
@@ -95,6 +97,8 @@ class _BodyLimit:
             message: dict = await receive()
             seen += len(message.get("body", b""))
             if seen > self.limit:
+                # Frameworks that read the body wrap our exception; the flag survives that.
+                scope["trailerplan.body_too_large"] = True
                 raise _TooLarge
             return message
 
@@ -104,7 +108,8 @@ class _BodyLimit:
             await self._reject(send)
 
     async def _reject(self, send: Callable) -> None:
-        body = json.dumps({"detail": f"request body over the limit of {self.limit} bytes"}).encode()
+        message = f"request body over the limit of {self.limit} bytes"
+        body = json.dumps(error_body(message, "body", uuid.uuid4().hex)).encode()
         await send(
             {
                 "type": "http.response.start",
@@ -185,27 +190,30 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         rt: _Runtime = request.app.state.runtime
         return rt
 
-    async def api_key(request: Request) -> None:
-        if settings.api_key is not None and request.headers.get("x-api-key") != settings.api_key:
-            raise _Unauthorized
+    key = settings.api_key.encode() if settings.api_key is not None else None
 
-    @app.exception_handler(_Unauthorized)
-    async def _unauth(_: Request, __: Exception) -> JSONResponse:
-        return JSONResponse({"detail": "missing or wrong X-API-Key"}, status_code=401)
+    async def api_key(request: Request) -> None:
+        if key is not None and not hmac.compare_digest(request.headers.get("x-api-key", "").encode(), key):
+            raise Unauthorized
 
     guarded = [Depends(api_key)]
 
-    @app.get("/health", summary="Liveness and the planning pool's state")
-    async def health(request: Request) -> dict[str, Any]:
+    @app.get("/health", summary="Liveness and the planning pool's state (503 while it is rebuilt)")
+    async def health(request: Request) -> JSONResponse:
         rt = runtime(request)
-        return {
-            "status": "ok",
+        state = rt.pool.state
+        doc = {
+            "status": "ok" if state == "ok" else "degraded",
             "pool": {
+                "state": state,
                 "workers": settings.workers,
+                "worker_pids": rt.pool.pids(),
+                "restarts": rt.pool.restarts,
                 "in_flight": rt.in_flight,
                 "queue_size": settings.queue_size,
             },
         }
+        return JSONResponse(doc, status_code=200 if state == "ok" else 503)
 
     # -- planning ----------------------------------------------------------------
     @app.post(
@@ -229,26 +237,37 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         rt.in_flight += 1
         cancel = rt.manager.Event()
         try:
-            future = asyncio.wrap_future(rt.pool.submit(run_plan_job, job, cancel))
+            task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
             while True:
-                done, _ = await asyncio.wait({future}, timeout=0.1)
+                done, _ = await asyncio.wait({task}, timeout=0.1)
                 if done:
                     break
                 if await request.is_disconnected():
                     cancel.set()  # frees the worker within ~50 ms
-            result = future.result()
+            result = task.result()
         finally:
             rt.in_flight -= 1
+        rid = request_id(request)
         if "error" in result:
-            return JSONResponse(input_error_body(result["error"]), status_code=422)  # type: ignore[return-value]
+            return JSONResponse(input_error_body(result["error"], rid), status_code=422)  # type: ignore[return-value]
         doc = result["ok"]
+        if cancel.is_set():
+            # The client is gone: nothing to answer and nothing worth storing.
+            return JSONResponse(error_body("cancelled by the client", None, rid), 499)  # type: ignore[return-value]
         doc["id"] = await run_in_threadpool(rt.store.add_plan, doc)
+        if settings.plan_retention is not None:
+            await run_in_threadpool(rt.store.prune_plans, settings.plan_retention)
         request.state.planning_time_s = doc["metrics"].get("planning_time_s")
         return doc
 
     @app.get("/plans/{plan_id}", dependencies=guarded, summary="A stored plan")
     async def get_plan(plan_id: str, request: Request) -> dict[str, Any]:
         return runtime(request).store.plan(plan_id)
+
+    @app.delete("/plans/{plan_id}", dependencies=guarded, status_code=204, summary="Delete a stored plan")
+    async def delete_plan(plan_id: str, request: Request) -> Response:
+        await run_in_threadpool(runtime(request).store.delete_plan, plan_id)
+        return Response(status_code=204)
 
     @app.get(
         "/plans/{plan_id}/footprints.geojson",
@@ -315,21 +334,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 raise InvalidRequestError("multipart needs file fields 'yaml' and 'image'", field="body")
             yaml_bytes = await yaml_part.read()  # type: ignore[union-attr]
             image_bytes = await image_part.read()  # type: ignore[union-attr]
-            name = str(form.get("name") or Path(getattr(yaml_part, "filename", "") or "map").stem)
-            summary, files = await run_in_threadpool(
-                _ros_upload, rt, yaml_bytes, image_bytes, getattr(image_part, "filename", None), name
+            name = _map_name(form.get("name") or Path(str(getattr(yaml_part, "filename", "") or "map")).stem)
+            # Decoding and rasterising are CPU work: in the pool, never on the event loop.
+            result = await rt.pool.run(
+                ros_upload_job, yaml_bytes, image_bytes, getattr(image_part, "filename", None), name
             )
-            kind = "ros"
         else:
-            try:
-                doc = json.loads(await request.body())
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise InvalidMapError(f"body is not valid JSON ({exc})", field="body") from None
-            name = str(doc.get("name") or "layout") if isinstance(doc, dict) else "layout"
-            m = await run_in_threadpool(layout_from_geojson, doc, rt.limits, name=name, source="upload")
-            summary = map_summary(m, build_geometry(m))
-            files = {"layout.geojson": json.dumps(doc)}
-            kind = "geojson"
+            result = await rt.pool.run(geojson_upload_job, await request.body())
+        if "error" in result:
+            return JSONResponse(input_error_body(result["error"], request_id(request)), 422)  # type: ignore[return-value]
+        summary, files = result["ok"]
+        name, kind = summary["name"], summary["kind"]
         ident = await run_in_threadpool(rt.store.add_map, name, kind, summary, files)
         return {"id": ident, **summary, "source": f"stored:{ident}"}
 
@@ -357,7 +372,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # -- trains ------------------------------------------------------------------
     @app.post("/trains", dependencies=guarded, status_code=201, summary="Store a train configuration")
     async def post_train(spec: dict[str, Any], request: Request) -> dict[str, Any]:
-        train = train_from_mapping(spec, source="train")
+        train = train_from_mapping(spec, source="train", max_trailers=settings.max_trailers)
         clean = train_to_mapping(train)
         ident = await run_in_threadpool(runtime(request).store.add_train, train.name, clean)
         return {"id": ident, "name": train.name, "spec": clean}
@@ -378,8 +393,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-class _Unauthorized(Exception):
-    pass
+def _map_name(raw: Any) -> str:
+    name = str(raw)
+    if not 0 < len(name) <= 200 or not name.isprintable():
+        raise InvalidRequestError("must be 1 to 200 printable characters", field="name")
+    return name
 
 
 def _map_ref(rt: _Runtime, ref: dict[str, Any]) -> dict[str, Any]:
@@ -396,30 +414,7 @@ def _map_ref(rt: _Runtime, ref: dict[str, Any]) -> dict[str, Any]:
 def _train_spec(rt: _Runtime, raw: dict[str, Any]) -> dict[str, Any]:
     if set(raw) == {"id"}:
         return rt.store.train(str(raw["id"]))
-    return train_to_mapping(train_from_mapping(raw, source="train"))
-
-
-def _ros_upload(
-    rt: _Runtime, yaml_bytes: bytes, image_bytes: bytes, image_name: str | None, name: str
-) -> tuple[dict[str, Any], dict[str, str]]:
-    import yaml
-
-    try:
-        doc = yaml.safe_load(yaml_bytes.decode("utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InvalidMapError(f"is not valid YAML ({yaml_problem(exc)})", source="yaml") from None
-    if not isinstance(doc, dict):
-        raise InvalidMapError("must be a YAML mapping", source="yaml")
-    image = Path(image_name or str(doc.get("image") or "map.pgm")).name
-    doc["image"] = image
-    text = yaml.safe_dump(doc)
-    with tempfile.TemporaryDirectory() as tmp:
-        (Path(tmp) / "map.yaml").write_text(text)
-        (Path(tmp) / image).write_bytes(image_bytes)
-        m = load_ros_map(Path(tmp) / "map.yaml", rt.limits, name=name)
-        summary = map_summary(m, build_geometry(m))
-    summary["source"] = "upload"
-    return summary, {"map.yaml": text, image: base64.b64encode(image_bytes).decode()}
+    return train_to_mapping(train_from_mapping(raw, source="train", max_trailers=rt.settings.max_trailers))
 
 
 def _render(rt: _Runtime, doc: dict[str, Any]) -> bytes:

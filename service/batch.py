@@ -98,7 +98,7 @@ def load_fleet(path: str | Path) -> Fleet:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=src) from None
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+    except (yaml.YAMLError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise InvalidRequestError(f"is not valid YAML/JSON ({yaml_problem(exc)})", source=src) from None
     if not isinstance(doc, dict):
         raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)

@@ -275,10 +275,15 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         )
         if v is not None
     }
+    from pydantic import ValidationError
+
     try:
         settings = Settings(**overrides)
-    except ValueError as exc:
-        raise InvalidRequestError(str(exc).splitlines()[0], field="serve") from None
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        name = ".".join(str(p) for p in first.get("loc", ())) or "settings"
+        message = str(first.get("msg", "invalid"))
+        raise InvalidRequestError(message, field=f"TRAILERPLAN_{name.upper()}") from None
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
     return 0

@@ -1,17 +1,42 @@
-"""The one place where errors become HTTP answers."""
+"""The one place where errors become HTTP answers, all in one JSON shape.
+
+Every 4xx and 5xx body is ``{"detail": {"field": ..., "message": ...,
+"request_id": ...}}`` (plus ``type``, ``problem`` and ``vehicle`` for domain
+errors), or ``{"detail": [ ... ]}`` with one such object per problem when a
+request body fails validation. ``field`` is a dotted path (``goal.yaw``,
+``train.trailers[1].link_length``) or ``null`` when no field is at fault.
+Values from the request are never echoed (they may be NaN or a lone
+surrogate, which JSON cannot carry). A catch-all answers a JSON 500 with the
+request id, and the log has the traceback under the same id.
+"""
 
 from __future__ import annotations
 
+import logging
+import math
+import uuid
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from trailerplan.errors import InvalidInputError
+from trailerplan.errors import InvalidInputError, http_status
+from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
 
-__all__ = ["QueueFull", "ReadOnly", "input_error_body", "install_handlers"]
+__all__ = [
+    "QueueFull",
+    "ReadOnly",
+    "Unauthorized",
+    "error_body",
+    "input_error_body",
+    "install_handlers",
+    "request_id",
+]
+
+log = logging.getLogger("trailerplan.service")
 
 
 class QueueFull(RuntimeError):
@@ -22,43 +47,124 @@ class ReadOnly(PermissionError):
     """A bundled map cannot be changed."""
 
 
-def input_error_body(exc: InvalidInputError | dict[str, Any]) -> dict[str, Any]:
-    """``{"detail": {...}}`` naming the field and the problem (and the vehicle, if any)."""
-    if isinstance(exc, dict):
-        info = exc
-    else:
-        info = {
+class Unauthorized(PermissionError):
+    """Missing or wrong API key."""
+
+
+def request_id(request: Request) -> str:
+    """The id of this request (``X-Request-ID`` if the client sent a sane one)."""
+    rid = getattr(request.state, "request_id", None)
+    if rid is None:
+        sent = request.headers.get("x-request-id", "")
+        rid = sent if 0 < len(sent) <= 64 and sent.isascii() and sent.isprintable() else uuid.uuid4().hex
+        request.state.request_id = rid
+    return str(rid)
+
+
+def _safe(text: Any) -> str:
+    # A message must survive JSON encoding whatever the client sent.
+    return str(text).encode("utf-8", "replace").decode("utf-8")[:2000]
+
+
+def error_body(message: str, field: str | None, rid: str, **extra: Any) -> dict[str, Any]:
+    """``{"detail": {"field", "message", "request_id", ...}}``."""
+    detail = {"field": field, "message": _safe(message), "request_id": rid}
+    detail.update({k: (_safe(v) if isinstance(v, str) else v) for k, v in extra.items() if v is not None})
+    return {"detail": detail}
+
+
+def input_error_body(exc: InvalidInputError | dict[str, Any], rid: str) -> dict[str, Any]:
+    """The body of a domain input error (an exception, or the dict a worker sent back)."""
+    info = (
+        exc
+        if isinstance(exc, dict)
+        else {
             "type": type(exc).__name__,
             "message": str(exc),
             "field": exc.field,
             "problem": exc.problem,
             "vehicle": getattr(exc, "vehicle", None),
         }
-    return {"detail": {k: v for k, v in info.items() if v is not None}}
+    )
+    extra = {k: v for k, v in info.items() if k not in ("message", "field")}
+    return error_body(str(info.get("message", "")), info.get("field"), rid, **extra)
+
+
+def _loc(loc: tuple[Any, ...]) -> str | None:
+    parts = [p for p in loc if p not in ("body", "query", "path", "header")]
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or None
+
+
+def _validation_message(err: dict[str, Any]) -> str:
+    msg = str(err.get("msg", "invalid"))
+    value = err.get("input")
+    if isinstance(value, float) and not math.isfinite(value):
+        msg += " (got a non-finite number)"
+    return msg
 
 
 def install_handlers(app: FastAPI) -> None:
-    """Map the domain's errors to status codes: 422, 404, 403, 503."""
+    """Map every error to its status and the one shape: 422, 404, 403, 401, 413, 503, 500."""
+
+    def answer(
+        request: Request, status: int, message: str, field: str | None = None, **kw: Any
+    ) -> JSONResponse:
+        headers = kw.pop("headers", None)
+        return JSONResponse(error_body(message, field, request_id(request), **kw), status, headers=headers)
 
     @app.exception_handler(InvalidInputError)
-    async def _invalid(_: Request, exc: InvalidInputError) -> JSONResponse:
-        return JSONResponse(input_error_body(exc), status_code=422)
+    async def _invalid(request: Request, exc: InvalidInputError) -> JSONResponse:
+        return JSONResponse(input_error_body(exc, request_id(request)), status_code=http_status(exc))
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        rid = request_id(request)
+        items = [
+            {
+                "field": _loc(tuple(e.get("loc", ()))),
+                "message": _safe(_validation_message(e)),
+                "request_id": rid,
+            }
+            for e in exc.errors()
+        ]
+        return JSONResponse({"detail": items}, status_code=422)
 
     @app.exception_handler(NotFound)
-    async def _missing(_: Request, exc: NotFound) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=404)
+    async def _missing(request: Request, exc: NotFound) -> JSONResponse:
+        return answer(request, 404, str(exc))
 
     @app.exception_handler(ReadOnly)
-    async def _read_only(_: Request, exc: ReadOnly) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=403)
+    async def _read_only(request: Request, exc: ReadOnly) -> JSONResponse:
+        return answer(request, 403, str(exc))
+
+    @app.exception_handler(Unauthorized)
+    async def _unauthorized(request: Request, exc: Unauthorized) -> JSONResponse:
+        return answer(request, 401, "missing or wrong X-API-Key", "X-API-Key")
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if request.scope.get("trailerplan.body_too_large"):
+            return answer(request, 413, "request body over the limit", "body")
         # A body that cannot even be parsed is invalid input like any other: 422.
         status = 422 if exc.status_code == 400 else exc.status_code
-        detail = f"request body cannot be parsed: {exc.detail}" if exc.status_code == 400 else exc.detail
-        return JSONResponse({"detail": detail}, status_code=status, headers=exc.headers)
+        message = (
+            f"request body cannot be parsed: {exc.detail}" if exc.status_code == 400 else str(exc.detail)
+        )
+        return answer(request, status, message, "body" if status == 422 else None, headers=exc.headers)
 
     @app.exception_handler(QueueFull)
-    async def _full(_: Request, exc: QueueFull) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "2"})
+    async def _full(request: Request, exc: QueueFull) -> JSONResponse:
+        return answer(request, 503, str(exc), headers={"Retry-After": "2"})
+
+    @app.exception_handler(WorkerDied)
+    async def _died(request: Request, exc: WorkerDied) -> JSONResponse:
+        return answer(request, 503, str(exc), headers={"Retry-After": "1"})
+
+    @app.exception_handler(Exception)
+    async def _crash(request: Request, exc: Exception) -> JSONResponse:
+        rid = request_id(request)
+        log.exception("unhandled error in request %s", rid)
+        return JSONResponse(error_body("internal error; the log has the details", None, rid), status_code=500)

@@ -13,18 +13,29 @@ import time
 from pathlib import Path
 from typing import Any
 
-from trailerplan.errors import InvalidInputError
+from trailerplan.errors import InvalidInputError, InvalidMapError, InvalidRequestError, yaml_problem
 from trailerplan.kinematics.train import train_from_mapping
 from trailerplan.maps.bundled import load_map
-from trailerplan.maps.geometry import GeometryCache
+from trailerplan.maps.geometry import GeometryCache, build_geometry
 from trailerplan.maps.layout import layout_from_geojson
 from trailerplan.maps.model import GridMap, MapLimits
 from trailerplan.maps.ros import load_ros_map
 from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
+from trailerplan.service.serialize import map_summary
 
-__all__ = ["WorkerState", "init_worker", "load_map_ref", "run_plan_job"]
+__all__ = [
+    "WorkerState",
+    "geojson_upload_job",
+    "init_worker",
+    "load_map_ref",
+    "ros_upload_job",
+    "run_plan_job",
+]
+
+# Longest file name kept from a multipart upload; anything odd is replaced.
+_MAX_FILENAME = 100
 
 
 def load_map_ref(ref: dict[str, Any], limits: MapLimits) -> GridMap:
@@ -73,6 +84,92 @@ def init_worker(limits: MapLimits) -> None:
     WorkerState.current = WorkerState(limits)
 
 
+def _error(exc: InvalidInputError) -> dict[str, Any]:
+    return {
+        "error": {
+            "type": type(exc).__name__,
+            "message": str(exc),
+            "field": exc.field,
+            "problem": exc.problem,
+            "vehicle": getattr(exc, "vehicle", None),
+        }
+    }
+
+
+def _state() -> WorkerState:
+    if WorkerState.current is None:  # a Dask worker, which ran no initializer
+        init_worker(MapLimits())
+    assert WorkerState.current is not None
+    return WorkerState.current
+
+
+def geojson_upload_job(body: bytes) -> dict[str, Any]:
+    """Parse and validate an uploaded GeoJSON layout (in a worker).
+
+    Returns:
+        ``{"ok": (summary, files)}`` or ``{"error": {...}}``.
+    """
+    try:
+        try:
+            doc = json.loads(body)
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError, ValueError) as exc:
+            # ValueError: integers longer than Python's digit limit; RecursionError: absurd nesting.
+            problem = yaml_problem(exc) if isinstance(exc, json.JSONDecodeError) else type(exc).__name__
+            raise InvalidMapError(f"body is not valid JSON ({problem})", field="body") from None
+        raw_name = doc.get("name", "layout") if isinstance(doc, dict) else "layout"
+        name = str(raw_name)[:200] if isinstance(raw_name, str) and raw_name.isprintable() else "layout"
+        m = layout_from_geojson(doc, _state().limits, name=name, source="upload")
+        summary = map_summary(m, build_geometry(m))
+        return {"ok": (summary, {"layout.geojson": json.dumps(doc)})}
+    except InvalidInputError as exc:
+        return _error(exc)
+
+
+def _image_name(given: str | None, data: bytes) -> str:
+    name = Path(str(given or "")).name
+    ok = 0 < len(name) <= _MAX_FILENAME and name.isprintable() and name not in (".", "..")
+    ok = ok and all(c.isalnum() or c in "-_." for c in name)
+    if ok:
+        return name
+    return "map.png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "map.pgm"
+
+
+def ros_upload_job(
+    yaml_bytes: bytes, image_bytes: bytes, image_name: str | None, name: str
+) -> dict[str, Any]:
+    """Decode and validate an uploaded map_server YAML and image (in a worker).
+
+    Returns:
+        ``{"ok": (summary, files)}`` or ``{"error": {...}}``; messages name
+        ``yaml`` or ``image``, never a temporary path.
+    """
+    import yaml
+
+    try:
+        try:
+            doc = yaml.safe_load(yaml_bytes.decode("utf-8"))
+        except (yaml.YAMLError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise InvalidMapError(f"is not valid YAML ({yaml_problem(exc)})", source="yaml") from None
+        if not isinstance(doc, dict):
+            raise InvalidMapError("must be a YAML mapping", source="yaml")
+        image = _image_name(image_name, image_bytes)
+        doc["image"] = image
+        text = yaml.safe_dump(doc)
+        with tempfile.TemporaryDirectory() as tmp:
+            (Path(tmp) / "map.yaml").write_text(text)
+            (Path(tmp) / image).write_bytes(image_bytes)
+            try:
+                m = load_ros_map(Path(tmp) / "map.yaml", _state().limits, name=name)
+            except InvalidInputError as exc:
+                source = "image" if exc.source and exc.source.endswith(image) else "yaml"
+                raise InvalidMapError(exc.problem, field=exc.field, source=source) from None
+            summary = map_summary(m, build_geometry(m))
+        summary["source"] = "upload"
+        return {"ok": (summary, {"map.yaml": text, image: base64.b64encode(image_bytes).decode()})}
+    except InvalidInputError as exc:
+        return _error(exc)
+
+
 def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
     """Plan one request in a worker process.
 
@@ -85,10 +182,7 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
         ``{"ok": plan_doc}`` or ``{"error": {...}}`` for input errors, so the
         server maps them without unpickling exception types.
     """
-    if WorkerState.current is None:  # a Dask worker, which ran no initializer
-        init_worker(MapLimits())
-    state = WorkerState.current
-    assert state is not None
+    state = _state()
     try:
         grid_map = load_map_ref(job["map"], state.limits)
         train = train_from_mapping(job["train"], source="train")
@@ -110,12 +204,6 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
         doc["inputs"]["map"]["ref"] = {k: v for k, v in job["map"].items() if k != "files"}
         return {"ok": doc}
     except InvalidInputError as exc:
-        return {
-            "error": {
-                "type": type(exc).__name__,
-                "message": str(exc),
-                "field": exc.field,
-                "problem": exc.problem,
-                "vehicle": getattr(exc, "vehicle", None),
-            }
-        }
+        return _error(exc)
+    except MemoryError:
+        return _error(InvalidRequestError("the plan needs more memory than a worker may use", field="body"))

@@ -10,10 +10,18 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from trailerplan.errors import InvalidRequestError
 from trailerplan.planner.problem import (
     DEFAULT_GOAL_TOLERANCE_XY,
     DEFAULT_GOAL_TOLERANCE_YAW,
+    DEFAULT_STRAIGHT_TOLERANCE,
+    MAX_CLEARANCE,
+    MAX_TOLERANCE_XY,
+    MAX_TOLERANCE_YAW,
     PLANNERS,
+    Goal,
+    PlanOptions,
+    Start,
 )
 
 __all__ = [
@@ -49,9 +57,10 @@ class GoalIn(BaseModel):
     x: float
     y: float
     yaw: float
-    tolerance_xy: float = Field(DEFAULT_GOAL_TOLERANCE_XY, gt=0, le=10)
-    tolerance_yaw: float = Field(DEFAULT_GOAL_TOLERANCE_YAW, gt=0, le=3.1416)
+    tolerance_xy: float = Field(DEFAULT_GOAL_TOLERANCE_XY, gt=0, le=MAX_TOLERANCE_XY)
+    tolerance_yaw: float = Field(DEFAULT_GOAL_TOLERANCE_YAW, gt=0, le=MAX_TOLERANCE_YAW)
     straight_train: bool = False
+    straight_tolerance: float = Field(DEFAULT_STRAIGHT_TOLERANCE, gt=0, le=MAX_TOLERANCE_YAW)
 
 
 class OptionsIn(BaseModel):
@@ -60,7 +69,7 @@ class OptionsIn(BaseModel):
     model_config = _STRICT
     time_limit: float | None = Field(None, gt=0)
     seed: int = Field(1, ge=1, le=2**31 - 1)
-    clearance_m: float = Field(0.0, ge=0, le=2.0)
+    clearance_m: float = Field(0.0, ge=0, le=MAX_CLEARANCE)
     planner: PlannerName = "rrt"
 
 
@@ -155,10 +164,18 @@ def to_job(
     """The worker's job dictionary for a validated request (time limit resolved and capped)."""
     options = req.options.model_dump()
     limit = options.pop("time_limit") or default_time
-    options["time_limit"] = min(limit, max_time)
+    if limit > max_time:
+        raise InvalidRequestError(
+            f"must be at most {max_time:g} s (this server's maximum)", field="options.time_limit"
+        )
+    options["time_limit"] = limit
     start = req.start.model_dump()
     if start["trailer_yaws"] is not None:
         start["trailer_yaws"] = tuple(start["trailer_yaws"])
+    # The domain values check every range (yaw in radians, tolerances, options) before any queueing.
+    Start(**start)
+    Goal(**req.goal.model_dump())
+    PlanOptions(**options)
     return {
         "map": map_ref,
         "train": train_spec,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings"]
@@ -27,7 +27,30 @@ class Settings(BaseSettings):
     max_map_features: int = Field(20_000, ge=1)
     default_time_limit: float = Field(5.0, gt=0)
     max_time_limit: float = Field(60.0, gt=0)
-    api_key: str | None = None
+    api_key: str | None = Field(None, description="when set, every route but /health wants X-API-Key")
+    worker_memory_mb: int | None = Field(
+        4096,
+        ge=256,
+        le=1_048_576,
+        description="address-space cap of each planning worker (MiB); 0 or unset: none",
+    )
+    max_trailers: int = Field(16, ge=0, le=64, description="trailers a train may have")
+    plan_retention: int | None = Field(
+        None, ge=1, le=10_000_000, description="keep only this many newest plans (unset: keep all)"
+    )
+
+    @field_validator("api_key")
+    @classmethod
+    def _key_not_empty(cls, v: str | None) -> str | None:
+        # An empty key would let an empty header in: refuse it at start-up.
+        if v is not None and not v.strip():
+            raise ValueError("TRAILERPLAN_API_KEY is set but empty; unset it or give a key")
+        return v
+
+    @field_validator("worker_memory_mb", mode="before")
+    @classmethod
+    def _zero_is_none(cls, v: object) -> object:
+        return None if v in (0, "0", "") else v
 
     def sqlite_path(self) -> Path:
         """The SQLite file the database URL names."""

@@ -150,6 +150,17 @@ class Store:
         doc: dict[str, Any] = json.loads(row[0])
         return doc
 
+    def delete_plan(self, ident: str) -> None:
+        """Delete a stored plan."""
+        if not self._write("DELETE FROM plans WHERE id = ?", (ident,)):
+            raise NotFound("plan", ident)
+
+    def prune_plans(self, keep: int) -> int:
+        """Keep only the newest ``keep`` plans; returns how many were deleted."""
+        return self._write(
+            "DELETE FROM plans WHERE id NOT IN (SELECT id FROM plans ORDER BY created DESC LIMIT ?)", (keep,)
+        )
+
     def counts(self) -> dict[str, int]:
         """How many maps, trains and plans are stored."""
         return {t: int(self._all(f"SELECT COUNT(*) FROM {t}")[0][0]) for t in ("maps", "trains", "plans")}

@@ -176,6 +176,10 @@ def yaml_problem(exc: Exception) -> str:
     ...     print(yaml_problem(exc))
     line 2, column 2: expected ',' or ']', but got ':'
     """
+    if isinstance(exc, RecursionError):
+        return "nested too deeply"
+    if type(exc) is ValueError and "digits" in str(exc):
+        return "a number has too many digits"
     mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
     problem = getattr(exc, "problem", None) or getattr(exc, "msg", None) or type(exc).__name__
     if mark is not None:

@@ -32,10 +32,10 @@ DELETE = object()
 @pytest.mark.parametrize(
     ("path", "value", "field", "message"),
     [
-        (("trailers", 0, "link_length"), 0.0, "trailers[0].link_length", "must be positive"),
-        (("trailers", 0, "link_length"), -1.0, "trailers[0].link_length", "must be positive"),
-        (("trailers", 0, "width"), 0, "trailers[0].width", "must be positive"),
-        (("tractor", "front"), -0.1, "tractor.front", "must be positive"),
+        (("trailers", 0, "link_length"), 0.0, "trailers[0].link_length", "must be at least 0.001 m"),
+        (("trailers", 0, "link_length"), -1.0, "trailers[0].link_length", "must be at least 0.001 m"),
+        (("trailers", 0, "width"), 0, "trailers[0].width", "must be at least 0.001 m"),
+        (("tractor", "front"), -0.1, "tractor.front", "must be at least 0.001 m"),
         (("trailers", 0, "hitch_offset"), -0.2, "trailers[0].hitch_offset", "must not be negative"),
         (("trailers", 1, "hitch_offset"), 0.3, "trailers[1].hitch_offset", "must be 0 for an on_axle"),
         (("trailers", 2, "steering_gain"), 1.0, "trailers[2].steering_gain", "[0, 1)"),

@@ -58,8 +58,8 @@ def _copy_warehouse(tmp_path, **yaml_overrides):
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ({"resolution": 0}, "resolution: must be positive"),
-        ({"resolution": -0.05}, "resolution: must be positive"),
+        ({"resolution": 0}, "resolution: must lie in [0.001, 10.0] m"),
+        ({"resolution": -0.05}, "resolution: must lie in [0.001, 10.0] m"),
         ({"free_thresh": 0.7}, "thresholds out of order"),
         ({"image": "missing.pgm"}, "image missing.pgm cannot be read"),
         ({"image": None}, "image: is required"),
@@ -123,7 +123,7 @@ POLY = {"type": "Polygon", "coordinates": square(0, 0, 2)}
         ),
         (
             fc({"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, float("nan")], [0, 0]]]}),
-            "is not finite",
+            "must be finite and within",
         ),
         (fc({"type": "LineString", "coordinates": [[0, 0], [1, 1]]}), "must be a Polygon or MultiPolygon"),
         (fc(POLY, roles=["wall"]), "features[0].properties.role: role must be one of"),

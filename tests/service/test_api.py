@@ -160,7 +160,7 @@ def test_body_over_limit_is_413(server):
     big = {**DEMO, "padding": "x" * 21_000_000}
     r = httpx.post(server.url + "/plan", json=big, timeout=60)
     assert r.status_code == 413
-    assert "over the limit" in r.json()["detail"]
+    assert "over the limit" in r.json()["detail"]["message"]
 
 
 def test_maps_and_trains_crud_and_survive_a_crash(tmp_path):
@@ -235,7 +235,7 @@ def test_queue_full_is_503_and_disconnect_frees_worker(tmp_path):
         th.join()
         assert r.status_code == 503
         assert r.headers["retry-after"]
-        assert "queued or running" in r.json()["detail"]
+        assert "queued or running" in r.json()["detail"]["message"]
         assert results["first"].status_code == 200
     finally:
         srv.stop()
@@ -246,7 +246,7 @@ def test_api_key(tmp_path):
     try:
         assert httpx.get(srv.url + "/health").status_code == 200
         r = httpx.get(srv.url + "/maps")
-        assert r.status_code == 401 and "X-API-Key" in r.json()["detail"]
+        assert r.status_code == 401 and "X-API-Key" in r.json()["detail"]["message"]
         assert httpx.post(srv.url + "/plan", json=DEMO).status_code == 401
         ok = httpx.get(srv.url + "/maps", headers={"X-API-Key": "s3cret"})
         assert ok.status_code == 200

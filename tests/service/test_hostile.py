@@ -1,0 +1,326 @@
+"""Hostile input against a real server: every answer is a clear JSON 4xx naming the field, never a 500."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import httpx
+import pytest
+
+from tests.scenes import TRACTOR, TRAILER_BODY, WALLED_GOAL, WALLED_ROOM, WALLED_START
+from tests.service.server import Server
+
+TRAIN = {
+    "tractor": TRACTOR,
+    "trailers": [{"hitch": "off_axle", "hitch_offset": 0.5, "link_length": 0.5, **TRAILER_BODY}] * 2,
+}
+
+
+def body(**over) -> dict:
+    doc = {
+        "map": {"name": "demo-warehouse"},
+        "train": TRAIN,
+        "start": {"x": 6, "y": 4, "yaw": 0},
+        "goal": {"x": 19.75, "y": 19.5, "yaw": 1.5708},
+        "options": {"time_limit": 3},
+    }
+    doc.update(over)
+    return doc
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("hostile"), workers=2, max_body_bytes=2_000_000).start()
+    yield srv
+    srv.stop()
+
+
+def _fields(r: httpx.Response) -> list[str | None]:
+    detail = r.json()["detail"]
+    items = detail if isinstance(detail, list) else [detail]
+    for item in items:
+        assert set(item) >= {"field", "message", "request_id"}, item
+        assert "Traceback" not in item["message"] and "/tmp/" not in item["message"]
+    return [i["field"] for i in items]
+
+
+RAW_PLAN_CASES = [
+    # (description, raw JSON text, field expected in the answer)
+    ("goal yaw 1e308", json.dumps(body(goal={"x": 19.75, "y": 19.5, "yaw": 1e308})), "goal.yaw"),
+    ("goal yaw 90 (degrees)", json.dumps(body(goal={"x": 19.75, "y": 19.5, "yaw": 90})), "goal.yaw"),
+    ("NaN start", json.dumps(body()).replace('"x": 6', '"x": NaN'), "start.x"),
+    ("Infinity goal", json.dumps(body()).replace('"y": 19.5', '"y": Infinity'), "goal.y"),
+    (
+        "1e400 option",
+        json.dumps(body()).replace('"time_limit": 3', '"time_limit": 1e400'),
+        "options.time_limit",
+    ),
+    ("time limit over the maximum", json.dumps(body(options={"time_limit": 3000})), "options.time_limit"),
+    (
+        "300-digit train length",
+        json.dumps(body()).replace('"link_length": 0.5', '"link_length": ' + "9" * 300, 1),
+        "trailers[0].link_length",
+    ),
+    (
+        "size 1e308",
+        json.dumps(body(train={**TRAIN, "tractor": {**TRACTOR, "width": 1e308}})),
+        "tractor.width",
+    ),
+    ("start far off the map", json.dumps(body(start={"x": 1e300, "y": 4, "yaw": 0})), "start.x"),
+    ("lone surrogate name", json.dumps(body(train={**TRAIN, "name": "\ud800"})), "name"),
+    (
+        "10,000 trailers",
+        json.dumps(body(train={**TRAIN, "trailers": TRAIN["trailers"][:1] * 10_000})),
+        "trailers",
+    ),
+    ("a 1 MB name", json.dumps(body(train={**TRAIN, "name": "n" * 1_000_000})), "name"),
+    ("clearance 5 m", json.dumps(body(options={"clearance_m": 5})), "options.clearance_m"),
+    ("unknown planner", json.dumps(body(options={"planner": "astar"})), "options.planner"),
+]
+
+
+@pytest.mark.parametrize("case,raw,field", RAW_PLAN_CASES, ids=[c[0] for c in RAW_PLAN_CASES])
+def test_plan_rejects_hostile_input(server, case, raw, field):
+    r = httpx.post(
+        server.url + "/plan", content=raw, headers={"content-type": "application/json"}, timeout=60
+    )
+    assert r.status_code == 422, (case, r.status_code, r.text[:300])
+    fields = _fields(r)
+    assert any(f is not None and f.endswith(field) for f in fields), (case, fields)
+
+
+def _geojson_upload(server, raw: str) -> httpx.Response:
+    return httpx.post(
+        server.url + "/maps", content=raw, headers={"content-type": "application/json"}, timeout=60
+    )
+
+
+@pytest.mark.parametrize(
+    "case,raw",
+    [
+        ("100,000-deep nesting", "[" * 100_000 + "]" * 100_000),
+        ("5,000-digit integer", '{"type": "FeatureCollection", "features": [], "n": ' + "9" * 5000 + "}"),
+        (
+            "coordinates near 1e308",
+            json.dumps(
+                {
+                    "type": "FeatureCollection",
+                    "features": [
+                        {
+                            "type": "Feature",
+                            "properties": {},
+                            "geometry": {
+                                "type": "Polygon",
+                                "coordinates": [[[0, 0], [1e308, 0], [1e308, 1e308], [0, 1e308], [0, 0]]],
+                            },
+                        }
+                    ],
+                }
+            ),
+        ),
+        ("not JSON", "{not json"),
+    ],
+)
+def test_map_upload_rejects_hostile_json(server, case, raw):
+    r = _geojson_upload(server, raw)
+    assert r.status_code == 422, (case, r.status_code, r.text[:300])
+    assert _fields(r)[0] is not None
+
+
+def _ros_upload(server, yaml_text: str, image: bytes, filename: str = "m.pgm") -> httpx.Response:
+    return httpx.post(
+        server.url + "/maps",
+        files={"yaml": ("m.yaml", yaml_text.encode()), "image": (filename, image)},
+        timeout=60,
+    )
+
+
+PGM = b"P5\n4 4\n255\n" + bytes([254] * 16)
+YAML = (
+    "image: m.pgm\nresolution: {res}\norigin: {origin}\n"
+    "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+)
+
+
+@pytest.mark.parametrize(
+    "case,yaml_text,image,field",
+    [
+        ("resolution 1e300", YAML.format(res="1.0e+300", origin="[0, 0, 0]"), PGM, "resolution"),
+        ("origin 1e308", YAML.format(res="0.05", origin="[1e308, -1e308, 0]"), PGM, "origin"),
+        ("resolution of 300 digits", YAML.format(res="9" * 300, origin="[0, 0, 0]"), PGM, "resolution"),
+        ("5000-digit origin", YAML.format(res="0.05", origin="[" + "9" * 5000 + ", 0, 0]"), PGM, None),
+        (
+            "PGM bomb 100000x100000",
+            YAML.format(res="0.05", origin="[0, 0, 0]"),
+            b"P5\n100000 100000\n255\n",
+            "image",
+        ),
+    ],
+)
+def test_ros_upload_rejects_hostile_maps(server, case, yaml_text, image, field):
+    r = _ros_upload(server, yaml_text, image)
+    assert r.status_code == 422, (case, r.status_code, r.text[:300])
+    if field is not None:
+        assert _fields(r)[0] == field, (case, r.json())
+    assert "/tmp" not in r.text
+
+
+def test_png_bomb_is_refused_from_its_header(server):
+    import io
+    import zlib
+
+    from PIL import Image
+
+    # A 20000 x 20000 PNG of one colour compresses to a few hundred kB.
+    buf = io.BytesIO()
+    Image.new("L", (20000, 20000), 254).save(buf, format="PNG", compress_level=9)
+    assert len(buf.getvalue()) < 1_000_000
+    assert zlib  # PNG is deflate: the declared size, not the byte count, sets the decoding cost
+    r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), buf.getvalue(), "m.png")
+    assert r.status_code == 422 and _fields(r)[0] == "image"
+
+
+@pytest.mark.parametrize("filename", ["..", "x" * 300, "a\x00b.pgm", "../../etc/passwd"])
+def test_odd_image_filenames_are_harmless(server, filename):
+    r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), PGM, filename)
+    assert r.status_code in (201, 422), (filename, r.status_code, r.text[:200])
+    if r.status_code == 201:
+        assert httpx.delete(server.url + f"/maps/{r.json()['id']}", timeout=10).status_code == 204
+
+
+def test_chunked_body_over_the_limit_is_413(server):
+    def chunks():
+        for _ in range(30):
+            yield b"x" * 100_000
+
+    r = httpx.post(
+        server.url + "/plan", content=chunks(), headers={"content-type": "application/json"}, timeout=30
+    )
+    assert r.status_code == 413
+    assert r.json()["detail"]["field"] == "body"
+
+
+def test_a_bad_request_does_not_harm_the_next(server):
+    for raw, _ in [(c[1], c[2]) for c in RAW_PLAN_CASES[:4]]:
+        httpx.post(
+            server.url + "/plan", content=raw, headers={"content-type": "application/json"}, timeout=60
+        )
+    r = httpx.post(server.url + "/plan", json=body(), timeout=60)
+    assert r.status_code == 200 and r.json()["status"] == "solved"
+    ident = r.json()["id"]
+    assert httpx.delete(server.url + f"/plans/{ident}", timeout=10).status_code == 204
+    assert httpx.get(server.url + f"/plans/{ident}", timeout=10).status_code == 404
+
+
+def test_empty_api_key_is_refused_at_start(tmp_path):
+    srv = Server(tmp_path, workers=1, api_key="")
+    with pytest.raises(RuntimeError, match="empty"):
+        srv.start()
+    srv.stop()
+
+
+def test_killed_worker_gives_json_503_and_the_pool_recovers(tmp_path):
+    srv = Server(tmp_path, workers=1).start()
+    try:
+        pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
+        assert len(pids) == 1
+        # An unreachable goal keeps the one worker busy for the whole time limit.
+        hopeless = body(
+            map={"geojson": WALLED_ROOM},
+            start=dict(zip(("x", "y", "yaw"), WALLED_START, strict=True)),
+            goal=dict(zip(("x", "y", "yaw"), WALLED_GOAL, strict=True)),
+            options={"time_limit": 30},
+        )
+        answer: dict = {}
+
+        def post() -> None:
+            answer["r"] = httpx.post(srv.url + "/plan", json=hopeless, timeout=60)
+
+        t = threading.Thread(target=post)
+        t.start()
+        time.sleep(2.0)
+        os.kill(pids[0], signal.SIGKILL)
+        t.join(timeout=30)
+        r = answer["r"]
+        assert r.status_code == 503 and r.headers["retry-after"]
+        assert r.json()["detail"]["message"].startswith("the planning worker died")
+        t0 = time.monotonic()
+        r = httpx.post(srv.url + "/plan", json=body(), timeout=60)
+        assert r.status_code == 200 and r.json()["status"] == "solved"
+        assert time.monotonic() - t0 < 10
+        health = httpx.get(srv.url + "/health", timeout=5).json()
+        assert health["pool"]["state"] == "ok" and health["pool"]["restarts"] == 1
+        assert health["pool"]["worker_pids"] != pids
+    finally:
+        srv.stop()
+
+
+def test_workers_exit_when_the_server_is_killed(tmp_path):
+    srv = Server(tmp_path, workers=2).start()
+    pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
+    assert len(pids) == 2
+    assert srv.proc is not None
+    os.kill(srv.proc.pid, signal.SIGKILL)  # the server alone, not its process group
+    srv.proc.wait(timeout=10)
+    deadline = time.monotonic() + 10
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and "zombie" not in _state(p)]
+    srv.kill()
+    assert alive == []
+
+
+def _state(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return next((line for line in f if line.startswith("State:")), "").lower()
+    except OSError:
+        return "zombie"
+
+
+def test_large_layout_upload_does_not_block_health(server):
+    # 316 m square: ~40 million cells to rasterise, seconds of CPU, all in a worker.
+    side = 316
+    layout = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"role": "boundary"},
+                "geometry": {
+                    "type": "Polygon",
+                    "coordinates": [[[0, 0], [side, 0], [side, side], [0, side], [0, 0]]],
+                },
+            }
+        ],
+    }
+    latencies: list[float] = []
+    done = threading.Event()
+
+    def poll() -> None:
+        with httpx.Client(timeout=5) as c:
+            while not done.is_set():
+                t0 = time.perf_counter()
+                c.get(server.url + "/health")
+                latencies.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+
+    t = threading.Thread(target=poll)
+    t.start()
+    try:
+        t0 = time.perf_counter()
+        r = httpx.post(server.url + "/maps", json=layout, timeout=120)
+        upload_s = time.perf_counter() - t0
+    finally:
+        done.set()
+        t.join()
+    assert r.status_code in (201, 422), r.text[:300]
+    assert (
+        upload_s > 0.5 and len(latencies) >= 5
+    )  # the upload was real work, and health was polled through it
+    assert max(latencies) < 0.2, max(latencies)
