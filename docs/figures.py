@@ -21,6 +21,7 @@ from trailerplan import load_train
 from trailerplan.kinematics.analysis import steady_state
 from trailerplan.kinematics.geometry import body_corners, hitch_points
 from trailerplan.kinematics.rollout import chain_positions
+from trailerplan.kinematics.train import train_to_mapping
 
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parent / "examples"
@@ -107,7 +108,7 @@ def hitch_figure(out: Path, stamp: str) -> None:
                     "rear": 0.2,
                     "width": 0.6,
                 },
-                "trailers": [dict(_spec(t)) for t in train.trailers[:n]],
+                "trailers": train_to_mapping(train)["trailers"][:n],
             }
         )
         yaws = np.array([0.45, 0.0][:n])
@@ -144,22 +145,6 @@ def hitch_figure(out: Path, stamp: str) -> None:
     fig.tight_layout()
     fig.savefig(out, dpi=110, metadata={"Description": stamp})
     plt.close(fig)
-
-
-def _spec(t) -> dict:
-    d = {
-        "hitch": t.hitch,
-        "link_length": t.link_length,
-        "front": t.body.front,
-        "rear": t.body.rear,
-        "width": t.body.width,
-        "max_hitch_angle": t.max_hitch_angle,
-    }
-    if t.hitch == "off_axle":
-        d["hitch_offset"] = t.hitch_offset
-    if t.hitch == "three_point":
-        d["steering_gain"] = t.steering_gain
-    return d
 
 
 def main() -> int:

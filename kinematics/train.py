@@ -8,7 +8,6 @@ the vehicle frame, whose origin is the centre of the vehicle's axle.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -16,14 +15,18 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 
-from trailerplan.errors import InvalidTrainError, suggest, yaml_problem
+from trailerplan._parse import parse_text, read_bytes
+from trailerplan.errors import InvalidTrainError, closest, suggest
 
 __all__ = [
     "DEFAULT_MAX_HITCH_ANGLE",
     "DEFAULT_STEERING_GAIN",
     "HITCH_TYPES",
+    "MAX_LENGTH",
+    "MAX_NAME",
+    "MAX_TRAILERS",
+    "MIN_LENGTH",
     "Body",
     "Tractor",
     "Trailer",
@@ -195,10 +198,9 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
         ) from None
     if not math.isfinite(value):
         raise InvalidTrainError(f"must be finite, got {value}", field=f"{where}.{key}", source=source)
-    hi = kw.get("max", MAX_LENGTH)
-    if abs(value) > hi:
+    if abs(value) > MAX_LENGTH:
         raise InvalidTrainError(
-            f"must be at most {hi:g}, got {value:g}", field=f"{where}.{key}", source=source
+            f"must be at most {MAX_LENGTH:g}, got {value:g}", field=f"{where}.{key}", source=source
         )
     return value
 
@@ -209,10 +211,8 @@ def _show(value: Any) -> str:
 
 
 def _close(value: Any, choices: tuple[str, ...]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(str(value), choices, n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
+    match = closest(value, choices)
+    return f"; did you mean {match!r}?" if match else ""
 
 
 def _check_keys(d: Any, allowed: set[str], where: str, source: str | None) -> Mapping[str, Any]:
@@ -385,14 +385,8 @@ def load_train(path: str | Path) -> Train:
         InvalidTrainError: unreadable file, bad syntax, or an invalid field.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InvalidTrainError(f"cannot read file ({exc.strerror})", source=str(path)) from None
-    except UnicodeDecodeError:
-        raise InvalidTrainError("is not UTF-8 text", source=str(path)) from None
-    try:
-        spec = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError, ValueError, RecursionError) as exc:
-        raise InvalidTrainError(f"is not valid YAML/JSON ({yaml_problem(exc)})", source=str(path)) from None
+    raw = read_bytes(path, InvalidTrainError)
+    # YAML reads JSON too, but JSON's own parser gives JSON's messages for a .json file.
+    fmt: Literal["json", "yaml"] = "json" if path.suffix.lower() == ".json" else "yaml"
+    spec = parse_text(raw, fmt, InvalidTrainError, source=str(path), label="YAML/JSON")
     return train_from_mapping(spec, source=str(path))

@@ -20,10 +20,11 @@ from typing import Any
 import numpy as np
 import shapely
 
-from trailerplan.errors import InvalidMapError, yaml_problem
+from trailerplan._parse import parse_text, read_bytes
+from trailerplan.errors import InvalidMapError
 from trailerplan.maps.model import DEFAULT_LIMITS, MAX_COORDINATE, GridMap, MapLimits, as_finite
 
-__all__ = ["LAYOUT_MARGIN", "layout_from_geojson", "load_layout", "rasterize"]
+__all__ = ["LAYOUT_MARGIN", "layout_from_bytes", "layout_from_geojson", "load_layout", "rasterize"]
 
 LAYOUT_MARGIN = 2.0
 _ROLES = ("obstacle", "keepout", "boundary")
@@ -36,15 +37,35 @@ def load_layout(path: str | Path, limits: MapLimits = DEFAULT_LIMITS, name: str 
         InvalidMapError: naming the file, the feature and the problem.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise InvalidMapError(f"cannot read file ({exc.strerror})", source=str(path)) from None
-    try:
-        doc = json.loads(raw)
-    except (ValueError, RecursionError) as exc:  # JSONDecodeError, over-long integers, deep nesting
-        raise InvalidMapError(f"is not valid JSON ({yaml_problem(exc)})", source=str(path)) from None
-    return layout_from_geojson(doc, limits, name=name or path.stem, source=str(path))
+    raw = read_bytes(path, InvalidMapError)
+    return layout_from_bytes(raw, limits, name=name or path.stem, source=str(path))
+
+
+def layout_from_bytes(
+    raw: bytes | str,
+    limits: MapLimits = DEFAULT_LIMITS,
+    *,
+    name: str | None,
+    source: str,
+    field: str | None = None,
+) -> GridMap:
+    """Parse and validate a GeoJSON layout's text (a file's bytes or an upload's body).
+
+    Args:
+        raw: The JSON text, or its UTF-8 bytes.
+        limits: Size limits.
+        name: The map's name; ``None`` takes the document's own ``name`` (default ``layout``).
+        source: Where it came from (a path, ``upload``, ...).
+        field: Named in a syntax error's message (``body`` for an upload).
+
+    Raises:
+        InvalidMapError: naming the feature and the problem.
+    """
+    doc = parse_text(raw, "json", InvalidMapError, source=source, field=field)
+    if name is None:
+        own = doc.get("name") if isinstance(doc, dict) else None
+        name = own if isinstance(own, str) and 0 < len(own) <= 200 and own.isprintable() else "layout"
+    return layout_from_geojson(doc, limits, name=name, source=source)
 
 
 def _ring(coords: Any, where: str, src: str) -> list[tuple[float, float]]:

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from PIL import Image
 
-from trailerplan.errors import InvalidMapError, suggest, yaml_problem
+from trailerplan._parse import parse_text, read_bytes
+from trailerplan.errors import InvalidMapError, suggest
 from trailerplan.maps.model import (
     DEFAULT_LIMITS,
     MAX_COORDINATE,
@@ -21,7 +22,7 @@ from trailerplan.maps.model import (
     as_finite,
 )
 
-__all__ = ["load_ros_map", "occupancy_from_image"]
+__all__ = ["load_ros_map", "occupancy_from_image", "ros_map_from_bytes"]
 
 _KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
 
@@ -80,14 +81,37 @@ def load_ros_map(
         InvalidMapError: naming the file and the problem; nothing half-loaded is returned.
     """
     yaml_path = Path(yaml_path)
-    src = str(yaml_path)
-    try:
-        raw = yaml_path.read_bytes()
-        doc = yaml.safe_load(raw.decode("utf-8"))
-    except OSError as exc:
-        raise InvalidMapError(f"cannot read file ({exc.strerror})", source=src) from None
-    except (yaml.YAMLError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise InvalidMapError(f"is not valid YAML ({yaml_problem(exc)})", source=src) from None
+    folder = yaml_path.parent
+
+    def image(fname: str) -> bytes:
+        return (folder / fname).resolve().read_bytes()
+
+    raw = read_bytes(yaml_path, InvalidMapError)
+    return ros_map_from_bytes(raw, image, limits, name=name or yaml_path.stem, source=str(yaml_path))
+
+
+def ros_map_from_bytes(
+    raw: bytes,
+    image: Callable[[str], bytes],
+    limits: MapLimits = DEFAULT_LIMITS,
+    *,
+    name: str,
+    source: str,
+) -> GridMap:
+    """Validate a map_server YAML's bytes and decode its image, with no file system involved.
+
+    Args:
+        raw: The YAML file's bytes.
+        image: Returns the bytes of the image the YAML names (raises ``OSError`` if it cannot).
+        limits: Size limits (cells are checked from the image header, before decoding).
+        name: The map's name.
+        source: Named in messages, and the map's ``source``.
+
+    Raises:
+        InvalidMapError: naming the field and the problem.
+    """
+    src = source
+    doc = parse_text(raw, "yaml", InvalidMapError, source=src)
     if not isinstance(doc, dict):
         raise InvalidMapError("must be a YAML mapping", source=src)
     unknown = sorted(map(str, set(doc) - _KEYS))
@@ -124,9 +148,8 @@ def load_ros_map(
     if negate not in (0, 1, True, False):
         raise InvalidMapError(f"must be 0 or 1, got {negate!r}", field="negate", source=src)
 
-    image_path = (yaml_path.parent / doc["image"]).resolve()
     try:
-        image_bytes = image_path.read_bytes()
+        image_bytes = image(doc["image"])
     except OSError as exc:
         raise InvalidMapError(
             f"image {doc['image']} cannot be read ({exc.strerror})", field="image", source=src
@@ -134,7 +157,7 @@ def load_ros_map(
     blocked = _decode_image(image_bytes, doc["image"], src, limits, bool(negate), occ, free)
     digest = hashlib.sha256(raw + b"\0" + image_bytes).hexdigest()
     return GridMap(
-        name=name or yaml_path.stem,
+        name=name,
         source=src,
         kind="ros",
         resolution=resolution,

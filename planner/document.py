@@ -12,7 +12,6 @@ its ``coordinate_system`` member.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ import numpy as np
 import shapely
 import shapely.geometry
 
+from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidRequestError
 
 __all__ = [
@@ -162,13 +162,7 @@ def unwrap_plan(doc: Any, source: str) -> dict[str, Any]:
 
 def read_json_file(path: str | Path) -> Any:
     """Parse a JSON file, or raise an ``InvalidRequestError`` naming the file and the problem."""
-    path = Path(path)
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=str(path)) from None
-    except (ValueError, RecursionError) as exc:  # JSONDecodeError, over-long integers, deep nesting
-        raise InvalidRequestError(f"is not valid JSON ({exc})", source=str(path)) from None
+    return parse_text(read_bytes(path, InvalidRequestError), "json", InvalidRequestError, source=str(path))
 
 
 def read_plan_file(path: str | Path) -> dict[str, Any]:

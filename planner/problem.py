@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 from trailerplan.errors import InvalidRequestError, suggest
@@ -11,6 +11,7 @@ from trailerplan.errors import InvalidRequestError, suggest
 __all__ = [
     "DEFAULT_GOAL_TOLERANCE_XY",
     "DEFAULT_GOAL_TOLERANCE_YAW",
+    "OPTION_RANGES",
     "PLANNERS",
     "Goal",
     "PlanOptions",
@@ -25,6 +26,19 @@ MAX_TOLERANCE_XY = 10.0
 MAX_TOLERANCE_YAW = math.pi
 MAX_CLEARANCE = 2.0
 MAX_TIME_LIMIT = 3600.0
+# Every numeric option's range: (lowest, highest, whether the lowest itself is allowed).
+OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
+    "time_limit": (0.0, MAX_TIME_LIMIT, False),
+    "seed": (1, 2**31 - 1, True),
+    "clearance_m": (0.0, MAX_CLEARANCE, True),
+    "optimize_iterations": (0, 100_000, True),
+    "optimize_time": (0.0, 1000.0, True),
+    "collision_resolution": (0.0, 0.2, False),
+    "motion_range": (0.0, 1000.0, False),
+    "goal_bias": (0.0, 1.0, True),
+    "goal_shot_range": (0.0, 1000.0, True),
+}
+_INTEGER_OPTIONS = ("seed", "optimize_iterations")
 # Geometric planners search Dubins x SO2^N with trailer-writing motions; the
 # control planners propagate random controls (the baseline).
 PLANNERS = ("rrt", "kpiece", "control-rrt", "control-kpiece")
@@ -132,38 +146,22 @@ class PlanOptions:
     goal_shot_range: float = 25.0
 
     def __post_init__(self) -> None:
-        positive = ("time_limit", "collision_resolution", "motion_range")
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name == "planner":
-                if v not in PLANNERS:
-                    raise InvalidRequestError(
-                        f"unknown planner {v!r}{suggest(v, PLANNERS)}", field="options.planner"
-                    )
-            elif f.name in ("seed", "optimize_iterations"):
-                if isinstance(v, bool) or not isinstance(v, int) or v < (1 if f.name == "seed" else 0):
-                    low = "a positive" if f.name == "seed" else "a non-negative"
-                    raise InvalidRequestError(f"must be {low} integer, got {v!r}", field=f"options.{f.name}")
-            else:
-                x = _finite(f"options.{f.name}", v)
-                if x < 0 or (f.name in positive and x == 0):
-                    raise InvalidRequestError(
-                        "must be positive" if f.name in positive else "must not be negative",
-                        field=f"options.{f.name}",
-                    )
-        if not 0 <= self.goal_bias <= 1:
-            raise InvalidRequestError("must lie in [0, 1]", field="options.goal_bias")
-        if self.clearance_m > MAX_CLEARANCE:
-            raise InvalidRequestError(f"must be at most {MAX_CLEARANCE:g} m", field="options.clearance_m")
-        if self.time_limit > MAX_TIME_LIMIT:
-            raise InvalidRequestError(f"must be at most {MAX_TIME_LIMIT:g} s", field="options.time_limit")
-        for name in ("optimize_time", "motion_range", "goal_shot_range"):
-            if getattr(self, name) > 1000:
-                raise InvalidRequestError("must be at most 1000", field=f"options.{name}")
-        if self.seed > 2**31 - 1 or self.optimize_iterations > 100_000:
+        if self.planner not in PLANNERS:
             raise InvalidRequestError(
-                "is too large",
-                field="options.seed" if self.seed > 2**31 - 1 else "options.optimize_iterations",
+                f"unknown planner {self.planner!r}{suggest(self.planner, PLANNERS)}", field="options.planner"
             )
-        if self.collision_resolution > 0.2:
-            raise InvalidRequestError("must be at most 0.2 m", field="options.collision_resolution")
+        for name, (low, high, low_allowed) in OPTION_RANGES.items():
+            where = f"options.{name}"
+            v = getattr(self, name)
+            if name in _INTEGER_OPTIONS:
+                if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                    kind = "a positive" if low == 1 else "a non-negative"
+                    raise InvalidRequestError(f"must be {kind} integer, got {v!r}", field=where)
+            else:
+                v = _finite(where, v)
+                if v < low or (v == low and not low_allowed):
+                    raise InvalidRequestError(
+                        "must not be negative" if low_allowed else "must be positive", field=where
+                    )
+            if v > high:
+                raise InvalidRequestError(f"must be at most {high:g}", field=where)

@@ -25,7 +25,7 @@ from fastapi.responses import JSONResponse
 
 from trailerplan import __version__
 from trailerplan.errors import InvalidRequestError
-from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
+from trailerplan.kinematics.train import MAX_NAME, train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.planner.document import plan_from_dict
@@ -395,8 +395,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 def _map_name(raw: Any) -> str:
     name = str(raw)
-    if not 0 < len(name) <= 200 or not name.isprintable():
-        raise InvalidRequestError("must be 1 to 200 printable characters", field="name")
+    if not 0 < len(name) <= MAX_NAME or not name.isprintable():
+        raise InvalidRequestError(f"must be 1 to {MAX_NAME} printable characters", field="name")
     return name
 
 

@@ -25,9 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from trailerplan.errors import InvalidInputError, InvalidRequestError, suggest, yaml_problem
+from trailerplan._parse import parse_text, read_bytes
+from trailerplan.errors import InvalidInputError, InvalidRequestError, suggest
 from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
@@ -94,12 +93,8 @@ def load_fleet(path: str | Path) -> Fleet:
     """
     path = Path(path)
     src = str(path)
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InvalidRequestError(f"cannot read file ({exc.strerror})", source=src) from None
-    except (yaml.YAMLError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise InvalidRequestError(f"is not valid YAML/JSON ({yaml_problem(exc)})", source=src) from None
+    raw = read_bytes(path, InvalidRequestError)
+    doc = parse_text(raw, "yaml", InvalidRequestError, source=src, label="YAML/JSON")
     if not isinstance(doc, dict):
         raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)
     problems: list[str] = []
@@ -298,39 +293,36 @@ def run_batch(
             f"[{done}/{len(todo)}] solved {solved} failed {failed} "
             f"{rate:.2f}/s ETA {eta:.0f}s (kept {reused})"
         )
-    summary = _summarise(fleet, plans_dir, reused)
+    # Every mission's record, read once for all the outputs below (in fleet order).
+    records = [json.loads((plans_dir / f"{ident}.json").read_text()) for ident, _ in fleet.jobs]
+    summary = _summarise(fleet, records, reused)
     _atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     _atomic_write(out / "summary.csv", _csv(summary["missions"]))
-    _atomic_write(out / "footprints.geojson", json.dumps(_footprints(fleet, plans_dir)))
+    _atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
     if png:
-        _pictures(fleet, plans_dir, out)
+        _pictures(fleet, records, out)
     if vda5050:
-        _orders(fleet, plans_dir, out / "orders", vda5050)
+        _orders(records, out / "orders", vda5050)
     return summary
 
 
-def _orders(fleet: Fleet, plans_dir: Path, orders_dir: Path, version: str) -> None:
+def _orders(records: list[dict[str, Any]], orders_dir: Path, version: str) -> None:
     from trailerplan.service.vda5050 import order_from_plan
 
     orders_dir.mkdir(parents=True, exist_ok=True)
-    for rec in _records(fleet, plans_dir):
+    for rec in records:
         if "plan" in rec and rec["plan"]["status"] == "solved":
             order = order_from_plan(rec["plan"], version, order_id=rec["id"])
             _atomic_write(orders_dir / f"{rec['id']}.json", json.dumps(order))
 
 
-def _records(fleet: Fleet, plans_dir: Path) -> Iterator[dict[str, Any]]:
-    for ident, _ in fleet.jobs:
-        yield json.loads((plans_dir / f"{ident}.json").read_text())
-
-
-def _summarise(fleet: Fleet, plans_dir: Path, reused: int) -> dict[str, Any]:
+def _summarise(fleet: Fleet, records: list[dict[str, Any]], reused: int) -> dict[str, Any]:
     import shapely
     import shapely.geometry
 
     rows = []
     shapes: list[tuple[str, Any]] = []
-    for rec in _records(fleet, plans_dir):
+    for rec in records:
         row: dict[str, Any] = {"id": rec["id"]}
         if "plan" in rec:
             p = rec["plan"]
@@ -385,9 +377,9 @@ def _csv(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def _footprints(fleet: Fleet, plans_dir: Path) -> dict[str, Any]:
+def _footprints(records: list[dict[str, Any]]) -> dict[str, Any]:
     feats = []
-    for rec in _records(fleet, plans_dir):
+    for rec in records:
         f = union_feature(rec.get("plan", {}))
         if f is not None:
             props = {"mission": rec["id"], "frame": "map", "units": "m"}
@@ -395,14 +387,14 @@ def _footprints(fleet: Fleet, plans_dir: Path) -> dict[str, Any]:
     return {"type": "FeatureCollection", "coordinate_system": COORDINATE_SYSTEM, "features": feats}
 
 
-def _pictures(fleet: Fleet, plans_dir: Path, out: Path) -> None:
+def _pictures(fleet: Fleet, records: list[dict[str, Any]], out: Path) -> None:
     from trailerplan.planner.document import plan_from_dict
     from trailerplan.service.jobs import load_map_ref
     from trailerplan.service.plot import render_corridors, render_plan
 
     grid_map = None
     plans = []
-    for (ident, job), rec in zip(fleet.jobs, _records(fleet, plans_dir), strict=True):
+    for (ident, job), rec in zip(fleet.jobs, records, strict=True):
         if "plan" not in rec or rec["plan"]["status"] != "solved":
             continue
         grid_map = grid_map or load_map_ref(job["map"], MapLimits())

@@ -78,14 +78,14 @@ def _probe(folder: Path, path: str, flag: str) -> None:
         raise InvalidRequestError(f"cannot write {path} ({exc.strerror})", field=flag) from None
 
 
-def parse_pose(text: str, field: str, n: int = 3) -> tuple[float, ...]:
-    """Parse ``X,Y,YAW`` (metres, radians) into floats.
+def parse_pose(text: str, field: str, n: int | None = 3) -> tuple[float, ...]:
+    """Parse ``X,Y,YAW`` (metres, radians), or ``n`` comma-separated numbers (any count for ``None``).
 
     Raises:
         InvalidRequestError: wrong count or a value that is not a finite number.
     """
     parts = text.split(",")
-    if len(parts) != n:
+    if n is not None and len(parts) != n:
         raise InvalidRequestError(f"expected {n} comma-separated numbers, got {text!r}", field=field)
     try:
         values = tuple(float(p) for p in parts)
@@ -211,8 +211,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     tol = parse_pose(args.goal_tolerance, "--goal-tolerance", n=2)
     trailer_yaws = None
     if args.start_trailers:
-        n = len(args.start_trailers.split(","))
-        trailer_yaws = parse_pose(args.start_trailers, "--start-trailers", n=n)
+        trailer_yaws = parse_pose(args.start_trailers, "--start-trailers", n=None)
     train = load_train(args.train)
     grid_map = load_map(args.map)
     options = PlanOptions(
@@ -446,35 +445,31 @@ def _build_parser() -> argparse.ArgumentParser:
     export = command("export", "hand plans to dispatch systems").add_subparsers(
         dest="export_command", required=True, metavar="FORMAT"
     )
-    p = export.add_parser(
+
+    def vda5050_command(name: str, help_: str, what: str, what_help: str) -> argparse.ArgumentParser:
+        # Both exports address one vehicle in one protocol version.
+        q = export.add_parser(name, help=help_, description=help_, formatter_class=_Formatter)
+        q.add_argument(what, help=what_help)
+        q.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"], help="VDA 5050 version")
+        q.add_argument("--manufacturer", default="trailerplan", help="the vehicle's manufacturer")
+        q.add_argument("--serial", default="tugger-1", help="the vehicle's serial number")
+        q.add_argument("--out", help=f"write the {name.replace('vda5050', 'order')} here instead of stdout")
+        return q
+
+    p = vda5050_command(
         "vda5050",
-        help="a plan as a VDA 5050 order",
-        description="a plan as a VDA 5050 order",
-        formatter_class=_Formatter,
+        "a plan as a VDA 5050 order",
+        "plan",
+        "plan JSON (from plan --out, or a batch's OUT/plans/ID.json)",
     )
-    p.add_argument("plan", help="plan JSON (from plan --out, or a batch's OUT/plans/ID.json)")
-    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"], help="VDA 5050 version")
-    p.add_argument("--manufacturer", default="trailerplan", help="the vehicle's manufacturer")
-    p.add_argument("--serial", default="tugger-1", help="the vehicle's serial number")
     p.add_argument("--order-id", help="default: the plan's id")
-    p.add_argument("--out", help="write the order here instead of stdout")
     p.set_defaults(func=_cmd_export_vda5050)
-    p = export.add_parser(
-        "factsheet",
-        help="a train as a VDA 5050 factsheet",
-        description="a train as a VDA 5050 factsheet",
-        formatter_class=_Formatter,
-    )
-    p.add_argument("train", help="train spec (YAML or JSON)")
-    p.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"], help="VDA 5050 version")
-    p.add_argument("--manufacturer", default="trailerplan", help="the vehicle's manufacturer")
-    p.add_argument("--serial", default="tugger-1", help="the vehicle's serial number")
+    p = vda5050_command("factsheet", "a train as a VDA 5050 factsheet", "train", "train spec (YAML or JSON)")
     p.add_argument("--speed-max", type=float, default=1.5, help="m/s")
     p.add_argument("--acceleration-max", type=float, default=0.5, help="m/s^2")
     p.add_argument("--deceleration-max", type=float, default=0.8, help="m/s^2")
     p.add_argument("--height-max", type=float, default=1.8, help="m")
     p.add_argument("--max-load-mass", type=float, default=1000.0, help="kg")
-    p.add_argument("--out", help="write the factsheet here instead of stdout")
     p.set_defaults(func=_cmd_export_factsheet)
 
     p = command("serve", "run the REST service")

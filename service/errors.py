@@ -22,7 +22,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from trailerplan.errors import InvalidInputError, http_status
+from trailerplan.errors import InvalidInputError, error_info, http_status
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
 
@@ -75,17 +75,7 @@ def error_body(message: str, field: str | None, rid: str, **extra: Any) -> dict[
 
 def input_error_body(exc: InvalidInputError | dict[str, Any], rid: str) -> dict[str, Any]:
     """The body of a domain input error (an exception, or the dict a worker sent back)."""
-    info = (
-        exc
-        if isinstance(exc, dict)
-        else {
-            "type": type(exc).__name__,
-            "message": str(exc),
-            "field": exc.field,
-            "problem": exc.problem,
-            "vehicle": getattr(exc, "vehicle", None),
-        }
-    )
+    info = exc if isinstance(exc, dict) else error_info(exc)
     extra = {k: v for k, v in info.items() if k not in ("message", "field")}
     return error_body(str(info.get("message", "")), info.get("field"), rid, **extra)
 

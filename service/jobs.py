@@ -7,19 +7,18 @@ Both the HTTP service (in its worker processes) and the CLI's callers use
 from __future__ import annotations
 
 import base64
-import json
-import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from trailerplan.errors import InvalidInputError, InvalidMapError, InvalidRequestError, yaml_problem
+from trailerplan.errors import InvalidInputError, InvalidRequestError, error_info
 from trailerplan.kinematics.train import train_from_mapping
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.geometry import GeometryCache, build_geometry
-from trailerplan.maps.layout import layout_from_geojson
+from trailerplan.maps.layout import layout_from_bytes, layout_from_geojson
 from trailerplan.maps.model import GridMap, MapLimits
-from trailerplan.maps.ros import load_ros_map
+from trailerplan.maps.ros import ros_map_from_bytes
 from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
@@ -50,19 +49,22 @@ def load_map_ref(ref: dict[str, Any], limits: MapLimits) -> GridMap:
         )
     files = ref["files"]
     if ref["kind"] == "geojson":
-        m = layout_from_geojson(
-            json.loads(files["layout.geojson"]), limits, name=ref["name"], source=ref["source"]
-        )
-        return m
-    with tempfile.TemporaryDirectory() as tmp:
-        yaml_path = Path(tmp) / "map.yaml"
-        yaml_path.write_text(files["map.yaml"])
-        for fname, data in files.items():
-            if fname != "map.yaml":
-                (Path(tmp) / fname).write_bytes(base64.b64decode(data))
-        from dataclasses import replace
+        return layout_from_bytes(files["layout.geojson"], limits, name=ref["name"], source=ref["source"])
+    return ros_map_from_bytes(
+        files["map.yaml"].encode(), _stored_image(files), limits, name=ref["name"], source=ref["source"]
+    )
 
-        return replace(load_ros_map(yaml_path, limits, name=ref["name"]), source=ref["source"])
+
+def _stored_image(files: dict[str, str]) -> Callable[[str], bytes]:
+    """The image reader of a stored map_server map: its one image, whatever the YAML calls it."""
+    images = [data for fname, data in files.items() if fname != "map.yaml"]
+
+    def read(_: str) -> bytes:
+        if len(images) != 1:
+            raise FileNotFoundError(2, "a stored map has exactly one image")
+        return base64.b64decode(images[0])
+
+    return read
 
 
 class WorkerState:
@@ -85,15 +87,7 @@ def init_worker(limits: MapLimits) -> None:
 
 
 def _error(exc: InvalidInputError) -> dict[str, Any]:
-    return {
-        "error": {
-            "type": type(exc).__name__,
-            "message": str(exc),
-            "field": exc.field,
-            "problem": exc.problem,
-            "vehicle": getattr(exc, "vehicle", None),
-        }
-    }
+    return {"error": error_info(exc)}
 
 
 def _state() -> WorkerState:
@@ -110,17 +104,10 @@ def geojson_upload_job(body: bytes) -> dict[str, Any]:
         ``{"ok": (summary, files)}`` or ``{"error": {...}}``.
     """
     try:
-        try:
-            doc = json.loads(body)
-        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError, ValueError) as exc:
-            # ValueError: integers longer than Python's digit limit; RecursionError: absurd nesting.
-            problem = yaml_problem(exc) if isinstance(exc, json.JSONDecodeError) else type(exc).__name__
-            raise InvalidMapError(f"body is not valid JSON ({problem})", field="body") from None
-        raw_name = doc.get("name", "layout") if isinstance(doc, dict) else "layout"
-        name = str(raw_name)[:200] if isinstance(raw_name, str) and raw_name.isprintable() else "layout"
-        m = layout_from_geojson(doc, _state().limits, name=name, source="upload")
+        m = layout_from_bytes(body, _state().limits, name=None, source="upload", field="body")
         summary = map_summary(m, build_geometry(m))
-        return {"ok": (summary, {"layout.geojson": json.dumps(doc)})}
+        # It parsed as UTF-8 JSON, so the text decodes; stored as sent.
+        return {"ok": (summary, {"layout.geojson": body.decode("utf-8")})}
     except InvalidInputError as exc:
         return _error(exc)
 
@@ -143,29 +130,13 @@ def ros_upload_job(
         ``{"ok": (summary, files)}`` or ``{"error": {...}}``; messages name
         ``yaml`` or ``image``, never a temporary path.
     """
-    import yaml
-
     try:
-        try:
-            doc = yaml.safe_load(yaml_bytes.decode("utf-8"))
-        except (yaml.YAMLError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-            raise InvalidMapError(f"is not valid YAML ({yaml_problem(exc)})", source="yaml") from None
-        if not isinstance(doc, dict):
-            raise InvalidMapError("must be a YAML mapping", source="yaml")
+        # The upload's image is the map's image, whatever file name the YAML gives.
+        m = ros_map_from_bytes(yaml_bytes, lambda _: image_bytes, _state().limits, name=name, source="yaml")
+        summary = {**map_summary(m, build_geometry(m)), "source": "upload"}
         image = _image_name(image_name, image_bytes)
-        doc["image"] = image
-        text = yaml.safe_dump(doc)
-        with tempfile.TemporaryDirectory() as tmp:
-            (Path(tmp) / "map.yaml").write_text(text)
-            (Path(tmp) / image).write_bytes(image_bytes)
-            try:
-                m = load_ros_map(Path(tmp) / "map.yaml", _state().limits, name=name)
-            except InvalidInputError as exc:
-                source = "image" if exc.source and exc.source.endswith(image) else "yaml"
-                raise InvalidMapError(exc.problem, field=exc.field, source=source) from None
-            summary = map_summary(m, build_geometry(m))
-        summary["source"] = "upload"
-        return {"ok": (summary, {"map.yaml": text, image: base64.b64encode(image_bytes).decode()})}
+        files = {"map.yaml": yaml_bytes.decode("utf-8"), image: base64.b64encode(image_bytes).decode()}
+        return {"ok": (summary, files)}
     except InvalidInputError as exc:
         return _error(exc)
 

@@ -15,9 +15,9 @@ from trailerplan.planner.problem import (
     DEFAULT_GOAL_TOLERANCE_XY,
     DEFAULT_GOAL_TOLERANCE_YAW,
     DEFAULT_STRAIGHT_TOLERANCE,
-    MAX_CLEARANCE,
     MAX_TOLERANCE_XY,
     MAX_TOLERANCE_YAW,
+    OPTION_RANGES,
     PLANNERS,
     Goal,
     PlanOptions,
@@ -68,8 +68,8 @@ class OptionsIn(BaseModel):
 
     model_config = _STRICT
     time_limit: float | None = Field(None, gt=0)
-    seed: int = Field(1, ge=1, le=2**31 - 1)
-    clearance_m: float = Field(0.0, ge=0, le=MAX_CLEARANCE)
+    seed: int = Field(1, ge=OPTION_RANGES["seed"][0], le=OPTION_RANGES["seed"][1])
+    clearance_m: float = Field(0.0, ge=0, le=OPTION_RANGES["clearance_m"][1])
     planner: PlannerName = "rrt"
 
 

@@ -43,6 +43,12 @@ def cli(*args: str, cwd: Path, timeout: float = 240) -> subprocess.CompletedProc
     return subprocess.run([CLI, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=_env())
 
 
+def plan_cli(
+    map_: str, start: str, goal: str, *extra: str, cwd: Path, train: str = TRAIN
+) -> subprocess.CompletedProcess:
+    return cli("plan", "--map", map_, "--train", train, "--start", start, "--goal", goal, *extra, cwd=cwd)
+
+
 def test_one_import_name(tmp_path):
     for name in ("service", "planner", "maps", "kinematics"):
         proc = py(f"import {name}", tmp_path)
@@ -77,9 +83,9 @@ def test_distribution_installs_one_top_level_name(tmp_path):
 
 def test_doctests_pass(tmp_path):
     code = (
-        "import doctest, sys, trailerplan, trailerplan.errors\n"
+        "import doctest, sys, trailerplan, trailerplan.errors, trailerplan._parse\n"
         "total = 0\n"
-        "for mod in (trailerplan, trailerplan.errors):\n"
+        "for mod in (trailerplan, trailerplan.errors, trailerplan._parse):\n"
         "    r = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)\n"
         "    total += r.attempted\n"
         "    assert r.failed == 0, (mod.__name__, r)\n"
@@ -106,20 +112,8 @@ def test_python_api_plans_a_bundled_mission(tmp_path):
     plan = plan_from_dict(out["doc"])
     assert check_plan(MapTruth(load_map("demo-warehouse")), plan) == []
     # The API's JSON is the CLI's JSON for the same inputs.
-    ref = cli(
-        "plan",
-        "--map",
-        "demo-warehouse",
-        "--train",
-        TRAIN,
-        "--start",
-        "6,4,0",
-        "--goal",
-        "19.75,19.5,1.5708",
-        "--straight-train",
-        "--seed",
-        "2",
-        cwd=tmp_path,
+    ref = plan_cli(
+        "demo-warehouse", "6,4,0", "19.75,19.5,1.5708", "--straight-train", "--seed", "2", cwd=tmp_path
     )
     assert ref.returncode == 0, ref.stderr
     assert json.loads(ref.stdout)["poses"] == out["doc"]["poses"]
@@ -136,18 +130,7 @@ def test_version_help_and_completion(tmp_path):
 
 
 def test_yaw_in_degrees_is_refused(tmp_path):
-    proc = cli(
-        "plan",
-        "--map",
-        "demo-warehouse",
-        "--train",
-        TRAIN,
-        "--start",
-        "6,4,0",
-        "--goal",
-        "19.75,19.5,90",
-        cwd=tmp_path,
-    )
+    proc = plan_cli("demo-warehouse", "6,4,0", "19.75,19.5,90", cwd=tmp_path)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "--goal" in proc.stderr and "radians" in proc.stderr and "1.5708 rad" in proc.stderr
@@ -156,18 +139,13 @@ def test_yaw_in_degrees_is_refused(tmp_path):
 @pytest.mark.parametrize("flag", ["--png", "--out"])
 def test_bad_output_path_fails_before_anything_is_read(tmp_path, flag):
     # The train file does not exist either: the output is checked first, so that is not what fails.
-    proc = cli(
-        "plan",
-        "--map",
+    proc = plan_cli(
         "demo-warehouse",
-        "--train",
-        str(tmp_path / "missing.yaml"),
-        "--start",
         "6,4,0",
-        "--goal",
         "19.75,19.5,1.5708",
         flag,
         "/nonexistent/dir/p.out",
+        train=str(tmp_path / "missing.yaml"),
         cwd=tmp_path,
     )
     assert proc.returncode == 2
@@ -200,18 +178,7 @@ def test_bad_output_paths_of_every_command(tmp_path, args):
 
 
 def test_in_rack_goal_names_the_rack(tmp_path):
-    proc = cli(
-        "plan",
-        "--map",
-        "demo-warehouse",
-        "--train",
-        TRAIN,
-        "--start",
-        "6,4,0",
-        "--goal",
-        "29,11,0",
-        cwd=tmp_path,
-    )
+    proc = plan_cli("demo-warehouse", "6,4,0", "29,11,0", cwd=tmp_path)
     assert proc.returncode == 2
     assert "goal: the tractor overlaps obstacle 'rack A east'" in proc.stderr
 
@@ -220,51 +187,18 @@ def test_grid_collision_names_cell_and_off_map_gives_bounds(tmp_path):
     import re
 
     # (-2.5, -8) lies in a rack whose west face is between x = -3.0 (free) and -2.75 (blocked).
-    proc = cli(
-        "plan",
-        "--map",
-        "nav2-warehouse",
-        "--train",
-        TRAIN,
-        "--start",
-        "6,-23.3,0",
-        "--goal",
-        "-2.5,-8,1.57",
-        cwd=tmp_path,
-    )
+    proc = plan_cli("nav2-warehouse", "6,-23.3,0", "-2.5,-8,1.57", cwd=tmp_path)
     assert proc.returncode == 2
     assert "overlaps blocked cell (row " in proc.stderr
     found = re.search(r"free floor is ([0-9.]+) m from its axle", proc.stderr)
     assert found and 0.2 <= float(found.group(1)) <= 0.6, proc.stderr
-    proc = cli(
-        "plan",
-        "--map",
-        "nav2-warehouse",
-        "--train",
-        TRAIN,
-        "--start",
-        "6,-23.3,0",
-        "--goal",
-        "100,0,0",
-        cwd=tmp_path,
-    )
+    proc = plan_cli("nav2-warehouse", "6,-23.3,0", "100,0,0", cwd=tmp_path)
     assert proc.returncode == 2
     assert "lies off the map at (100.00, 0.00); the map spans x -15.10..15.08 m" in proc.stderr
 
 
 def test_typos_get_suggestions(tmp_path):
-    proc = cli(
-        "plan",
-        "--map",
-        "demo-warehous",
-        "--train",
-        TRAIN,
-        "--start",
-        "6,4,0",
-        "--goal",
-        "19.75,19.5,1.5708",
-        cwd=tmp_path,
-    )
+    proc = plan_cli("demo-warehous", "6,4,0", "19.75,19.5,1.5708", cwd=tmp_path)
     assert proc.returncode == 2 and "did you mean 'demo-warehouse'?" in proc.stderr
     spec = yaml.safe_load(Path(TRAIN).read_text())
     spec["tractor"]["min_turnin_radius"] = spec["tractor"].pop("min_turning_radius")
@@ -355,18 +289,12 @@ def test_batch_exit_codes_no_path_reason_and_vda5050_export(tmp_path):
 
 def test_start_trailers_set_the_start_headings(tmp_path):
     out = tmp_path / "p.json"
-    proc = cli(
-        "plan",
-        "--map",
+    proc = plan_cli(
         "demo-warehouse",
-        "--train",
-        TRAIN,
-        "--start",
         "6,4,0",
+        "19.75,19.5,1.5708",
         "--start-trailers",
         "0,0.3,0.6",
-        "--goal",
-        "19.75,19.5,1.5708",
         "--out",
         str(out),
         cwd=tmp_path,
@@ -374,20 +302,7 @@ def test_start_trailers_set_the_start_headings(tmp_path):
     assert proc.returncode == 0, proc.stderr
     first = np.array(json.loads(out.read_text())["poses"][0])
     assert first[1:, 2] == pytest.approx([0.0, 0.3, 0.6])
-    proc = cli(
-        "plan",
-        "--map",
-        "demo-warehouse",
-        "--train",
-        TRAIN,
-        "--start",
-        "6,4,0",
-        "--start-trailers",
-        "0,0",
-        "--goal",
-        "19.75,19.5,1.5708",
-        cwd=tmp_path,
-    )
+    proc = plan_cli("demo-warehouse", "6,4,0", "19.75,19.5,1.5708", "--start-trailers", "0,0", cwd=tmp_path)
     assert (
         proc.returncode == 2 and "--start-trailers: has 2 headings, the train has 3 trailers" in proc.stderr
     )

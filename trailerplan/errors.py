@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterable
+from typing import Any
 
 __all__ = [
     "GoalInCollision",
@@ -48,6 +49,8 @@ __all__ = [
     "PlanningError",
     "PlanningTimeout",
     "StartInCollision",
+    "closest",
+    "error_info",
     "exit_code",
     "http_status",
     "suggest",
@@ -149,6 +152,30 @@ def http_status(exc: BaseException) -> int:
     if isinstance(exc, InvalidInputError):
         return 422
     return 500
+
+
+def error_info(exc: InvalidInputError) -> dict[str, Any]:
+    """An input error as plain data (``type``, ``message``, ``field``, ``problem``, ``vehicle``).
+
+    Workers send this back instead of the exception, and the service builds its answer from it.
+    """
+    return {
+        "type": type(exc).__name__,
+        "message": str(exc),
+        "field": exc.field,
+        "problem": exc.problem,
+        "vehicle": getattr(exc, "vehicle", None),
+    }
+
+
+def closest(value: object, choices: Iterable[str]) -> str | None:
+    """The choice closest to ``value`` (difflib), if any is close.
+
+    >>> closest("of_axle", ["off_axle", "on_axle"])
+    'off_axle'
+    """
+    close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1, cutoff=0.6)
+    return close[0] if close else None
 
 
 def suggest(value: object, choices: Iterable[str]) -> str:

@@ -171,25 +171,24 @@ def test_ros_upload_rejects_hostile_maps(server, case, yaml_text, image, field):
 
 def test_png_bomb_is_refused_from_its_header(server):
     import io
-    import zlib
 
     from PIL import Image
 
     # A 20000 x 20000 PNG of one colour compresses to a few hundred kB.
     buf = io.BytesIO()
     Image.new("L", (20000, 20000), 254).save(buf, format="PNG", compress_level=9)
-    assert len(buf.getvalue()) < 1_000_000
-    assert zlib  # PNG is deflate: the declared size, not the byte count, sets the decoding cost
+    assert len(buf.getvalue()) < 1_000_000  # the declared size, not the byte count, sets the cost
     r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), buf.getvalue(), "m.png")
     assert r.status_code == 422 and _fields(r)[0] == "image"
 
 
 @pytest.mark.parametrize("filename", ["..", "x" * 300, "a\x00b.pgm", "../../etc/passwd"])
 def test_odd_image_filenames_are_harmless(server, filename):
+    # The image is valid whatever its name: the name is replaced, never used as a path.
     r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), PGM, filename)
-    assert r.status_code in (201, 422), (filename, r.status_code, r.text[:200])
-    if r.status_code == 201:
-        assert httpx.delete(server.url + f"/maps/{r.json()['id']}", timeout=10).status_code == 204
+    assert r.status_code == 201, (filename, r.status_code, r.text[:200])
+    assert r.json()["size_cells"] == {"width": 4, "height": 4}
+    assert httpx.delete(server.url + f"/maps/{r.json()['id']}", timeout=10).status_code == 204
 
 
 def test_chunked_body_over_the_limit_is_413(server):
@@ -205,7 +204,7 @@ def test_chunked_body_over_the_limit_is_413(server):
 
 
 def test_a_bad_request_does_not_harm_the_next(server):
-    for raw, _ in [(c[1], c[2]) for c in RAW_PLAN_CASES[:4]]:
+    for _, raw, _ in RAW_PLAN_CASES[:4]:
         httpx.post(
             server.url + "/plan", content=raw, headers={"content-type": "application/json"}, timeout=60
         )
@@ -319,8 +318,10 @@ def test_large_layout_upload_does_not_block_health(server):
     finally:
         done.set()
         t.join()
-    assert r.status_code in (201, 422), r.text[:300]
+    assert r.status_code == 201, r.text[:300]
+    assert r.json()["size_cells"] == {"width": 6320, "height": 6320}  # 316 m / 0.05 m
     assert (
         upload_s > 0.5 and len(latencies) >= 5
     )  # the upload was real work, and health was polled through it
     assert max(latencies) < 0.2, max(latencies)
+
