@@ -163,7 +163,9 @@ def to_job(
 ) -> dict[str, Any]:
     """The worker's job dictionary for a validated request (time limit resolved and capped)."""
     options = req.options.model_dump()
-    limit = options.pop("time_limit") or default_time
+    given = options.pop("time_limit")
+    # The server's default never exceeds its maximum; a limit the client asks for may not either.
+    limit = given if given is not None else min(default_time, max_time)
     if limit > max_time:
         raise InvalidRequestError(
             f"must be at most {max_time:g} s (this server's maximum)", field="options.time_limit"

@@ -325,3 +325,23 @@ def test_large_layout_upload_does_not_block_health(server):
     )  # the upload was real work, and health was polled through it
     assert max(latencies) < 0.2, max(latencies)
 
+
+def test_default_time_limit_is_capped_and_a_larger_one_refused(tmp_path):
+    srv = Server(tmp_path, workers=1, max_time_limit=0.5).start()
+    try:
+        hopeless = body(
+            map={"geojson": WALLED_ROOM},
+            start=dict(zip(("x", "y", "yaw"), WALLED_START, strict=True)),
+            goal=dict(zip(("x", "y", "yaw"), WALLED_GOAL, strict=True)),
+        )
+        hopeless.pop("options")
+        # No limit given: the server's default (5 s) is cut to its maximum, 0.5 s.
+        r = httpx.post(srv.url + "/plan", json=hopeless, timeout=60)
+        assert r.status_code == 200 and r.json()["status"] == "no_path"
+        assert r.json()["inputs"]["options"]["time_limit"] == 0.5
+        assert r.json()["reason"].startswith("no path within the time limit of 0.5 s")
+        r = httpx.post(srv.url + "/plan", json={**hopeless, "options": {"time_limit": 1.0}}, timeout=60)
+        assert r.status_code == 422
+        assert r.json()["detail"]["field"] == "options.time_limit" and "0.5" in r.json()["detail"]["message"]
+    finally:
+        srv.stop()
