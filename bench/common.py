@@ -72,9 +72,23 @@ def straight_pose(x: float, y: float, yaw: float, train: Train) -> np.ndarray:
     return chain_positions(np.array([x, y, yaw]), np.full(len(train.trailers), yaw), train)
 
 
+def stamp() -> dict[str, str]:
+    """The commit and date a benchmark ran at, so a saved result says where it came from."""
+    import datetime
+    import subprocess
+
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, cwd=BENCH_DIR
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    return {"commit": commit, "date": datetime.date.today().isoformat()}
+
+
 def emit(doc: dict[str, Any]) -> None:
-    """Print the benchmark's figures as one JSON document."""
-    json.dump(doc, sys.stdout, indent=2)
+    """Print the benchmark's figures as one JSON document, stamped with commit and date."""
+    json.dump({**doc, "stamp": stamp()}, sys.stdout, indent=2)
     sys.stdout.write("\n")
 
 
