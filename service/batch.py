@@ -6,7 +6,7 @@ mission whose inputs are unchanged, so an interrupted batch loses nothing it
 finished. At the end come ``summary.json`` (with the pairs of missions whose
 swept footprints overlap), ``summary.csv`` and ``footprints.geojson``.
 Missions run through the same worker function as the HTTP service
-(:func:`service.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
+(:func:`trailerplan.service.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from trailerplan.maps.model import MapLimits
 from trailerplan.planner.document import COORDINATE_SYSTEM, union_feature
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.service.jobs import init_worker, run_plan_job
+from trailerplan.service.maprefs import BundledMap, MapFile, MapRef, load_map_ref
 
 __all__ = ["Fleet", "FleetError", "load_fleet", "run_batch"]
 
@@ -99,17 +100,17 @@ def load_fleet(path: str | Path) -> Fleet:
         raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)
     problems: list[str] = []
     problems.extend(_unknown_keys(doc, _FLEET_KEYS, ""))
-    map_ref: dict[str, Any] = {}
+    map_ref: MapRef | None = None
     map_name = str(doc.get("map", ""))
     if not map_name:
         problems.append("map: is required (a bundled name or a path)")
     elif any(b.name == map_name for b in BUNDLED):
-        map_ref = {"bundled": map_name}
+        map_ref = BundledMap(map_name)
     else:
         map_path = (path.parent / map_name).resolve()
         try:
             load_map(map_path)
-            map_ref = {"path": str(map_path)}
+            map_ref = MapFile(str(map_path))
         except InvalidInputError as exc:
             problems.append(f"map: {exc}")
     trains: dict[str, dict[str, Any]] = {}
@@ -264,8 +265,7 @@ def run_batch(
     for stale in plans_dir.glob(".*.tmp"):
         stale.unlink()  # left by a process killed mid-write: never a finished plan
     # A fleet has one map: read it once, not once per mission.
-    ref = fleet.jobs[0][1]["map"] if fleet.jobs else {}
-    map_hash = load_map(ref.get("bundled") or ref["path"]).content_hash if ref else ""
+    map_hash = load_map_ref(fleet.jobs[0][1]["map"], MapLimits()).content_hash if fleet.jobs else ""
     digests = {ident: input_hash(job, map_hash) for ident, job in fleet.jobs}
     todo = []
     for ident, job in fleet.jobs:
@@ -389,7 +389,6 @@ def _footprints(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _pictures(fleet: Fleet, records: list[dict[str, Any]], out: Path) -> None:
     from trailerplan.planner.document import plan_from_dict
-    from trailerplan.service.jobs import load_map_ref
     from trailerplan.service.plot import render_corridors, render_plan
 
     grid_map = None

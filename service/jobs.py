@@ -1,70 +1,41 @@
-"""What a planning worker process runs, and how it finds maps and trains.
+"""What a worker process runs: planning, map uploads, pictures.
 
-Both the HTTP service (in its worker processes) and the CLI's callers use
-:func:`load_map_ref` so that a stored map is read the same way everywhere.
+The HTTP service's pool, the batch runner's local pool and a Dask cluster all
+run these same functions; maps arrive as typed references
+(:mod:`trailerplan.service.maprefs`). Input errors come back as plain data,
+``{"error": ...}``, so the server maps them without unpickling exception types.
 """
 
 from __future__ import annotations
 
 import base64
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from trailerplan.errors import InvalidInputError, InvalidRequestError, error_info
 from trailerplan.kinematics.train import train_from_mapping
-from trailerplan.maps.bundled import load_map
 from trailerplan.maps.geometry import GeometryCache, build_geometry
-from trailerplan.maps.layout import layout_from_bytes, layout_from_geojson
-from trailerplan.maps.model import GridMap, MapLimits
+from trailerplan.maps.layout import layout_from_bytes
+from trailerplan.maps.model import MapLimits
 from trailerplan.maps.ros import ros_map_from_bytes
 from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
+from trailerplan.service.maprefs import MapRef, load_map_ref, ref_to_dict
 from trailerplan.service.serialize import map_summary
 
 __all__ = [
     "WorkerState",
     "geojson_upload_job",
     "init_worker",
-    "load_map_ref",
+    "render_plan_job",
     "ros_upload_job",
     "run_plan_job",
 ]
 
 # Longest file name kept from a multipart upload; anything odd is replaced.
 _MAX_FILENAME = 100
-
-
-def load_map_ref(ref: dict[str, Any], limits: MapLimits) -> GridMap:
-    """A map from a job's reference: ``{"bundled": NAME}``, ``{"geojson": DOC}`` or stored files."""
-    if "bundled" in ref:
-        return load_map(ref["bundled"], limits)
-    if "path" in ref:
-        return load_map(ref["path"], limits)
-    if "geojson" in ref:
-        return layout_from_geojson(
-            ref["geojson"], limits, name=ref.get("name", "inline"), source=ref.get("source", "inline")
-        )
-    files = ref["files"]
-    if ref["kind"] == "geojson":
-        return layout_from_bytes(files["layout.geojson"], limits, name=ref["name"], source=ref["source"])
-    return ros_map_from_bytes(
-        files["map.yaml"].encode(), _stored_image(files), limits, name=ref["name"], source=ref["source"]
-    )
-
-
-def _stored_image(files: dict[str, str]) -> Callable[[str], bytes]:
-    """The image reader of a stored map_server map: its one image, whatever the YAML calls it."""
-    images = [data for fname, data in files.items() if fname != "map.yaml"]
-
-    def read(_: str) -> bytes:
-        if len(images) != 1:
-            raise FileNotFoundError(2, "a stored map has exactly one image")
-        return base64.b64decode(images[0])
-
-    return read
 
 
 class WorkerState:
@@ -155,7 +126,7 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
     """
     state = _state()
     try:
-        grid_map = load_map_ref(job["map"], state.limits)
+        grid_map = load_map_ref(job["map"], state.limits)  # a maprefs.MapRef
         train = train_from_mapping(job["train"], source="train")
         start = Start(**job["start"])
         goal = Goal(**job["goal"])
@@ -172,9 +143,21 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
 
         result = plan(grid_map, train, start, goal, options, cache=state.cache, should_stop=should_stop)
         doc = plan_to_dict(result)
-        doc["inputs"]["map"]["ref"] = {k: v for k, v in job["map"].items() if k != "files"}
+        doc["inputs"]["map"]["ref"] = ref_to_dict(job["map"])
         return {"ok": doc}
     except InvalidInputError as exc:
         return _error(exc)
     except MemoryError:
         return _error(InvalidRequestError("the plan needs more memory than a worker may use", field="body"))
+
+
+def render_plan_job(ref: MapRef, doc: dict[str, Any]) -> bytes:
+    """Draw a plan document on its map as PNG bytes (in a worker)."""
+    import io
+
+    from trailerplan.planner.document import plan_from_dict
+    from trailerplan.service.plot import render_plan
+
+    buf = io.BytesIO()
+    render_plan(load_map_ref(ref, _state().limits), plan_from_dict(doc), buf)
+    return buf.getvalue()

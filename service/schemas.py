@@ -23,15 +23,28 @@ from trailerplan.planner.problem import (
     PlanOptions,
     Start,
 )
+from trailerplan.service import maprefs
 
 __all__ = [
     "ERROR_RESPONSES",
+    "CorridorOut",
     "ErrorBody",
+    "ErrorDetail",
+    "FeatureCollectionOut",
     "GoalIn",
+    "HealthOut",
+    "MapListOut",
+    "MapOut",
     "MapRef",
+    "MetricsOut",
     "OptionsIn",
+    "OrderOut",
+    "PlanOut",
     "PlanRequest",
+    "PoolOut",
     "StartIn",
+    "TrainListOut",
+    "TrainOut",
     "to_job",
 ]
 
@@ -133,15 +146,139 @@ class PlanRequest(BaseModel):
     options: OptionsIn = OptionsIn()
 
 
+class ErrorDetail(BaseModel):
+    """One problem: the field at fault (a dotted path, or null), the message and the request's id."""
+
+    field: str | None
+    message: str
+    request_id: str
+    type: str | None = Field(None, description="the domain error's class, e.g. GoalInCollision")
+    problem: str | None = Field(None, description="the message without the field and source")
+    vehicle: int | None = Field(None, description="the vehicle at fault (0 the tractor)")
+
+
 class ErrorBody(BaseModel):
-    """Every error answer: ``detail`` names the field and the problem.
+    """Every 4xx and 5xx answer: one problem, or a list of them for a body that fails validation."""
 
-    A domain error gives an object (``type``, ``message``, ``field``,
-    ``problem``, ``vehicle``); request-shape errors give FastAPI's list of
-    ``{loc, msg, type}``; the rest a sentence.
-    """
+    detail: ErrorDetail | list[ErrorDetail]
 
-    detail: dict[str, Any] | list[Any] | str
+
+# -- responses -----------------------------------------------------------------
+class PoolOut(BaseModel):
+    """The planning pool as ``/health`` sees it."""
+
+    state: Literal["ok", "rebuilding"]
+    workers: int
+    worker_pids: list[int]
+    restarts: int
+    in_flight: int
+    queue_size: int
+
+
+class HealthOut(BaseModel):
+    """``ok``, or ``degraded`` (with status 503) while the pool is rebuilt."""
+
+    status: Literal["ok", "degraded"]
+    pool: PoolOut
+
+
+class CorridorOut(BaseModel):
+    """The train's reach to each side of the tractor's path, per sample (m)."""
+
+    s: list[float]
+    left_m: list[float]
+    right_m: list[float]
+
+
+class MetricsOut(BaseModel):
+    """Figures of the plan (solved) or of the search (no path)."""
+
+    model_config = ConfigDict(extra="forbid")
+    length_m: float | None = None
+    planning_time_s: float | None = None
+    optimize_time_s: float | None = None
+    total_time_s: float | None = None
+    min_clearance_m: float | None = Field(None, description="smallest gap beyond the clearance margin")
+    max_hitch_angle_rad: float | None = None
+    max_offtracking_m: list[float] | None = None
+    corridor_width_m: float | None = None
+    samples: int | None = None
+    motions_checked: int | None = None
+    stop_cause: str | None = None
+    closest_approach_m: float | None = None
+
+
+class FeatureCollectionOut(BaseModel):
+    """GeoJSON FeatureCollection in local metres of the map frame (see ``coordinate_system``)."""
+
+    type: Literal["FeatureCollection"]
+    coordinate_system: dict[str, str]
+    features: list[dict[str, Any]]
+
+
+class PlanOut(BaseModel):
+    """A plan: the JSON ``trailerplan plan --out`` writes, plus its stored ``id``."""
+
+    status: Literal["solved", "no_path"]
+    poses: list[list[list[float]]] = Field(description="samples x vehicles x [x, y, yaw]")
+    s: list[float]
+    footprints: FeatureCollectionOut
+    corridor: CorridorOut
+    metrics: MetricsOut
+    inputs: dict[str, Any]
+    reason: str | None = None
+    id: str
+
+
+class MapOut(BaseModel):
+    """A bundled or stored map's summary."""
+
+    id: str
+    name: str
+    source: str
+    kind: Literal["ros", "geojson"]
+    resolution_m: float
+    bounds: list[float]
+    size_cells: dict[str, int] | None = None
+    obstacle_count: int | None = None
+    obstacle_shapes: str | None = None
+    feature_count: int | None = None
+    read_only: bool
+
+
+class MapListOut(BaseModel):
+    """Bundled maps first, then stored ones."""
+
+    maps: list[MapOut]
+
+
+class TrainOut(BaseModel):
+    """A stored train and its validated spec."""
+
+    id: str
+    name: str
+    spec: dict[str, Any]
+
+
+class TrainListOut(BaseModel):
+    """Stored trains, oldest first."""
+
+    trains: list[TrainOut]
+
+
+class OrderOut(BaseModel):
+    """A VDA 5050 order (validates against the official schema of its version)."""
+
+    model_config = ConfigDict(extra="allow")
+    headerId: int
+    timestamp: str
+    version: str
+    manufacturer: str
+    serialNumber: str
+    orderId: str
+    orderUpdateId: int
+    nodes: list[dict[str, Any]]
+    edges: list[dict[str, Any]]
 
 
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
@@ -150,13 +287,14 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     404: {"model": ErrorBody, "description": "unknown map, train or plan"},
     413: {"model": ErrorBody, "description": "request body over the limit"},
     422: {"model": ErrorBody, "description": "invalid input, or a start or goal in collision"},
-    503: {"model": ErrorBody, "description": "planning queue full; retry after Retry-After seconds"},
+    500: {"model": ErrorBody, "description": "an internal error; the log has it under the request id"},
+    503: {"model": ErrorBody, "description": "queue full or a worker died; retry after Retry-After seconds"},
 }
 
 
 def to_job(
     req: PlanRequest,
-    map_ref: dict[str, Any],
+    map_ref: maprefs.MapRef,
     train_spec: dict[str, Any],
     default_time: float,
     max_time: float,

@@ -35,6 +35,9 @@ class Settings(BaseSettings):
         description="address-space cap of each planning worker (MiB); 0 or unset: none",
     )
     max_trailers: int = Field(16, ge=0, le=64, description="trailers a train may have")
+    docs_require_key: bool = Field(
+        False, description="with an API key: /openapi.json wants it too, and /docs and /redoc are off"
+    )
     plan_retention: int | None = Field(
         None, ge=1, le=10_000_000, description="keep only this many newest plans (unset: keep all)"
     )

@@ -345,3 +345,23 @@ def test_default_time_limit_is_capped_and_a_larger_one_refused(tmp_path):
         assert r.json()["detail"]["field"] == "options.time_limit" and "0.5" in r.json()["detail"]["message"]
     finally:
         srv.stop()
+
+
+def test_docs_can_be_put_behind_the_key(tmp_path):
+    srv = Server(tmp_path, workers=1, api_key="s3cret", docs_require_key="true").start()
+    try:
+        assert httpx.get(srv.url + "/openapi.json", timeout=10).status_code == 401
+        r = httpx.get(srv.url + "/openapi.json", headers={"x-api-key": "s3cret"}, timeout=10)
+        assert r.status_code == 200 and "/plan" in r.json()["paths"]
+        assert httpx.get(srv.url + "/docs", timeout=10).status_code == 404
+        assert httpx.get(srv.url + "/maps", headers={"x-api-key": "wrong"}, timeout=10).status_code == 401
+        assert httpx.get(srv.url + "/health", timeout=10).status_code == 200  # never behind the key
+    finally:
+        srv.stop()
+    # Without the setting the documentation stays open, even with a key.
+    srv = Server(tmp_path, workers=1, api_key="s3cret").start()
+    try:
+        assert httpx.get(srv.url + "/openapi.json", timeout=10).status_code == 200
+        assert httpx.get(srv.url + "/docs", timeout=10).status_code == 200
+    finally:
+        srv.stop()

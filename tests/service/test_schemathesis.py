@@ -1,5 +1,6 @@
 """schemathesis against the service's own OpenAPI document: no 500, no answer off its schema."""
 
+import re
 import shutil
 import subprocess
 import sys
@@ -35,6 +36,8 @@ def test_openapi_fuzzing_finds_no_server_error_or_schema_violation(tmp_path):
             timeout=600,
         )
         assert proc.returncode == 0, proc.stdout[-4000:]
-        assert " passed" in proc.stdout and "failed" not in proc.stdout.split("SUMMARY")[-1]
+        # "Test cases: N generated, N passed" (a failure would add ", K failed").
+        cases = re.search(r"(\d+) generated, (\d+) passed(.*)", proc.stdout)
+        assert cases and int(cases.group(2)) >= 300 and "failed" not in cases.group(3), proc.stdout[-2000:]
     finally:
         srv.stop()

@@ -1,0 +1,114 @@
+"""Shared dependencies of the routes: the runtime (store, pool, settings) and the API key.
+
+The :class:`Runtime` is built by the app's lifespan, never at import time,
+and reached by every route through :data:`RuntimeDep`.
+"""
+
+from __future__ import annotations
+
+import hmac
+import multiprocessing
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+
+from trailerplan.errors import InvalidRequestError
+from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
+from trailerplan.maps.bundled import BUNDLED, load_map
+from trailerplan.maps.model import MapLimits
+from trailerplan.service import maprefs
+from trailerplan.service.errors import Unauthorized
+from trailerplan.service.pool import PlanningPool
+from trailerplan.service.schemas import MapRef
+from trailerplan.service.serialize import map_summary
+from trailerplan.service.settings import Settings
+from trailerplan.service.storage import NotFound, Store
+
+__all__ = ["Runtime", "RuntimeDep", "get_runtime", "require_api_key"]
+
+
+class Runtime:
+    """What the app builds at start-up and tears down at shutdown."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.limits = MapLimits(max_cells=settings.max_map_cells, max_features=settings.max_map_features)
+        self.store = Store(settings.sqlite_path())
+        self.pool = PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
+        self.manager = multiprocessing.get_context("spawn").Manager()
+        self.in_flight = 0
+        self._key = settings.api_key.encode() if settings.api_key is not None else None
+        self._bundled: list[dict[str, Any]] | None = None
+
+    def bundled_summaries(self) -> list[dict[str, Any]]:
+        """Summaries of the bundled maps (loaded once, on first use)."""
+        if self._bundled is None:
+            self._bundled = [
+                {**map_summary(load_map(b.name)), "id": b.name, "read_only": True} for b in BUNDLED
+            ]
+        return self._bundled
+
+    def key_matches(self, given: str | None) -> bool:
+        """Whether a request's X-API-Key is right (always, when the server has no key)."""
+        if self._key is None:
+            return True
+        return hmac.compare_digest((given or "").encode(), self._key)
+
+    def stored_map(self, ident: str) -> maprefs.StoredMap:
+        """A stored map's reference, with its files."""
+        name, kind, files = self.store.map_files(ident)
+        return maprefs.StoredMap(ident, kind, name, files)
+
+    def map_ref(self, ref: MapRef) -> maprefs.MapRef:
+        """The typed reference of a request's map.
+
+        Raises:
+            NotFound: an unknown bundled name or stored id.
+        """
+        if ref.name is not None:
+            if not any(b.name == ref.name for b in BUNDLED):
+                raise NotFound("bundled map", ref.name)
+            return maprefs.BundledMap(ref.name)
+        if ref.id is not None:
+            return self.stored_map(ref.id)
+        assert ref.geojson is not None  # MapRef holds exactly one of the three
+        return maprefs.InlineLayout(ref.geojson)
+
+    def train_spec(self, raw: dict[str, Any]) -> dict[str, Any]:
+        """A request's train, validated (or a stored one, for ``{"id": ...}``).
+
+        Raises:
+            InvalidTrainError: naming the field.
+            NotFound: an unknown stored id.
+        """
+        if set(raw) == {"id"}:
+            if not isinstance(raw["id"], str):
+                raise InvalidRequestError("must be a string", field="train.id")
+            return self.store.train(raw["id"])
+        train = train_from_mapping(raw, source="train", max_trailers=self.settings.max_trailers)
+        return train_to_mapping(train)
+
+    def close(self) -> None:
+        """Stop the workers and close the database."""
+        self.pool.shutdown()
+        self.manager.shutdown()
+        self.store.close()
+
+
+def get_runtime(request: Request) -> Runtime:
+    """The app's runtime (built by its lifespan)."""
+    rt: Runtime = request.app.state.runtime
+    return rt
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+
+
+async def require_api_key(request: Request, rt: RuntimeDep) -> None:
+    """Refuse a request without the right X-API-Key (when the server has a key).
+
+    Raises:
+        Unauthorized: missing or wrong key.
+    """
+    if not rt.key_matches(request.headers.get("x-api-key")):
+        raise Unauthorized

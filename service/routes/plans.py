@@ -1,0 +1,105 @@
+"""``POST /plan`` and ``/plans/{id}``: planning, stored plans, their footprints, picture and order."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any, Literal
+
+from fastapi import APIRouter, Depends, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from trailerplan.service import maprefs
+from trailerplan.service.deps import RuntimeDep, require_api_key
+from trailerplan.service.errors import QueueFull, error_body, input_error_body, request_id
+from trailerplan.service.jobs import render_plan_job, run_plan_job
+from trailerplan.service.schemas import FeatureCollectionOut, OrderOut, PlanOut, PlanRequest, to_job
+
+router = APIRouter(tags=["plans"], dependencies=[Depends(require_api_key)])
+
+
+class GeoJSONResponse(JSONResponse):
+    """JSON served as ``application/geo+json``."""
+
+    media_type = "application/geo+json"
+
+
+@router.post("/plan", response_model=PlanOut, summary="Plan a path for a train")
+async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
+    """Plan in a worker process; ``solved`` and ``no_path`` are both 200. Hanging up cancels it."""
+    settings = rt.settings
+    map_ref, train = rt.map_ref(req.map), rt.train_spec(req.train)
+    job = to_job(req, map_ref, train, settings.default_time_limit, settings.max_time_limit)
+    if rt.in_flight >= settings.queue_size:
+        raise QueueFull(f"{rt.in_flight} plans are queued or running (limit {settings.queue_size})")
+    rt.in_flight += 1
+    cancel = rt.manager.Event()
+    try:
+        task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
+        while True:
+            done, _ = await asyncio.wait({task}, timeout=0.1)
+            if done:
+                break
+            if await request.is_disconnected():
+                cancel.set()  # frees the worker within ~50 ms
+        result = task.result()
+    finally:
+        rt.in_flight -= 1
+    rid = request_id(request)
+    if "error" in result:
+        return JSONResponse(input_error_body(result["error"], rid), status_code=422)
+    doc = result["ok"]
+    if cancel.is_set():
+        # The client is gone: nothing to answer and nothing worth storing.
+        return JSONResponse(error_body("cancelled by the client", None, rid), 499)
+    doc["id"] = await run_in_threadpool(rt.store.add_plan, doc)
+    if settings.plan_retention is not None:
+        await run_in_threadpool(rt.store.prune_plans, settings.plan_retention)
+    request.state.planning_time_s = doc["metrics"].get("planning_time_s")
+    return doc
+
+
+@router.get("/plans/{plan_id}", response_model=PlanOut, summary="A stored plan")
+def get_plan(plan_id: str, rt: RuntimeDep) -> Any:
+    """A stored plan by id."""
+    return rt.store.plan(plan_id)
+
+
+@router.delete("/plans/{plan_id}", status_code=204, response_class=Response, summary="Delete a stored plan")
+def delete_plan(plan_id: str, rt: RuntimeDep) -> Response:
+    """Delete a stored plan."""
+    rt.store.delete_plan(plan_id)
+    return Response(status_code=204)
+
+
+@router.get(
+    "/plans/{plan_id}/footprints.geojson",
+    response_model=FeatureCollectionOut,
+    response_class=GeoJSONResponse,
+    summary="The plan's swept footprints (GeoJSON, local metres)",
+)
+def get_footprints(plan_id: str, rt: RuntimeDep) -> Any:
+    """Each vehicle's swept polygon, then their union."""
+    return rt.store.plan(plan_id)["footprints"]
+
+
+@router.get("/plans/{plan_id}/vda5050", response_model=OrderOut, summary="The plan as a VDA 5050 order")
+def get_vda5050(plan_id: str, rt: RuntimeDep, version: Literal["2.1.0", "3.0.0"] = "2.1.0") -> Any:
+    """The order the CLI's ``export vda5050`` writes, for a solved plan."""
+    from trailerplan.service.vda5050 import order_from_plan
+
+    return order_from_plan(rt.store.plan(plan_id), version)
+
+
+@router.get(
+    "/plans/{plan_id}/plan.png",
+    summary="A picture of the plan",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+async def get_png(plan_id: str, rt: RuntimeDep) -> Response:
+    """The plan drawn on its map; drawing is CPU work, so it runs in the worker pool."""
+    doc = await run_in_threadpool(rt.store.plan, plan_id)
+    raw = doc["inputs"]["map"].get("ref") or {"bundled": doc["inputs"]["map"]["name"]}
+    ref = await run_in_threadpool(maprefs.ref_from_dict, raw, rt.stored_map)
+    return Response(await rt.pool.run(render_plan_job, ref, doc), media_type="image/png")

@@ -1,0 +1,43 @@
+"""``/trains``: stored train configurations."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Depends, Response
+from fastapi.concurrency import run_in_threadpool
+
+from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
+from trailerplan.service.deps import RuntimeDep, require_api_key
+from trailerplan.service.schemas import TrainListOut, TrainOut
+
+router = APIRouter(prefix="/trains", tags=["trains"], dependencies=[Depends(require_api_key)])
+
+
+@router.post("", status_code=201, response_model=TrainOut, summary="Store a train configuration")
+async def post_train(spec: dict[str, Any], rt: RuntimeDep) -> TrainOut:
+    """Validate a train spec (every key: docs/trains.md) and store it."""
+    train = train_from_mapping(spec, source="train", max_trailers=rt.settings.max_trailers)
+    clean = train_to_mapping(train)
+    ident = await run_in_threadpool(rt.store.add_train, train.name, clean)
+    return TrainOut(id=ident, name=train.name, spec=clean)
+
+
+@router.get("", response_model=TrainListOut, summary="Stored trains")
+def list_trains(rt: RuntimeDep) -> TrainListOut:
+    """Every stored train, oldest first."""
+    return TrainListOut(trains=[TrainOut(**t) for t in rt.store.list_trains()])
+
+
+@router.get("/{train_id}", response_model=TrainOut, summary="One stored train")
+def get_train(train_id: str, rt: RuntimeDep) -> TrainOut:
+    """A stored train by id."""
+    spec = rt.store.train(train_id)
+    return TrainOut(id=train_id, name=str(spec.get("name", "")), spec=spec)
+
+
+@router.delete("/{train_id}", status_code=204, response_class=Response, summary="Delete a train")
+def delete_train(train_id: str, rt: RuntimeDep) -> Response:
+    """Delete a stored train."""
+    rt.store.delete_train(train_id)
+    return Response(status_code=204)
