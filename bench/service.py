@@ -79,11 +79,12 @@ def run(clients: int, seconds: float, workers: int) -> dict:
                         body = requests[i % len(requests)]
                         i += clients
                         t0 = time.perf_counter()
-                        r = c.post(srv.url + "/plan", json=body)
+                        try:
+                            r = c.post(srv.url + "/plan", json=body)
+                            status = r.json()["status"] if r.status_code == 200 else str(r.status_code)
+                        except httpx.HTTPError as exc:  # counted, not fatal: the figures must show it
+                            status = type(exc).__name__
                         dt = time.perf_counter() - t0
-                        status = r.json().get("status", str(r.status_code)) if r.status_code == 200 else str(
-                            r.status_code
-                        )
                         with lock:
                             statuses[status] += 1
                             latencies.append(dt)
@@ -91,7 +92,10 @@ def run(clients: int, seconds: float, workers: int) -> dict:
             def poll() -> None:
                 with httpx.Client(timeout=30) as c:
                     while time.monotonic() < deadline:
-                        loaded.extend(_health_times(c, srv.url, 1))
+                        try:
+                            loaded.extend(_health_times(c, srv.url, 1))
+                        except httpx.HTTPError:
+                            loaded.append(float("inf"))  # a /health that did not answer counts as slowest
                         time.sleep(0.1)
 
             threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
