@@ -365,3 +365,46 @@ def test_docs_can_be_put_behind_the_key(tmp_path):
         assert httpx.get(srv.url + "/docs", timeout=10).status_code == 200
     finally:
         srv.stop()
+
+
+def _stored_plans(data_dir) -> int:
+    import sqlite3
+
+    with sqlite3.connect(data_dir / "trailerplan.db") as db:
+        return int(db.execute("SELECT COUNT(*) FROM plans").fetchone()[0])
+
+
+def test_a_cancelled_plan_is_not_stored(tmp_path):
+    srv = Server(tmp_path, workers=1).start()
+    try:
+        hopeless = body(
+            map={"geojson": WALLED_ROOM},
+            start=dict(zip(("x", "y", "yaw"), WALLED_START, strict=True)),
+            goal=dict(zip(("x", "y", "yaw"), WALLED_GOAL, strict=True)),
+            options={"time_limit": 20},
+        )
+        with pytest.raises(httpx.ReadTimeout):
+            httpx.post(srv.url + "/plan", json=hopeless, timeout=1.5)  # hang up mid-search
+        deadline = time.monotonic() + 10
+        while (
+            httpx.get(srv.url + "/health", timeout=5).json()["pool"]["in_flight"]
+            and time.monotonic() < deadline
+        ):
+            time.sleep(0.1)
+        assert httpx.get(srv.url + "/health", timeout=5).json()["pool"]["in_flight"] == 0
+        assert _stored_plans(tmp_path) == 0
+        assert httpx.post(srv.url + "/plan", json=body(), timeout=60).status_code == 200
+        assert _stored_plans(tmp_path) == 1
+    finally:
+        srv.stop()
+
+
+def test_plan_retention_keeps_the_newest(tmp_path):
+    srv = Server(tmp_path, workers=1, plan_retention=2).start()
+    try:
+        ids = [httpx.post(srv.url + "/plan", json=body(), timeout=60).json()["id"] for _ in range(3)]
+        assert _stored_plans(tmp_path) == 2
+        assert httpx.get(srv.url + f"/plans/{ids[0]}", timeout=10).status_code == 404
+        assert all(httpx.get(srv.url + f"/plans/{i}", timeout=10).status_code == 200 for i in ids[1:])
+    finally:
+        srv.stop()
