@@ -68,6 +68,15 @@ def layout_from_bytes(
     return layout_from_geojson(doc, limits, name=name, source=source)
 
 
+def _count_points(coords: Any, depth: int) -> int:
+    """Points in a GeoJSON coordinates array of this nesting (2 Polygon, 3 MultiPolygon); 0 if malformed."""
+    if not isinstance(coords, list):
+        return 0
+    if depth == 1:
+        return len(coords)
+    return sum(_count_points(c, depth - 1) for c in coords)
+
+
 def _ring(coords: Any, where: str, src: str) -> list[tuple[float, float]]:
     if not isinstance(coords, list):
         raise InvalidMapError("ring must be a list of [x, y] points", field=where, source=src)
@@ -162,6 +171,13 @@ def layout_from_geojson(
                 source=src,
             )
         coords = geom.get("coordinates")
+        # Counted from the raw lists, before any polygon is built or checked: the count
+        # bounds the work those steps would cost.
+        vertices += _count_points(coords, 2 if geom["type"] == "Polygon" else 3)
+        if vertices > limits.max_vertices:
+            raise InvalidMapError(
+                f"layout has over {limits.max_vertices} vertices (the limit)", field=where, source=src
+            )
         if geom["type"] == "Polygon":
             shape: shapely.Geometry = _polygon(coords, f"{where}.geometry", src)
         else:
@@ -172,9 +188,6 @@ def layout_from_geojson(
             shape = shapely.MultiPolygon(
                 [_polygon(c, f"{where}.geometry.polygons[{k}]", src) for k, c in enumerate(coords)]
             )
-        vertices += int(shapely.get_num_coordinates(shape))
-        if vertices > limits.max_vertices:
-            raise InvalidMapError(f"layout has over {limits.max_vertices} vertices (the limit)", source=src)
         label = props.get("name") or props.get("id") or f.get("id") or where
         named.append((str(label)[:120], str(role), shape))
         if role == "boundary":

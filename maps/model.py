@@ -50,8 +50,11 @@ class MapLimits:
     """Size limits a map must respect (they are settings of the service and CLI)."""
 
     max_cells: int = 40_000_000
-    max_features: int = 20_000
-    max_vertices: int = 500_000
+    # Loading costs about 2.3 ms of CPU per feature and a little per vertex (measured
+    # 2026-12-15: 5,000 features of 20 vertices, 13 s; 100 of 1,000, 2.5 s), so these
+    # bound a layout's worst case to roughly 15 s of one worker.
+    max_features: int = 5_000
+    max_vertices: int = 100_000
     geojson_resolution: float = 0.05
 
 

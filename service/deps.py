@@ -32,7 +32,11 @@ class Runtime:
 
     def __init__(self, settings: Settings):
         self.settings = settings
-        self.limits = MapLimits(max_cells=settings.max_map_cells, max_features=settings.max_map_features)
+        self.limits = MapLimits(
+            max_cells=settings.max_map_cells,
+            max_features=settings.max_map_features,
+            max_vertices=settings.max_map_vertices,
+        )
         self.store = Store(settings.sqlite_path())
         self.pool = PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
         self.manager = multiprocessing.get_context("spawn").Manager()

@@ -123,6 +123,24 @@ def _geojson_upload(server, raw: str) -> httpx.Response:
             ),
         ),
         ("not JSON", "{not json"),
+        (
+            "110,000 vertices",
+            json.dumps(
+                {
+                    "type": "FeatureCollection",
+                    "features": [
+                        {
+                            "type": "Feature",
+                            "properties": {},
+                            "geometry": {
+                                "type": "Polygon",
+                                "coordinates": [[[i, i % 2] for i in range(110_000)] + [[0, 0]]],
+                            },
+                        }
+                    ],
+                }
+            ),
+        ),
     ],
 )
 def test_map_upload_rejects_hostile_json(server, case, raw):
