@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from trailerplan.errors import InvalidInputError, InvalidRequestError, error_info
+from trailerplan.errors import InvalidInputError, error_info
 from trailerplan.kinematics.train import train_from_mapping
 from trailerplan.maps.geometry import GeometryCache, build_geometry
 from trailerplan.maps.layout import layout_from_bytes
@@ -147,8 +147,6 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
         return {"ok": doc}
     except InvalidInputError as exc:
         return _error(exc)
-    except MemoryError:
-        return _error(InvalidRequestError("the plan needs more memory than a worker may use", field="body"))
 
 
 def render_plan_job(ref: MapRef, doc: dict[str, Any]) -> bytes:

@@ -24,6 +24,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from trailerplan.errors import InvalidRequestError
 from trailerplan.maps.model import MapLimits
 
 __all__ = ["PlanningPool", "WorkerDied", "guard_worker"]
@@ -108,6 +109,7 @@ class PlanningPool:
 
         Raises:
             WorkerDied: the worker died (the pool is rebuilt before this returns).
+            InvalidRequestError: the request needed more memory than the worker's cap.
         """
         pool = self._pool
         try:
@@ -115,6 +117,13 @@ class PlanningPool:
         except BrokenProcessPool:
             await self._replace(pool)
             raise WorkerDied("the planning worker died while running this request; retry") from None
+        except MemoryError:
+            # The worker's address-space cap stopped this request; the worker itself lives on.
+            raise InvalidRequestError(
+                f"needs more memory than a worker may use ({self._memory_mb} MiB: "
+                "TRAILERPLAN_WORKER_MEMORY_MB)",
+                field="body",
+            ) from None
 
     async def _replace(self, broken: ProcessPoolExecutor) -> None:
         if broken is not self._pool or self._rebuilding:

@@ -31,7 +31,7 @@ class Settings(BaseSettings):
     api_key: str | None = Field(None, description="when set, every route but /health wants X-API-Key")
     worker_memory_mb: int | None = Field(
         4096,
-        ge=256,
+        ge=768,  # below this a worker cannot even import its libraries
         le=1_048_576,
         description="address-space cap of each planning worker (MiB); 0 or unset: none",
     )

@@ -426,3 +426,32 @@ def test_plan_retention_keeps_the_newest(tmp_path):
         assert all(httpx.get(srv.url + f"/plans/{i}", timeout=10).status_code == 200 for i in ids[1:])
     finally:
         srv.stop()
+
+
+def test_a_request_over_the_memory_cap_is_a_422_and_the_worker_lives_on(tmp_path):
+    # A 316 m layout needs about 2.2 GB to rasterise (measured); the cap here is 1 GiB.
+    srv = Server(tmp_path, workers=1, worker_memory_mb=1024).start()
+    try:
+        pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
+        side = 316
+        layout = {
+            "type": "FeatureCollection",
+            "features": [
+                {
+                    "type": "Feature",
+                    "properties": {"role": "boundary"},
+                    "geometry": {
+                        "type": "Polygon",
+                        "coordinates": [[[0, 0], [side, 0], [side, side], [0, side], [0, 0]]],
+                    },
+                }
+            ],
+        }
+        r = httpx.post(srv.url + "/maps", json=layout, timeout=120)
+        assert r.status_code == 422 and r.json()["detail"]["field"] == "body"
+        assert "1024 MiB" in r.json()["detail"]["message"]
+        assert httpx.post(srv.url + "/plan", json=body(), timeout=60).json()["status"] == "solved"
+        health = httpx.get(srv.url + "/health", timeout=5).json()["pool"]
+        assert health["worker_pids"] == pids and health["restarts"] == 0
+    finally:
+        srv.stop()
