@@ -78,6 +78,8 @@ class GridMap:
         content_hash: SHA-256 of the map's defining bytes; caches key on it.
         features: A layout's named features ``(label, role, polygon)``, for
             error messages that name what a pose hits (empty for rasters).
+        unknown: (H, W) bool, a raster's unknown cells (a subset of ``blocked``),
+            or ``None``; pictures draw them apart from obstacles.
     """
 
     name: str
@@ -91,6 +93,7 @@ class GridMap:
     obstacles: shapely.Geometry | None = None
     feature_count: int = field(default=0)
     features: tuple[tuple[str, str, shapely.Geometry], ...] = ()
+    unknown: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

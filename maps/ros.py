@@ -22,7 +22,7 @@ from trailerplan.maps.model import (
     as_finite,
 )
 
-__all__ = ["load_ros_map", "occupancy_from_image", "ros_map_from_bytes"]
+__all__ = ["load_ros_map", "occupancy_from_image", "ros_map_from_bytes", "unknown_from_image"]
 
 _KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
 
@@ -70,6 +70,30 @@ def occupancy_from_image(
     if alpha is not None:
         free &= alpha > 0
     return np.ascontiguousarray(~free[::-1])
+
+
+def unknown_from_image(
+    pixels: np.ndarray,
+    *,
+    negate: bool,
+    occupied_thresh: float,
+    free_thresh: float,
+    alpha: np.ndarray | None = None,
+) -> np.ndarray:
+    """Unknown cells of a map_server image: neither free nor occupied, or transparent.
+
+    They block like occupied cells (:func:`occupancy_from_image`); this layer
+    only lets pictures tell them apart.
+
+    Returns:
+        (H, W) bool, True = unknown, rows flipped so row 0 is the lower edge.
+    """
+    p = pixels.astype(float) / 255.0
+    occupancy = p if negate else 1.0 - p
+    unknown = (occupancy >= free_thresh) & (occupancy <= occupied_thresh)
+    if alpha is not None:
+        unknown |= alpha == 0
+    return np.ascontiguousarray(unknown[::-1])
 
 
 def load_ros_map(
@@ -154,7 +178,7 @@ def ros_map_from_bytes(
         raise InvalidMapError(
             f"image {doc['image']} cannot be read ({exc.strerror})", field="image", source=src
         ) from None
-    blocked = _decode_image(image_bytes, doc["image"], src, limits, bool(negate), occ, free)
+    blocked, unknown_cells = _decode_image(image_bytes, doc["image"], src, limits, bool(negate), occ, free)
     digest = hashlib.sha256(raw + b"\0" + image_bytes).hexdigest()
     return GridMap(
         name=name,
@@ -165,6 +189,7 @@ def ros_map_from_bytes(
         blocked=blocked,
         blocked_inner=blocked,
         content_hash=digest,
+        unknown=unknown_cells,
     )
 
 
@@ -176,7 +201,7 @@ def _decode_image(
     negate: bool,
     occ: float,
     free: float,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     import io
     import warnings
 
@@ -214,4 +239,7 @@ def _decode_image(
         raise InvalidMapError(f"image {image_name} {why}", field="image", source=src) from None
     if grey.size == 0:
         raise InvalidMapError(f"image {image_name} is empty", field="image", source=src)
-    return occupancy_from_image(grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha)
+    return (
+        occupancy_from_image(grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha),
+        unknown_from_image(grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha),
+    )

@@ -24,6 +24,7 @@ from trailerplan.errors import InvalidRequestError
 
 __all__ = [
     "COORDINATE_SYSTEM",
+    "corridor_polygon",
     "footprints_geojson",
     "geojson_polygon",
     "plan_from_dict",
@@ -56,6 +57,22 @@ def geojson_polygon(geom: shapely.Geometry) -> dict[str, Any]:
     """
     grown = shapely.set_precision(shapely.buffer(geom, 2e-4), 1e-4)
     return dict(shapely.geometry.mapping(shapely.orient_polygons(grown, exterior_cw=False)))
+
+
+def corridor_polygon(path: np.ndarray, left: np.ndarray, right: np.ndarray) -> shapely.Geometry | None:
+    """The corridor band: the tractor path (K, 3) widened by ``left``/``right`` (K,) metres.
+
+    Made valid, so a tight turn's folded edge still gives a polygon; ``None``
+    for fewer than two samples.
+    """
+    path = np.asarray(path, dtype=float)
+    if len(path) < 2 or len(left) != len(path) or len(right) != len(path):
+        return None
+    n = np.stack([-np.sin(path[:, 2]), np.cos(path[:, 2])], axis=1)
+    lhs = path[:, :2] + n * np.asarray(left)[:, None]
+    rhs = path[:, :2] - n * np.asarray(right)[:, None]
+    ring = np.vstack([lhs, rhs[::-1], lhs[:1]])
+    return shapely.make_valid(shapely.Polygon(ring))
 
 
 def footprints_geojson(plan: Any) -> dict[str, Any]:
@@ -128,6 +145,7 @@ def plan_from_dict(doc: dict[str, Any]) -> Any:
     per_vehicle = tuple(shapely.geometry.shape(f["geometry"]) for f in feats if not _is_union(f))
     union = [shapely.geometry.shape(f["geometry"]) for f in feats if _is_union(f)]
     poses = np.asarray(doc["poses"], dtype=float).reshape(-1, train.n_vehicles, 3)
+    corridor = doc.get("corridor") or {}
     return Plan(
         status=doc["status"],
         poses=poses,
@@ -135,6 +153,8 @@ def plan_from_dict(doc: dict[str, Any]) -> Any:
         train=train,
         footprints=per_vehicle,
         swept=union[0] if union else shapely.Polygon(),
+        corridor_left=np.asarray(corridor.get("left_m", []), dtype=float),
+        corridor_right=np.asarray(corridor.get("right_m", []), dtype=float),
         metrics=doc.get("metrics", {}),
         inputs=doc.get("inputs", {}),
         reason=doc.get("reason", ""),

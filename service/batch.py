@@ -4,7 +4,9 @@ Each finished mission is written at once (atomically) to ``OUT/plans/<id>.json``
 with a hash of its inputs; a second run with the same ``OUT`` keeps every
 mission whose inputs are unchanged, so an interrupted batch loses nothing it
 finished. At the end come ``summary.json`` (with the pairs of missions whose
-swept footprints overlap), ``summary.csv`` and ``footprints.geojson``.
+swept footprints overlap), ``summary.csv``, ``footprints.geojson`` and
+``report.html`` (a self-contained page: every corridor on the map, the
+conflicts, and each mission to inspect and animate).
 Missions run through the same worker function as the HTTP service
 (:func:`trailerplan.service.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
 """
@@ -35,7 +37,7 @@ from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.service.jobs import init_worker, run_plan_job
 from trailerplan.service.maprefs import BundledMap, MapFile, MapRef, load_map_ref
 
-__all__ = ["Fleet", "FleetError", "load_fleet", "run_batch"]
+__all__ = ["Fleet", "FleetError", "load_fleet", "mission_conflicts", "run_batch"]
 
 _MISSION_KEYS = {"id", "train", "start", "goal", "options"}
 _OPTION_KEYS = {
@@ -295,12 +297,18 @@ def run_batch(
         )
     # Every mission's record, read once for all the outputs below (in fleet order).
     records = [json.loads((plans_dir / f"{ident}.json").read_text()) for ident, _ in fleet.jobs]
-    summary = _summarise(fleet, records, reused)
+    overlaps = mission_conflicts(records)
+    summary = _summarise(fleet, records, reused, overlaps)
     _atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     _atomic_write(out / "summary.csv", _csv(summary["missions"]))
     _atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
-    if png:
-        _pictures(fleet, records, out)
+    grid_map = load_map_ref(fleet.jobs[0][1]["map"], MapLimits()) if fleet.jobs else None
+    if grid_map is not None:
+        from trailerplan.service.report import batch_report
+
+        _atomic_write(out / "report.html", batch_report(grid_map, summary, records, overlaps))
+    if png and grid_map is not None:
+        _pictures(grid_map, fleet, records, overlaps, out)
     if vda5050:
         _orders(records, out / "orders", vda5050)
     return summary
@@ -316,12 +324,37 @@ def _orders(records: list[dict[str, Any]], orders_dir: Path, version: str) -> No
             _atomic_write(orders_dir / f"{rec['id']}.json", json.dumps(order))
 
 
-def _summarise(fleet: Fleet, records: list[dict[str, Any]], reused: int) -> dict[str, Any]:
+def mission_conflicts(records: list[dict[str, Any]]) -> list[tuple[str, str, Any]]:
+    """``(a, b, overlap)`` for every pair of missions whose whole-train footprints overlap.
+
+    ``overlap`` is the shapely intersection (area over 1e-6 m²), in fleet order.
+    """
     import shapely
     import shapely.geometry
 
+    shapes = []
+    for rec in records:
+        train = union_feature(rec.get("plan", {}))
+        if train is not None:
+            shapes.append((rec["id"], shapely.geometry.shape(train["geometry"])))
+    out: list[tuple[str, str, Any]] = []
+    if not shapes:
+        return out
+    geoms = [g for _, g in shapes]
+    tree = shapely.STRtree(geoms)
+    a, b = tree.query(geoms, predicate="intersects")
+    for i, j in sorted(zip(a.tolist(), b.tolist(), strict=True)):
+        if i < j:
+            overlap = shapely.intersection(geoms[i], geoms[j])
+            if overlap.area > 1e-6:
+                out.append((shapes[i][0], shapes[j][0], overlap))
+    return out
+
+
+def _summarise(
+    fleet: Fleet, records: list[dict[str, Any]], reused: int, overlaps: list[tuple[str, str, Any]]
+) -> dict[str, Any]:
     rows = []
-    shapes: list[tuple[str, Any]] = []
     for rec in records:
         row: dict[str, Any] = {"id": rec["id"]}
         if "plan" in rec:
@@ -334,9 +367,6 @@ def _summarise(fleet: Fleet, records: list[dict[str, Any]], reused: int) -> dict
                 corridor_width_m=m.get("corridor_width_m"),
                 error=p.get("reason", ""),
             )
-            train = union_feature(p)
-            if train is not None:
-                shapes.append((rec["id"], shapely.geometry.shape(train["geometry"])))
         else:
             row.update(
                 status="error",
@@ -347,17 +377,15 @@ def _summarise(fleet: Fleet, records: list[dict[str, Any]], reused: int) -> dict
             )
         rows.append(row)
     conflicts = []
-    if shapes:
-        geoms = [g for _, g in shapes]
-        tree = shapely.STRtree(geoms)
-        a, b = tree.query(geoms, predicate="intersects")
-        for i, j in zip(a.tolist(), b.tolist(), strict=True):
-            if i < j:
-                area = shapely.area(shapely.intersection(geoms[i], geoms[j]))
-                if area > 1e-6:
-                    conflicts.append(
-                        {"missions": [shapes[i][0], shapes[j][0]], "overlap_m2": round(float(area), 4)}
-                    )
+    for a, b, overlap in overlaps:
+        c = overlap.centroid
+        conflicts.append(
+            {
+                "missions": [a, b],
+                "overlap_m2": round(float(overlap.area), 4),
+                "place": [round(float(c.x), 3), round(float(c.y), 3)],
+            }
+        )
     counts = {s: sum(r["status"] == s for r in rows) for s in ("solved", "no_path", "error")}
     return {
         "fleet": fleet.source,
@@ -387,21 +415,25 @@ def _footprints(records: list[dict[str, Any]]) -> dict[str, Any]:
     return {"type": "FeatureCollection", "coordinate_system": COORDINATE_SYSTEM, "features": feats}
 
 
-def _pictures(fleet: Fleet, records: list[dict[str, Any]], out: Path) -> None:
+def _pictures(
+    grid_map: Any,
+    fleet: Fleet,
+    records: list[dict[str, Any]],
+    overlaps: list[tuple[str, str, Any]],
+    out: Path,
+) -> None:
     from trailerplan.planner.document import plan_from_dict
     from trailerplan.service.plot import render_corridors, render_plan
 
-    grid_map = None
     plans = []
-    for (ident, job), rec in zip(fleet.jobs, records, strict=True):
-        if "plan" not in rec or rec["plan"]["status"] != "solved":
+    for (ident, _job), rec in zip(fleet.jobs, records, strict=True):
+        if "plan" not in rec:
             continue
-        grid_map = grid_map or load_map_ref(job["map"], MapLimits())
         plan = plan_from_dict(rec["plan"])
-        render_plan(grid_map, plan, out / "plans" / f"{ident}.png")
-        plans.append((ident, plan))
-    if grid_map is not None:
-        render_corridors(grid_map, plans, out / "corridors.png")
+        render_plan(grid_map, plan, out / "plans" / f"{ident}.png", title=ident)
+        if plan.status == "solved":
+            plans.append((ident, plan))
+    render_corridors(grid_map, plans, out / "corridors.png", overlaps)
 
 
 def print_progress(line: str) -> None:

@@ -12,7 +12,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
-from trailerplan.errors import InvalidRequestError
+from trailerplan.errors import InvalidRequestError, InvalidTrainError
 from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
@@ -89,7 +89,12 @@ class Runtime:
             if not isinstance(raw["id"], str):
                 raise InvalidRequestError("must be a string", field="train.id")
             return self.store.train(raw["id"])
-        train = train_from_mapping(raw, source="train", max_trailers=self.settings.max_trailers)
+        try:
+            train = train_from_mapping(raw, max_trailers=self.settings.max_trailers)
+        except InvalidTrainError as exc:
+            # Named by its path in the request body, as every other field of a request is.
+            field = f"train.{exc.field}" if exc.field else "train"
+            raise InvalidTrainError(exc.problem, field=field) from None
         return train_to_mapping(train)
 
     def close(self) -> None:

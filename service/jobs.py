@@ -29,6 +29,7 @@ __all__ = [
     "WorkerState",
     "geojson_upload_job",
     "init_worker",
+    "map_image_job",
     "render_plan_job",
     "ros_upload_job",
     "run_plan_job",
@@ -159,3 +160,10 @@ def render_plan_job(ref: MapRef, doc: dict[str, Any]) -> bytes:
     buf = io.BytesIO()
     render_plan(load_map_ref(ref, _state().limits), plan_from_dict(doc), buf)
     return buf.getvalue()
+
+
+def map_image_job(ref: MapRef) -> bytes:
+    """The map's cells as a PNG (in a worker): see :func:`trailerplan.service.mapimage.map_png`."""
+    from trailerplan.service.mapimage import map_png
+
+    return map_png(load_map_ref(ref, _state().limits))

@@ -6,6 +6,7 @@ and the rest of the package works without it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -31,19 +32,122 @@ def _pyplot() -> Any:
     return plt
 
 
-def _draw_map(ax: Any, grid_map: Any) -> None:
+# Tractor first, then trailers; the viewer (static/draw.js) uses the same colours.
+VEHICLE_COLOURS = (
+    "#d62728",
+    "#1f77b4",
+    "#2ca02c",
+    "#9467bd",
+    "#ff7f0e",
+    "#17becf",
+    "#8c564b",
+    "#e377c2",
+    "#7a7a00",
+    "#4b4b4b",
+)
+MISSION_COLOURS = (
+    "#e6194b",
+    "#3cb44b",
+    "#4363d8",
+    "#f58231",
+    "#911eb4",
+    "#0f9fbf",
+    "#f032e6",
+    "#9a6324",
+    "#469990",
+    "#800000",
+    "#808000",
+    "#000075",
+    "#2f4f4f",
+    "#b8860b",
+    "#556b2f",
+    "#c71585",
+    "#1e90ff",
+    "#ff4500",
+    "#6a5acd",
+    "#008b8b",
+)
+PATH_COLOUR, START_COLOUR, GOAL_COLOUR, CORRIDOR_COLOUR = "#0b1f66", "#1a9850", "#7b2d8e", "#e08a00"
+# Pixels per metre of plan pictures: a 3 m train is about 120 px long.
+PLAN_PX_PER_M = 40
+MAX_PICTURE_PX = 3200
+
+
+def _draw_map(ax: Any, grid_map: Any) -> list[Any]:
+    """Draw the map's cell classes; returns legend handles for the classes present."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    from trailerplan.maps.classes import CLASS_NAMES, cell_classes
+    from trailerplan.service.mapimage import MAP_COLOURS
+
+    classes = cell_classes(grid_map)
+    colours = ["#{:02x}{:02x}{:02x}".format(*rgb) for rgb in MAP_COLOURS]
     xmin, ymin, xmax, ymax = grid_map.extent
     ax.imshow(
-        np.where(grid_map.blocked, 0.15, 1.0),
-        cmap="gray",
-        vmin=0,
-        vmax=1,
+        classes,
+        cmap=ListedColormap(colours),
+        vmin=-0.5,
+        vmax=len(colours) - 0.5,
         origin="lower",
         extent=(xmin, xmax, ymin, ymax),
         interpolation="nearest",
     )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    present = set(np.unique(classes).tolist())
+    return [
+        Patch(facecolor=colours[k], edgecolor="#333", label=CLASS_NAMES[k])
+        for k in range(1, len(CLASS_NAMES))
+        if k in present
+    ]
+
+
+def _arrow(ax: Any, pose: dict[str, Any], colour: str, length: float, label: str) -> Any:
+    x, y, yaw = float(pose["x"]), float(pose["y"]), float(pose["yaw"])
+    ax.annotate(
+        "",
+        xy=(x + length * np.cos(yaw), y + length * np.sin(yaw)),
+        xytext=(x, y),
+        arrowprops={"arrowstyle": "-|>", "color": colour, "lw": 2.5, "mutation_scale": 18},
+        zorder=6,
+    )
+    return ax.scatter([x], [y], s=60, color=colour, zorder=7, label=label, edgecolors="white")
+
+
+def _polys(ax: Any, geom: Any, **style: Any) -> None:
+    import shapely
+
+    for g in getattr(geom, "geoms", [geom]):
+        if g.is_empty or g.geom_type != "Polygon":
+            continue
+        xy = np.asarray(shapely.get_coordinates(g.exterior))
+        ax.fill(xy[:, 0], xy[:, 1], **style)
+
+
+def _view(
+    ax: Any, grid_map: Any, geoms: list[Any], points: list[tuple[float, float]], margin: float
+) -> tuple:
+    """Zoom to the geometry and points (plus a margin), within the map; returns (width, height) m."""
+    import shapely
+
+    xs = [p[0] for p in points]
+    ys = [p[1] for p in points]
+    for g in geoms:
+        if not g.is_empty:
+            x0, y0, x1, y1 = shapely.bounds(g)
+            xs += [x0, x1]
+            ys += [y0, y1]
+    ex0, ey0, ex1, ey1 = grid_map.extent
+    if not xs:
+        x0, y0, x1, y1 = ex0, ey0, ex1, ey1
+    else:
+        x0, x1 = max(ex0, min(xs) - margin), min(ex1, max(xs) + margin)
+        y0, y1 = max(ey0, min(ys) - margin), min(ey1, max(ys) + margin)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    return max(x1 - x0, 1.0), max(y1 - y0, 1.0)
 
 
 def _draw_train(ax: Any, poses: np.ndarray, train: Train, every: int) -> None:
@@ -79,39 +183,106 @@ def render_map(grid_map: Any, out: str | Path, title: str = "") -> None:
     plt.close(fig)
 
 
-def render_plan(grid_map: Any, plan: Any, out: str | Path | BinaryIO) -> None:
-    """Draw the map, the tractor path, each vehicle's swept footprint and the train at intervals."""
+def render_plan(grid_map: Any, plan: Any, out: str | Path | BinaryIO, title: str | None = None) -> None:
+    """Draw a plan, zoomed to it: map classes, each vehicle's footprint, corridor, path, start, goal.
+
+    ``title`` (a mission id, say) heads the picture before the status. A
+    ``no_path`` plan still shows its start and goal, and the reason.
+    """
     import shapely
 
+    from trailerplan.planner.document import corridor_polygon
+
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 9))
-    _draw_map(ax, grid_map)
-    cmap = plt.get_cmap("tab10")
-    for v, poly in enumerate(plan.footprints):
-        for g in getattr(poly, "geoms", [poly]):
-            xy = np.asarray(shapely.get_coordinates(g.exterior))
-            ax.fill(xy[:, 0], xy[:, 1], color=cmap(v % 10), alpha=0.25, lw=0)
+    inputs = plan.inputs or {}
+    ends = [p for p in (inputs.get("start"), inputs.get("goal")) if p]
+    points = [(float(p["x"]), float(p["y"])) for p in ends]
+    fig, ax = plt.subplots()  # sized below, once the view is known
+    dpi = 100
+    handles = _draw_map(ax, grid_map)
+    w, h = _view(ax, grid_map, [plan.swept], points, margin=4.0)
+    scale = min(PLAN_PX_PER_M, MAX_PICTURE_PX / max(w, h))
+    fig.set_size_inches(max(5.0, w * scale / dpi) + 3.0, max(4.0, h * scale / dpi) + 1.0)
+    names = ["tractor"] + [f"trailer {i}" for i in range(1, plan.train.n_vehicles)]
     if len(plan.poses):
-        _draw_train(ax, plan.poses, plan.train, max(1, len(plan.poses) // 15))
-    ax.set_title(f"{plan.status}: {plan.metrics.get('length_m', 0):.1f} m")
-    fig.savefig(out, dpi=120, bbox_inches="tight")
+        band = corridor_polygon(plan.poses[:, 0], plan.corridor_left, plan.corridor_right)
+        if band is not None:
+            _polys(ax, band, facecolor=CORRIDOR_COLOUR, alpha=0.15, edgecolor=CORRIDOR_COLOUR, lw=1, ls="--")
+            handles.append(_patch(CORRIDOR_COLOUR, "corridor band", alpha=0.3))
+    for v, poly in enumerate(plan.footprints):
+        colour = VEHICLE_COLOURS[v % len(VEHICLE_COLOURS)]
+        _polys(ax, poly, facecolor=colour, alpha=0.3, edgecolor=colour, lw=0.8)
+        handles.append(_patch(colour, f"{names[v]} footprint", alpha=0.5))
+    if not shapely.is_empty(plan.swept):
+        _polys(ax, plan.swept, fill=False, edgecolor="black", lw=1.0, ls=":")
+    if len(plan.poses):
+        _draw_bodies(ax, plan.poses, plan.train, max(1, len(plan.poses) // 8))
+        (line,) = ax.plot(
+            plan.poses[:, 0, 0], plan.poses[:, 0, 1], color=PATH_COLOUR, lw=2, label="tractor path"
+        )
+        handles.append(line)
+    length = max(1.0, 1.5 * (plan.train.bodies[0].front + plan.train.bodies[0].rear))
+    if inputs.get("start"):
+        handles.append(_arrow(ax, inputs["start"], START_COLOUR, length, "start"))
+    if inputs.get("goal"):
+        handles.append(_arrow(ax, inputs["goal"], GOAL_COLOUR, length, "goal"))
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+    head = f"{title}: " if title else ""
+    if plan.status == "solved":
+        ax.set_title(f"{head}solved, {plan.metrics.get('length_m', 0):.1f} m")
+    else:
+        ax.set_title(f"{head}no path: {plan.reason}"[:140], fontsize="small")
+    fig.savefig(out, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
 
 
-def render_corridors(grid_map: Any, plans: list[tuple[str, Any]], out: str | Path) -> None:
-    """Draw every mission's train footprint on the map, one colour each."""
-    import shapely
+def _patch(colour: str, label: str, alpha: float = 1.0) -> Any:
+    from matplotlib.patches import Patch
 
+    return Patch(facecolor=colour, edgecolor=colour, alpha=alpha, label=label)
+
+
+def _draw_bodies(ax: Any, poses: np.ndarray, train: Train, every: int) -> None:
+    corners = body_corners(poses[::every], train)
+    for k in range(corners.shape[0]):
+        for v in range(corners.shape[1]):
+            c = np.vstack([corners[k, v], corners[k, v, :1]])
+            colour = VEHICLE_COLOURS[v % len(VEHICLE_COLOURS)]
+            ax.fill(c[:, 0], c[:, 1], facecolor=colour, alpha=0.4, edgecolor="#111", lw=0.6, zorder=4)
+
+
+def render_corridors(
+    grid_map: Any,
+    plans: list[tuple[str, Any]],
+    out: str | Path,
+    overlaps: Sequence[tuple[str, str, Any]] = (),
+) -> None:
+    """Draw every mission's train footprint in its own colour, labelled, with the overlaps in red."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 9))
-    _draw_map(ax, grid_map)
-    cmap = plt.get_cmap("tab20")
+    fig, ax = plt.subplots(figsize=(11, 9))
+    handles = _draw_map(ax, grid_map)
     for k, (ident, plan) in enumerate(plans):
-        for j, g in enumerate(getattr(plan.swept, "geoms", [plan.swept])):
-            xy = np.asarray(shapely.get_coordinates(g.exterior))
-            ax.fill(xy[:, 0], xy[:, 1], color=cmap(k % 20), alpha=0.35, lw=0, label=ident if j == 0 else None)
-    if plans:
-        ax.legend(loc="upper right", fontsize="small")
-    ax.set_title(f"{len(plans)} corridors")
-    fig.savefig(out, dpi=120, bbox_inches="tight")
+        colour = MISSION_COLOURS[k % len(MISSION_COLOURS)]
+        _polys(ax, plan.swept, facecolor=colour, alpha=0.35, edgecolor=colour, lw=1.0)
+        handles.append(_patch(colour, ident, alpha=0.6))
+        if len(plan.poses):
+            x, y = plan.poses[len(plan.poses) // 2, 0, :2]
+            ax.text(
+                x,
+                y,
+                ident,
+                fontsize=7,
+                ha="center",
+                va="center",
+                zorder=8,
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": colour, "alpha": 0.85},
+            )
+    for _a, _b, geom in overlaps:
+        _polys(ax, geom, facecolor="#ff0033", alpha=0.85, edgecolor="#7a0014", lw=1.2, zorder=5)
+    if overlaps:
+        handles.append(_patch("#ff0033", f"overlap ({len(overlaps)} pairs)"))
+    _view(ax, grid_map, [p.swept for _, p in plans], [], margin=3.0)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+    ax.set_title(f"{len(plans)} corridors, {len(overlaps)} conflicting pairs")
+    fig.savefig(out, dpi=130, bbox_inches="tight")
     plt.close(fig)

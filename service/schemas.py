@@ -230,6 +230,27 @@ class PlanOut(BaseModel):
     id: str
 
 
+class PlanSummaryOut(BaseModel):
+    """One stored plan in a list."""
+
+    id: str
+    created: float = Field(description="when it was stored (Unix time, s)")
+    status: Literal["solved", "no_path"]
+    map: str | None
+    train: str | None
+    length_m: float | None
+
+
+class PlanListOut(BaseModel):
+    """A page of stored plans, newest first."""
+
+    plans: list[PlanSummaryOut]
+    total: int
+    limit: int
+    offset: int
+    next_offset: int | None = Field(description="offset of the next page, or null on the last")
+
+
 class MapOut(BaseModel):
     """A bundled or stored map's summary."""
 
@@ -238,7 +259,8 @@ class MapOut(BaseModel):
     source: str
     kind: Literal["ros", "geojson"]
     resolution_m: float
-    bounds: list[float]
+    bounds: list[float] = Field(description="xmin, ymin, xmax, ymax of the free floor (m)")
+    extent: list[float] | None = Field(None, description="xmin, ymin, xmax, ymax of the whole raster (m)")
     size_cells: dict[str, int] | None = None
     obstacle_count: int | None = None
     obstacle_shapes: str | None = None

@@ -11,13 +11,17 @@ __all__ = ["map_summary"]
 
 
 def map_summary(m: GridMap, geometry: MapGeometry | None = None) -> dict[str, Any]:
-    """``{"name", "source", "resolution_m", "bounds"}``, plus size and obstacle count with geometry."""
+    """``{"name", "source", "resolution_m", "bounds", "extent"}``, plus size and obstacle count with geometry.
+
+    ``bounds`` hold the free floor; ``extent`` the whole raster (what the map image covers).
+    """
     doc: dict[str, Any] = {
         "name": m.name,
         "source": m.source,
         "kind": m.kind,
         "resolution_m": m.resolution,
         "bounds": [round(float(v), 6) for v in m.bounds],
+        "extent": [round(float(v), 6) for v in m.extent],
     }
     if geometry is not None:
         h, w = m.shape

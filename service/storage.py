@@ -150,6 +150,22 @@ class Store:
         doc: dict[str, Any] = json.loads(row[0])
         return doc
 
+    def list_plans(self, limit: int, offset: int) -> tuple[int, list[dict[str, Any]]]:
+        """``(total, page)``: summaries of stored plans, newest first.
+
+        A summary is ``{"id", "created", "status", "map", "train", "length_m"}``,
+        read with SQLite's JSON functions so the pose lists are never parsed.
+        """
+        rows = self._all(
+            "SELECT id, created, status, json_extract(doc, '$.inputs.map.name'), "
+            "json_extract(doc, '$.inputs.train.name'), json_extract(doc, '$.metrics.length_m') "
+            "FROM plans ORDER BY created DESC, id LIMIT ? OFFSET ?",
+            (limit, offset),
+        )
+        total = int(self._all("SELECT COUNT(*) FROM plans")[0][0])
+        keys = ("id", "created", "status", "map", "train", "length_m")
+        return total, [dict(zip(keys, r, strict=True)) for r in rows]
+
     def delete_plan(self, ident: str) -> None:
         """Delete a stored plan."""
         if not self._write("DELETE FROM plans WHERE id = ?", (ident,)):

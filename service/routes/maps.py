@@ -12,9 +12,10 @@ from fastapi.responses import JSONResponse
 from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.train import MAX_NAME
 from trailerplan.maps.bundled import BUNDLED
+from trailerplan.service import maprefs
 from trailerplan.service.deps import RuntimeDep, require_api_key
 from trailerplan.service.errors import ReadOnly, input_error_body, request_id
-from trailerplan.service.jobs import geojson_upload_job, ros_upload_job
+from trailerplan.service.jobs import geojson_upload_job, map_image_job, ros_upload_job
 from trailerplan.service.schemas import MapListOut, MapOut
 
 router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[Depends(require_api_key)])
@@ -86,6 +87,29 @@ def get_map(map_id: str, rt: RuntimeDep) -> MapOut:
         if b["id"] == map_id:
             return MapOut(**b)
     return MapOut(**{**rt.store.map_summary(map_id), "read_only": False})
+
+
+@router.get(
+    "/{map_id}/image.png",
+    summary="The map as a picture",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+async def get_map_image(map_id: str, rt: RuntimeDep) -> Response:
+    """One pixel per cell (big scans shrunk), north up, covering the map's ``extent``.
+
+    Free floor is white, obstacles dark grey, unknown cells blue-grey, keepout
+    zones pink, and floor outside a layout's boundary mid grey. Drawn in the
+    worker pool: a big scan is CPU work.
+    """
+    ref: maprefs.MapRef
+    if any(b.name == map_id for b in BUNDLED):
+        ref = maprefs.BundledMap(map_id)
+    else:
+        ref = await run_in_threadpool(rt.stored_map, map_id)
+    png = await rt.pool.run(map_image_job, ref)
+    # Ids are never reused and maps never change, so a browser may keep the picture.
+    return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
 
 
 @router.delete("/{map_id}", status_code=204, response_class=Response, summary="Delete a stored map")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, Request, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
@@ -13,7 +13,17 @@ from trailerplan.service import maprefs
 from trailerplan.service.deps import RuntimeDep, require_api_key
 from trailerplan.service.errors import QueueFull, error_body, input_error_body, request_id
 from trailerplan.service.jobs import render_plan_job, run_plan_job
-from trailerplan.service.schemas import FeatureCollectionOut, OrderOut, PlanOut, PlanRequest, to_job
+from trailerplan.service.schemas import (
+    FeatureCollectionOut,
+    OrderOut,
+    PlanListOut,
+    PlanOut,
+    PlanRequest,
+    PlanSummaryOut,
+    to_job,
+)
+
+MAX_PAGE = 200
 
 router = APIRouter(tags=["plans"], dependencies=[Depends(require_api_key)])
 
@@ -57,6 +67,20 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
         await run_in_threadpool(rt.store.prune_plans, settings.plan_retention)
     request.state.planning_time_s = doc["metrics"].get("planning_time_s")
     return doc
+
+
+@router.get("/plans", response_model=PlanListOut, summary="Stored plans, newest first")
+def list_plans(
+    rt: RuntimeDep,
+    limit: int = Query(20, ge=1, le=MAX_PAGE),
+    offset: int = Query(0, ge=0, le=10**9),
+) -> PlanListOut:
+    """A page of stored plans' summaries (no poses); follow ``next_offset`` for the next page."""
+    total, page = rt.store.list_plans(limit, offset)
+    nxt = offset + limit if offset + limit < total else None
+    return PlanListOut(
+        plans=[PlanSummaryOut(**p) for p in page], total=total, limit=limit, offset=offset, next_offset=nxt
+    )
 
 
 @router.get("/plans/{plan_id}", response_model=PlanOut, summary="A stored plan")

@@ -29,6 +29,29 @@ def list_trains(rt: RuntimeDep) -> TrainListOut:
     return TrainListOut(trains=[TrainOut(**t) for t in rt.store.list_trains()])
 
 
+@router.get("/examples", response_model=TrainListOut, summary="The example trains shipped with trailerplan")
+def example_trains() -> TrainListOut:
+    """Read-only example trains (``examples/*.yaml`` in the repository); ids are ``example:NAME``."""
+    return TrainListOut(
+        trains=[TrainOut(id=f"example:{t['name']}", name=t["name"], spec=t) for t in _examples()]
+    )
+
+
+def _examples() -> list[dict[str, Any]]:
+    from importlib.resources import files
+
+    from trailerplan._parse import parse_text
+    from trailerplan.errors import InvalidTrainError
+
+    folder = files("trailerplan.service") / "trains"
+    specs = []
+    for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            raw = parse_text(entry.read_bytes(), "yaml", InvalidTrainError, source=entry.name)
+            specs.append(train_to_mapping(train_from_mapping(raw, source=entry.name)))
+    return specs
+
+
 @router.get("/{train_id}", response_model=TrainOut, summary="One stored train")
 def get_train(train_id: str, rt: RuntimeDep) -> TrainOut:
     """A stored train by id."""

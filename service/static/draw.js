@@ -1,0 +1,345 @@
+/* trailerplan drawing, shared by the viewer (/) and the batch report (report.html).
+ *
+ * Everything is drawn on a Leaflet map with CRS.Simple, so one map unit is one
+ * metre of the map frame: latLng(y, x). Body rectangles come from the plan's
+ * own inputs.train (front, rear, width of each vehicle about its axle), the
+ * same numbers the planner's collision model uses.
+ */
+(function (global) {
+  "use strict";
+  var L = global.L;
+
+  // Tractor first, then trailers; distinct and dark enough to read on white floor.
+  var VEHICLE_COLOURS = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e",
+    "#17becf", "#8c564b", "#e377c2", "#7a7a00", "#4b4b4b"];
+  // Missions in a fleet: twenty saturated colours, none close to white.
+  var MISSION_COLOURS = ["#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4",
+    "#0f9fbf", "#f032e6", "#9a6324", "#469990", "#800000", "#808000", "#000075",
+    "#2f4f4f", "#b8860b", "#556b2f", "#c71585", "#1e90ff", "#ff4500", "#6a5acd", "#008b8b"];
+  var PATH_COLOUR = "#0b1f66";
+  var START_COLOUR = "#1a9850";
+  var GOAL_COLOUR = "#7b2d8e";
+  var CORRIDOR_COLOUR = "#e08a00";
+  var MAP_CLASSES = [
+    ["free", "#ffffff"], ["obstacle", "#464646"], ["unknown", "#bec8d6"],
+    ["keepout", "#f6b2b2"], ["outside", "#8c8c8c"]];
+
+  function ll(x, y) { return L.latLng(y, x); }
+
+  function vehicleColour(v) { return VEHICLE_COLOURS[v % VEHICLE_COLOURS.length]; }
+
+  function missionColour(k) { return MISSION_COLOURS[k % MISSION_COLOURS.length]; }
+
+  function vehicleNames(n) {
+    var names = ["tractor"];
+    for (var i = 1; i < n; i++) names.push("trailer " + i);
+    return names;
+  }
+
+  /* A Leaflet map in metres, with a scale bar and the cursor's coordinates. */
+  function createMap(el) {
+    var map = L.map(el, {
+      crs: L.CRS.Simple, minZoom: -6, maxZoom: 7, zoomSnap: 0.25, zoomDelta: 0.5,
+      attributionControl: false, boxZoom: false
+    });
+    // Leaflet adds no layer before the map has a view.
+    map.setView([0, 0], 0);
+    L.control.scale({ imperial: false, metric: true, maxWidth: 180, position: "bottomleft" }).addTo(map);
+    var Coords = L.Control.extend({
+      onAdd: function () {
+        var d = L.DomUtil.create("div", "tp-coords");
+        d.textContent = "x –, y –";
+        this._div = d;
+        return d;
+      }
+    });
+    var coords = new Coords({ position: "bottomright" });
+    coords.addTo(map);
+    map.on("mousemove", function (e) {
+      coords._div.textContent = "x " + e.latlng.lng.toFixed(2) + " m, y " + e.latlng.lat.toFixed(2) + " m";
+    });
+    return map;
+  }
+
+  /* The map picture over its extent [xmin, ymin, xmax, ymax]; resolves once it has loaded. */
+  function mapImage(map, url, extent) {
+    var bounds = L.latLngBounds(ll(extent[0], extent[1]), ll(extent[2], extent[3]));
+    var layer = L.imageOverlay(url, bounds, { className: "tp-mapimage", interactive: false });
+    var loaded = new Promise(function (resolve, reject) {
+      layer.once("load", function () { resolve(layer); });
+      layer.once("error", function () { reject(new Error("the map picture could not be loaded")); });
+    });
+    layer.addTo(map);
+    return { layer: layer, bounds: bounds, loaded: loaded };
+  }
+
+  /* An inline GeoJSON layout drawn as vectors, coloured by role. */
+  function layoutLayer(geojson) {
+    var colours = { obstacle: MAP_CLASSES[1][1], keepout: MAP_CLASSES[3][1] };
+    return L.geoJSON(geojson, {
+      interactive: false,
+      style: function (f) {
+        var role = (f.properties && f.properties.role) || "obstacle";
+        if (role === "boundary") return { color: "#555", weight: 2, fill: false };
+        return { color: colours[role] || colours.obstacle, weight: 1, fillOpacity: 1 };
+      }
+    });
+  }
+
+  /* An arrow for a pose {x, y, yaw}: shaft and head, `len` metres long. */
+  function arrow(pose, colour, len) {
+    var c = Math.cos(pose.yaw), s = Math.sin(pose.yaw);
+    var tip = [pose.x + c * len, pose.y + s * len];
+    var h = len * 0.35;
+    function back(a) { return ll(tip[0] - h * Math.cos(pose.yaw + a), tip[1] - h * Math.sin(pose.yaw + a)); }
+    return L.featureGroup([
+      L.circleMarker(ll(pose.x, pose.y), { radius: 5, color: colour, fillColor: colour, fillOpacity: 1, weight: 1 }),
+      L.polyline([ll(pose.x, pose.y), ll(tip[0], tip[1])], { color: colour, weight: 4 }),
+      L.polyline([back(0.45), ll(tip[0], tip[1]), back(-0.45)], { color: colour, weight: 4 })
+    ]);
+  }
+
+  /* Each vehicle's {front, rear, width} (m) about its axle, tractor first. */
+  function bodies(train) {
+    var list = [train.tractor].concat(train.trailers || []);
+    return list.map(function (b) { return { front: b.front, rear: b.rear, width: b.width }; });
+  }
+
+  /* The four corners of a body at pose [x, y, yaw], counter-clockwise from rear-right. */
+  function corners(body, pose) {
+    var c = Math.cos(pose[2]), s = Math.sin(pose[2]), hw = body.width / 2;
+    return [[-body.rear, -hw], [body.front, -hw], [body.front, hw], [-body.rear, hw]].map(function (p) {
+      return ll(pose[0] + c * p[0] - s * p[1], pose[1] + s * p[0] + c * p[1]);
+    });
+  }
+
+  /* The corridor band: the tractor's path widened by the train's reach on each side. */
+  function corridorBand(doc) {
+    var left = [], right = [];
+    var cor = doc.corridor;
+    for (var k = 0; k < doc.poses.length; k++) {
+      var p = doc.poses[k][0], nx = -Math.sin(p[2]), ny = Math.cos(p[2]);
+      left.push(ll(p[0] + nx * cor.left_m[k], p[1] + ny * cor.left_m[k]));
+      right.push(ll(p[0] - nx * cor.right_m[k], p[1] - ny * cor.right_m[k]));
+    }
+    return L.polygon(left.concat(right.reverse()), {
+      color: CORRIDOR_COLOUR, weight: 1.5, dashArray: "6 4", fillColor: CORRIDOR_COLOUR, fillOpacity: 0.12,
+      interactive: false
+    });
+  }
+
+  /* Interpolated pose of every vehicle at `key` along `keys` (s or t); yaw the short way round. */
+  function posesAt(doc, keys, key) {
+    var n = keys.length;
+    if (key <= keys[0]) return doc.poses[0];
+    if (key >= keys[n - 1]) return doc.poses[n - 1];
+    var lo = 0, hi = n - 1;
+    while (hi - lo > 1) {
+      var mid = (lo + hi) >> 1;
+      if (keys[mid] <= key) lo = mid; else hi = mid;
+    }
+    var f = (key - keys[lo]) / Math.max(1e-12, keys[hi] - keys[lo]);
+    return doc.poses[lo].map(function (a, v) {
+      var b = doc.poses[hi][v];
+      var dyaw = Math.atan2(Math.sin(b[2] - a[2]), Math.cos(b[2] - a[2]));
+      return [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * dyaw];
+    });
+  }
+
+  /* The train's bodies as polygons that follow the plan along `keys`. */
+  function Train(doc, keys) {
+    this.doc = doc;
+    this.keys = keys;
+    this.bodies = bodies(doc.inputs.train);
+    this.group = L.featureGroup();
+    this.polys = this.bodies.map(function (b, v) {
+      var poly = L.polygon(corners(b, doc.poses[0][v]), {
+        color: "#111", weight: 1, fillColor: vehicleColour(v), fillOpacity: 0.85, interactive: false
+      });
+      this.group.addLayer(poly);
+      return poly;
+    }, this);
+  }
+  Train.prototype.moveTo = function (key) {
+    var poses = posesAt(this.doc, this.keys, key);
+    for (var v = 0; v < this.polys.length; v++) this.polys[v].setLatLngs(corners(this.bodies[v], poses[v]));
+  };
+
+  /* Play/pause and a slider over a plan's s (or t, once plans carry times). */
+  function Player(controls, train, useTime) {
+    this.train = train;
+    this.keys = train.keys;
+    this.end = this.keys[this.keys.length - 1] || 0;
+    this.useTime = useTime;
+    this.key = 0;
+    this.playing = false;
+    this.controls = controls;
+    var self = this;
+    controls.slider.min = 0;
+    controls.slider.max = this.end;
+    controls.slider.step = Math.max(this.end / 1000, 0.001);
+    controls.slider.value = 0;
+    controls.slider.oninput = function () { self.pause(); self.seek(parseFloat(controls.slider.value)); };
+    controls.play.onclick = function () { if (self.playing) self.pause(); else self.play(); };
+    controls.play.disabled = controls.slider.disabled = !(this.end > 0);
+    this.seek(0);
+  }
+  Player.prototype.seek = function (key) {
+    this.key = Math.max(0, Math.min(this.end, key));
+    this.train.moveTo(this.key);
+    this.controls.slider.value = this.key;
+    this.controls.label.textContent = this.useTime
+      ? "t " + this.key.toFixed(1) + " s of " + this.end.toFixed(1)
+      : "s " + this.key.toFixed(1) + " m of " + this.end.toFixed(1);
+  };
+  Player.prototype.play = function () {
+    var self = this;
+    // At (or a slider step from) the end, play starts over.
+    if (this.key >= this.end - 1.5 * parseFloat(this.controls.slider.step)) this.seek(0);
+    this.playing = true;
+    this.controls.play.textContent = "Pause";
+    // Real time when the plan has times; otherwise a nominal 1 m/s.
+    var last = performance.now();
+    function step(now) {
+      if (!self.playing) return;
+      self.seek(self.key + (now - last) / 1000);
+      last = now;
+      if (self.key >= self.end) { self.pause(); return; }
+      self._frame = requestAnimationFrame(step);
+    }
+    this._frame = requestAnimationFrame(step);
+  };
+  Player.prototype.pause = function () {
+    this.playing = false;
+    if (this._frame) cancelAnimationFrame(this._frame);
+    this.controls.play.textContent = "Play";
+  };
+
+  /* Everything of one plan document, as named layers for a legend:
+   * [{key, label, colour, layer, on}]. */
+  function planLayers(doc) {
+    var out = [];
+    var n = doc.poses.length ? doc.poses[0].length : 0;
+    var names = vehicleNames(n || 1 + ((doc.inputs.train && doc.inputs.train.trailers) || []).length);
+    if (doc.poses.length) {
+      out.push({ key: "corridor", label: "corridor band", colour: CORRIDOR_COLOUR, layer: corridorBand(doc), on: true });
+    }
+    var feats = (doc.footprints && doc.footprints.features) || [];
+    feats.forEach(function (f) {
+      if (f.properties.union) {
+        out.push({
+          key: "union", label: "whole train (union)", colour: "#000000", on: true,
+          layer: L.geoJSON(f, { interactive: false, style: { color: "#000", weight: 1.5, dashArray: "2 3", fill: false } })
+        });
+      } else {
+        var v = f.properties.vehicle, c = vehicleColour(v);
+        out.push({
+          key: "footprint-" + v, label: names[v] + " footprint", colour: c, on: true,
+          layer: L.geoJSON(f, { interactive: false, style: { color: c, weight: 1, fillColor: c, fillOpacity: 0.3 } })
+        });
+      }
+    });
+    if (doc.poses.length) {
+      var path = doc.poses.map(function (p) { return ll(p[0][0], p[0][1]); });
+      out.push({
+        key: "path", label: "tractor path", colour: PATH_COLOUR, on: true,
+        layer: L.polyline(path, { color: PATH_COLOUR, weight: 3, opacity: 1, interactive: false })
+      });
+    }
+    var len = 1.5;
+    if (doc.inputs.train) {
+      var t = doc.inputs.train.tractor;
+      len = Math.max(1.0, (t.front + t.rear) * 1.5);
+    }
+    if (doc.inputs.start) out.push({ key: "start", label: "start", colour: START_COLOUR, on: true, layer: arrow(doc.inputs.start, START_COLOUR, len) });
+    if (doc.inputs.goal) out.push({ key: "goal", label: "goal", colour: GOAL_COLOUR, on: true, layer: arrow(doc.inputs.goal, GOAL_COLOUR, len) });
+    return out;
+  }
+
+  /* A legend with a checkbox per layer; toggling adds or removes it from the map. */
+  function legend(el, map, entries) {
+    el.innerHTML = "";
+    entries.forEach(function (e) {
+      var row = document.createElement("label");
+      row.className = "tp-legend-row";
+      var box = document.createElement("input");
+      box.type = "checkbox";
+      box.checked = e.on;
+      box.dataset.layer = e.key;
+      box.onchange = function () { if (box.checked) e.layer.addTo(map); else map.removeLayer(e.layer); };
+      var sw = document.createElement("span");
+      sw.className = "tp-swatch";
+      sw.style.background = e.colour;
+      row.appendChild(box);
+      row.appendChild(sw);
+      row.appendChild(document.createTextNode(" " + e.label));
+      el.appendChild(row);
+      if (e.on) e.layer.addTo(map);
+    });
+  }
+
+  /* The map's cell classes as swatches. */
+  function mapKey(el) {
+    el.innerHTML = "";
+    MAP_CLASSES.forEach(function (c) {
+      var row = document.createElement("span");
+      row.className = "tp-key";
+      var sw = document.createElement("span");
+      sw.className = "tp-swatch";
+      sw.style.background = c[1];
+      row.appendChild(sw);
+      row.appendChild(document.createTextNode(" " + c[0]));
+      el.appendChild(row);
+    });
+  }
+
+  function fmt(v, digits, unit) {
+    if (v === null || v === undefined) return "–";
+    return Number(v).toFixed(digits) + (unit ? " " + unit : "");
+  }
+
+  /* The metrics of a plan as [label, value] rows. */
+  function metricRows(doc) {
+    var m = doc.metrics || {};
+    var rows = [["status", doc.status + (doc.reason ? ": " + doc.reason : "")]];
+    rows.push(["length", fmt(m.length_m, 2, "m")]);
+    if (m.lower_bound_m !== undefined && m.lower_bound_m !== null) {
+      rows.push(["lower bound", fmt(m.lower_bound_m, 2, "m") +
+        (m.length_m ? " (length " + (m.length_m / m.lower_bound_m).toFixed(2) + "×)" : "")]);
+    }
+    if (m.duration_s !== undefined && m.duration_s !== null) rows.push(["duration", fmt(m.duration_s, 1, "s")]);
+    rows.push(["planning time", fmt(m.planning_time_s, 2, "s")]);
+    rows.push(["optimising time", fmt(m.optimize_time_s, 2, "s")]);
+    rows.push(["total time", fmt(m.total_time_s, 2, "s")]);
+    rows.push(["min clearance", fmt(m.min_clearance_m, 3, "m")]);
+    if (m.max_hitch_angle_rad !== undefined && m.max_hitch_angle_rad !== null) {
+      rows.push(["max hitch angle", fmt(m.max_hitch_angle_rad, 3, "rad") + " (" + (m.max_hitch_angle_rad * 180 / Math.PI).toFixed(1) + "°)"]);
+    }
+    (m.max_offtracking_m || []).forEach(function (o, i) { rows.push(["off-tracking trailer " + (i + 1), fmt(o, 3, "m")]); });
+    if (m.corridor_width_m !== undefined) rows.push(["corridor width", fmt(m.corridor_width_m, 2, "m")]);
+    if (m.closest_approach_m !== undefined && m.closest_approach_m !== null) rows.push(["closest approach", fmt(m.closest_approach_m, 2, "m")]);
+    if (m.stop_cause) rows.push(["stopped by", m.stop_cause]);
+    return rows;
+  }
+
+  function fillTable(el, rows) {
+    el.innerHTML = "";
+    rows.forEach(function (r) {
+      var tr = document.createElement("tr");
+      var th = document.createElement("th");
+      th.textContent = r[0];
+      var td = document.createElement("td");
+      td.textContent = r[1];
+      tr.appendChild(th);
+      tr.appendChild(td);
+      el.appendChild(tr);
+    });
+  }
+
+  global.TP = {
+    ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow,
+    planLayers: planLayers, legend: legend, mapKey: mapKey, metricRows: metricRows, fillTable: fillTable,
+    Train: Train, Player: Player, vehicleColour: vehicleColour, missionColour: missionColour,
+    PATH_COLOUR: PATH_COLOUR, START_COLOUR: START_COLOUR, GOAL_COLOUR: GOAL_COLOUR
+  };
+})(window);

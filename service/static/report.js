@@ -1,0 +1,115 @@
+/* The batch report: every mission's corridor, the conflicts, and one mission at a time to inspect. */
+(function () {
+  "use strict";
+  var TP = window.TP;
+  function $(id) { return document.getElementById(id); }
+  function td(text, cls) {
+    var el = document.createElement("td");
+    el.textContent = text;
+    if (cls) el.className = cls;
+    return el;
+  }
+  function num(v, d) { return v === null || v === undefined ? "–" : Number(v).toFixed(d); }
+
+  var data = JSON.parse($("report-data").textContent);
+  var leaf = TP.createMap($("map"));
+  var img = TP.mapImage(leaf, data.map.image, data.map.extent);
+  var corridors = {};
+  var selected = { entries: [], player: null, id: null };
+
+  $("summary-line").textContent = data.missions.length + " missions on " + data.map.name + ": " +
+    data.counts.solved + " solved, " + data.counts.no_path + " no path, " + data.counts.error + " failed; " +
+    data.conflicts.length + " conflicting pair" + (data.conflicts.length === 1 ? "" : "s") + ".";
+
+  data.missions.forEach(function (m, k) {
+    if (!m.plan) return;
+    var union = (m.plan.footprints.features || []).filter(function (f) { return f.properties.union; })[0];
+    if (!union) return;
+    var c = TP.missionColour(k);
+    var layer = L.geoJSON(union, { style: { color: c, weight: 1.5, fillColor: c, fillOpacity: 0.25 } });
+    var mid = m.plan.poses[Math.floor(m.plan.poses.length / 2)][0];
+    layer.bindTooltip(m.id, { permanent: true, direction: "center", className: "tp-label" });
+    layer.on("click", function () { select(m.id); });
+    layer.addTo(leaf);
+    layer.openTooltip(TP.ll(mid[0], mid[1]));
+    corridors[m.id] = { layer: layer, colour: c };
+  });
+
+  var conflictLayer = L.featureGroup().addTo(leaf);
+  data.conflicts.forEach(function (c) {
+    var text = c.missions[0] + " × " + c.missions[1] + ": " + c.overlap_m2.toFixed(2) + " m² at (" +
+      c.place[0].toFixed(1) + ", " + c.place[1].toFixed(1) + ")";
+    L.geoJSON(c.geometry, { style: { color: "#b00020", weight: 2, fillColor: "#ff0033", fillOpacity: 0.6 } })
+      .bindTooltip(text).addTo(conflictLayer);
+    var li = document.createElement("li");
+    li.textContent = text;
+    li.dataset.missions = c.missions.join(" ");
+    $("conflicts").appendChild(li);
+  });
+  if (!data.conflicts.length) {
+    var none = document.createElement("li");
+    none.textContent = "none: no two trains sweep the same floor";
+    $("conflicts").appendChild(none);
+  }
+
+  data.missions.forEach(function (m) {
+    var tr = document.createElement("tr");
+    tr.className = "mission";
+    tr.dataset.mission = m.id;
+    var name = td(m.id);
+    if (corridors[m.id]) {
+      var sw = document.createElement("span");
+      sw.className = "tp-swatch";
+      sw.style.background = corridors[m.id].colour;
+      name.prepend(sw, " ");
+    }
+    tr.appendChild(name);
+    tr.appendChild(td(m.status, "status-" + m.status));
+    tr.appendChild(td(num(m.length_m, 1), "num"));
+    tr.appendChild(td(num(m.planning_time_s, 2), "num"));
+    tr.appendChild(td(m.plan ? num(m.plan.metrics.total_time_s, 2) : "–", "num"));
+    tr.appendChild(td(m.error || ""));
+    tr.onclick = function () { select(m.id); };
+    $("missions").appendChild(tr);
+  });
+
+  function select(id) {
+    selected.entries.forEach(function (e) { leaf.removeLayer(e.layer); });
+    if (selected.player) selected.player.pause();
+    selected = { entries: [], player: null, id: id };
+    document.querySelectorAll("tr.mission").forEach(function (tr) { tr.classList.toggle("selected", tr.dataset.mission === id); });
+    Object.keys(corridors).forEach(function (k) {
+      corridors[k].layer.setStyle({ fillOpacity: k === id ? 0.05 : 0.12, opacity: k === id ? 1 : 0.4 });
+    });
+    var m = data.missions.find(function (x) { return x.id === id; });
+    $("mission-name").textContent = id;
+    $("result").hidden = false;
+    if (!m.plan) {
+      TP.fillTable($("metrics"), [["status", m.status], ["error", m.error || ""]]);
+      $("legend").innerHTML = "";
+      return;
+    }
+    var entries = TP.planLayers(m.plan);
+    if (m.plan.poses.length) {
+      var useTime = Array.isArray(m.plan.t) && m.plan.t.length === m.plan.poses.length;
+      var train = new TP.Train(m.plan, useTime ? m.plan.t : m.plan.s);
+      entries.push({ key: "train", label: "train (animated)", colour: "#111111", layer: train.group, on: true });
+      selected.player = new TP.Player({ play: $("play"), slider: $("slider"), label: $("slider-label") }, train, useTime);
+    }
+    selected.entries = entries;
+    TP.legend($("legend"), leaf, entries);
+    TP.fillTable($("metrics"), TP.metricRows(m.plan));
+    var b = L.featureGroup(entries.map(function (e) { return e.layer; })).getBounds();
+    if (b.isValid()) leaf.fitBounds(b.pad(0.2));
+  }
+
+  img.loaded.then(function () {
+    leaf.fitBounds(img.bounds);
+    document.body.dataset.state = "ready";
+    $("state-line").textContent = "ready";
+  }, function (e) {
+    document.body.dataset.state = "error";
+    $("state-line").textContent = e.message;
+  });
+  window.report = { map: leaf, select: select };
+})();

@@ -1,0 +1,442 @@
+/* The trailerplan viewer: pick a map and a train, set start and goal, plan, look.
+ *
+ * It talks only to the service that served it. `body[data-state]` is
+ * loading | working | ready | error, for people (the status line) and for tests.
+ */
+(function () {
+  "use strict";
+  var TP = window.TP;
+  function $(id) { return document.getElementById(id); }
+  var KEY_STORE = "trailerplan-api-key";
+  var PAGE = 10;
+  var state = {
+    maps: [], trains: [], mapId: null, mapLayer: null, planEntries: [], trainLayer: null,
+    player: null, pick: null, dragFrom: null, offset: 0, formMarkers: { start: null, goal: null }
+  };
+  var leaf = TP.createMap($("map"));
+  TP.mapKey($("map-key"));
+
+  function setState(s, text) {
+    document.body.dataset.state = s;
+    $("state-line").textContent = text || s;
+  }
+
+  function showError(text) {
+    $("error-box").textContent = text;
+    $("error-box").hidden = !text;
+  }
+
+  function headers(json) {
+    var h = { Accept: "application/json" };
+    if (json) h["Content-Type"] = "application/json";
+    var key = sessionStorage.getItem(KEY_STORE);
+    if (key) h["X-API-Key"] = key;
+    return h;
+  }
+
+  function details(body) {
+    if (!body || !body.detail) return [];
+    return Array.isArray(body.detail) ? body.detail : [body.detail];
+  }
+
+  async function request(path, opts) {
+    opts = opts || {};
+    var res = await fetch(path, {
+      method: opts.method || "GET", headers: headers(opts.body !== undefined),
+      body: opts.body !== undefined ? JSON.stringify(opts.body) : undefined
+    });
+    if (res.status === 401) $("key-section").hidden = false;
+    if (!res.ok) {
+      var body = null;
+      try { body = await res.json(); } catch (e) { body = null; }
+      var list = details(body);
+      var err = new Error(list.length ? list.map(function (d) {
+        return (d.field ? d.field + ": " : "") + d.message;
+      }).join("\n") : "HTTP " + res.status);
+      err.status = res.status;
+      err.details = list;
+      throw err;
+    }
+    return res;
+  }
+
+  async function getJSON(path) { return (await request(path)).json(); }
+
+  // ---- maps ------------------------------------------------------------------
+  function clearMap() {
+    if (state.mapLayer) leaf.removeLayer(state.mapLayer);
+    state.mapLayer = null;
+  }
+
+  async function showMap(id, fit) {
+    var info = state.maps.find(function (m) { return m.id === id; });
+    if (!info) throw new Error("no map " + id);
+    state.mapId = id;
+    $("map-select").value = id;
+    // Fetched, not linked, so the API key travels with it.
+    var blob = await (await request("/maps/" + encodeURIComponent(id) + "/image.png")).blob();
+    var url = URL.createObjectURL(blob);
+    clearMap();
+    var img = TP.mapImage(leaf, url, info.extent || info.bounds);
+    state.mapLayer = img.layer;
+    await img.loaded;
+    if (fit) leaf.fitBounds(img.bounds);
+  }
+
+  function showLayout(geojson) {
+    clearMap();
+    state.mapId = null;
+    state.mapLayer = TP.layoutLayer(geojson).addTo(leaf);
+  }
+
+  // ---- the form ----------------------------------------------------------------
+  function num(id) {
+    var v = $(id).value;
+    return v === "" ? null : Number(v);
+  }
+
+  function poseFromForm(which) {
+    var x = num(which + "-x"), y = num(which + "-y"), deg = num(which + "-yaw");
+    return { x: x, y: y, yaw: deg === null ? null : deg * Math.PI / 180 };
+  }
+
+  /* Put a pose in the form; `quiet` leaves the map alone (a shown plan draws its own arrows). */
+  function setPose(which, pose, quiet) {
+    $(which + "-x").value = pose.x.toFixed(2);
+    $(which + "-y").value = pose.y.toFixed(2);
+    $(which + "-yaw").value = (pose.yaw * 180 / Math.PI).toFixed(1);
+    if (!quiet) drawFormMarker(which);
+  }
+
+  function drawFormMarker(which) {
+    if (state.formMarkers[which]) leaf.removeLayer(state.formMarkers[which]);
+    state.formMarkers[which] = null;
+    var p = poseFromForm(which);
+    if (p.x === null || p.y === null || !isFinite(p.x) || !isFinite(p.y)) return;
+    var colour = which === "start" ? TP.START_COLOUR : TP.GOAL_COLOUR;
+    state.formMarkers[which] = TP.arrow({ x: p.x, y: p.y, yaw: p.yaw || 0 }, colour, 1.5).addTo(leaf);
+  }
+
+  function trainFromForm() {
+    var v = $("train-select").value;
+    if (v === "paste") {
+      try {
+        return JSON.parse($("train-spec").value);
+      } catch (e) {
+        var err = new Error("the pasted train is not JSON: " + e.message);
+        err.details = [{ field: "train", message: "not JSON: " + e.message }];
+        throw err;
+      }
+    }
+    if (v.indexOf("example:") === 0) {
+      return state.trains.find(function (t) { return t.id === v; }).spec;
+    }
+    return { id: v };
+  }
+
+  function mapFromForm() {
+    var info = state.maps.find(function (m) { return m.id === $("map-select").value; });
+    return info.read_only ? { name: info.id } : { id: info.id };
+  }
+
+  function requestFromForm() {
+    var goal = poseFromForm("goal");
+    goal.straight_train = $("straight").checked;
+    return {
+      map: mapFromForm(), train: trainFromForm(), start: poseFromForm("start"), goal: goal,
+      options: { time_limit: num("time-limit"), seed: num("seed"), clearance_m: num("clearance") }
+    };
+  }
+
+  function clearFieldErrors() {
+    document.querySelectorAll("[data-error-for]").forEach(function (el) { el.textContent = ""; });
+    document.querySelectorAll(".invalid").forEach(function (el) { el.classList.remove("invalid"); });
+  }
+
+  /* Each error beside the field it names (the longest matching prefix); the rest in the box. */
+  function showFieldErrors(list) {
+    var slots = Array.prototype.slice.call(document.querySelectorAll("[data-error-for]"));
+    var loose = [];
+    list.forEach(function (d) {
+      var field = d.field || "";
+      var best = null;
+      slots.forEach(function (el) {
+        var f = el.dataset.errorFor;
+        if ((field === f || field.indexOf(f + ".") === 0 || field.indexOf(f + "[") === 0) &&
+            (!best || f.length > best.dataset.errorFor.length)) best = el;
+      });
+      if (best) {
+        best.textContent = (best.textContent ? best.textContent + "\n" : "") + d.message;
+      } else {
+        loose.push((d.field ? d.field + ": " : "") + d.message);
+      }
+      var input = document.querySelector('[data-field="' + CSS.escape(field) + '"]');
+      if (input) input.classList.add("invalid");
+    });
+    if (loose.length) showError(loose.join("\n"));
+  }
+
+  function fillForm(doc) {
+    var inp = doc.inputs || {};
+    if (inp.start) setPose("start", inp.start, true);
+    if (inp.goal) {
+      setPose("goal", inp.goal, true);
+      $("straight").checked = !!inp.goal.straight_train;
+    }
+    var o = inp.options || {};
+    if (o.time_limit !== undefined) $("time-limit").value = o.time_limit;
+    if (o.seed !== undefined) $("seed").value = o.seed;
+    if (o.clearance_m !== undefined) $("clearance").value = o.clearance_m;
+    if (inp.train) {
+      var text = JSON.stringify(inp.train);
+      var same = state.trains.find(function (t) { return t.id.indexOf("example:") === 0 && JSON.stringify(t.spec) === text; });
+      $("train-select").value = same ? same.id : "paste";
+      $("train-spec").hidden = !!same;
+      if (!same) $("train-spec").value = JSON.stringify(inp.train, null, 1);
+    }
+  }
+
+  // ---- a plan ----------------------------------------------------------------------
+  function clearPlan() {
+    state.planEntries.forEach(function (e) { leaf.removeLayer(e.layer); });
+    state.planEntries = [];
+    if (state.player) state.player.pause();
+    state.player = null;
+  }
+
+  async function showPlan(doc) {
+    var ref = (doc.inputs.map && doc.inputs.map.ref) || { bundled: doc.inputs.map && doc.inputs.map.name };
+    if (ref.geojson) showLayout(ref.geojson);
+    else {
+      var id = ref.bundled || ref.stored;
+      if (id !== state.mapId || !state.mapLayer) await showMap(id, false);
+    }
+    clearPlan();
+    ["start", "goal"].forEach(function (w) {
+      if (state.formMarkers[w]) leaf.removeLayer(state.formMarkers[w]);
+      state.formMarkers[w] = null;
+    });
+    var entries = TP.planLayers(doc);
+    if (doc.poses.length) {
+      var useTime = Array.isArray(doc.t) && doc.t.length === doc.poses.length;
+      var train = new TP.Train(doc, useTime ? doc.t : doc.s);
+      entries.push({ key: "train", label: "train (animated)", colour: "#111111", layer: train.group, on: true });
+      state.player = new TP.Player({ play: $("play"), slider: $("slider"), label: $("slider-label") }, train, useTime);
+    } else {
+      $("play").disabled = $("slider").disabled = true;
+      $("slider-label").textContent = "no path to drive";
+    }
+    state.planEntries = entries;
+    TP.legend($("legend"), leaf, entries);
+    TP.fillTable($("metrics"), TP.metricRows(doc));
+    $("plan-link").textContent = doc.id ? doc.id.slice(0, 8) : "";
+    $("plan-link").href = doc.id ? "?plan=" + encodeURIComponent(doc.id) : "#";
+    $("result").hidden = false;
+    var group = L.featureGroup(entries.filter(function (e) { return e.key !== "train"; }).map(function (e) { return e.layer; }));
+    var b = group.getBounds();
+    if (b.isValid()) leaf.fitBounds(b.pad(0.15));
+  }
+
+  async function openPlan(id, push) {
+    setState("loading", "loading plan " + id.slice(0, 8) + "…");
+    showError("");
+    try {
+      var doc = await getJSON("/plans/" + encodeURIComponent(id));
+      await showPlan(doc);
+      fillForm(doc);
+      if (push) history.pushState({ plan: id }, "", "?plan=" + encodeURIComponent(id));
+      setState("ready", doc.status === "solved" ? "plan " + id.slice(0, 8) + ": solved" : "plan " + id.slice(0, 8) + ": no path");
+    } catch (e) {
+      showError(e.message);
+      setState("error", e.status === 404 ? "no such plan" : "could not open the plan");
+    }
+  }
+
+  async function submitPlan(ev) {
+    ev.preventDefault();
+    clearFieldErrors();
+    showError("");
+    var body;
+    try {
+      body = requestFromForm();
+    } catch (e) {
+      showFieldErrors(e.details || [{ field: null, message: e.message }]);
+      setState("error", "the request is not valid");
+      return;
+    }
+    $("plan-button").disabled = true;
+    var t0 = performance.now();
+    setState("working", "planning…");
+    var ticker = setInterval(function () {
+      setState("working", "planning… " + ((performance.now() - t0) / 1000).toFixed(1) + " s");
+    }, 200);
+    try {
+      var doc = await (await request("/plan", { method: "POST", body: body })).json();
+      clearInterval(ticker);
+      await showPlan(doc);
+      history.pushState({ plan: doc.id }, "", "?plan=" + encodeURIComponent(doc.id));
+      setState("ready", doc.status === "solved"
+        ? "solved in " + doc.metrics.total_time_s.toFixed(2) + " s"
+        : "no path: " + (doc.reason || ""));
+      loadPage(0);
+    } catch (e) {
+      clearInterval(ticker);
+      if (e.details && e.details.length) showFieldErrors(e.details); else showError(e.message);
+      setState("error", e.status === 422 ? "the request was refused (see the fields)" : "planning failed");
+    } finally {
+      $("plan-button").disabled = false;
+    }
+  }
+
+  // ---- picking start and goal on the map -----------------------------------------
+  function setPick(which) {
+    state.pick = which;
+    document.querySelectorAll("button.pick").forEach(function (b) { b.classList.toggle("active", b.dataset.pick === which); });
+    leaf.getContainer().classList.toggle("picking", !!which);
+    if (which) leaf.dragging.disable(); else leaf.dragging.enable();
+  }
+
+  leaf.on("mousedown", function (e) {
+    if (!state.pick) return;
+    var old = poseFromForm(state.pick);
+    state.dragFrom = e.latlng;
+    setPose(state.pick, { x: e.latlng.lng, y: e.latlng.lat, yaw: old.yaw || 0 });
+  });
+  leaf.on("mousemove", function (e) {
+    if (!state.pick || !state.dragFrom) return;
+    var dx = e.latlng.lng - state.dragFrom.lng, dy = e.latlng.lat - state.dragFrom.lat;
+    if (Math.hypot(dx, dy) < 0.05) return;
+    setPose(state.pick, { x: state.dragFrom.lng, y: state.dragFrom.lat, yaw: Math.atan2(dy, dx) });
+  });
+  leaf.on("mouseup", function () {
+    if (!state.pick || !state.dragFrom) return;
+    state.dragFrom = null;
+    setPick(null);
+  });
+
+  // ---- stored plans ------------------------------------------------------------------
+  async function loadPage(offset) {
+    try {
+      var page = await getJSON("/plans?limit=" + PAGE + "&offset=" + offset);
+      state.offset = offset;
+      var ol = $("plan-list");
+      ol.innerHTML = "";
+      ol.start = offset + 1;
+      page.plans.forEach(function (p) {
+        var li = document.createElement("li");
+        var a = document.createElement("a");
+        a.href = "?plan=" + encodeURIComponent(p.id);
+        a.dataset.plan = p.id;
+        var when = new Date(p.created * 1000).toLocaleString();
+        a.textContent = (p.map || "?") + " · " + (p.train || "train") + " · " +
+          (p.status === "solved" ? (p.length_m || 0).toFixed(1) + " m" : "no path") + " · " + when;
+        a.onclick = function (ev) { ev.preventDefault(); openPlan(p.id, true); };
+        li.appendChild(a);
+        ol.appendChild(li);
+      });
+      $("page-label").textContent = page.total ? (offset + 1) + "–" + (offset + page.plans.length) + " of " + page.total : "none yet";
+      $("newer").disabled = offset === 0;
+      $("older").disabled = page.next_offset === null;
+    } catch (e) {
+      $("page-label").textContent = "could not list plans: " + e.message;
+    }
+  }
+
+  // ---- start-up ----------------------------------------------------------------------
+  function fillSelects() {
+    var ms = $("map-select");
+    ms.innerHTML = "";
+    state.maps.forEach(function (m) {
+      var o = document.createElement("option");
+      o.value = m.id;
+      o.textContent = m.read_only ? m.name : m.name + " (stored)";
+      ms.appendChild(o);
+    });
+    var ts = $("train-select");
+    ts.innerHTML = "";
+    function group(label, items) {
+      if (!items.length) return;
+      var g = document.createElement("optgroup");
+      g.label = label;
+      items.forEach(function (t) {
+        var o = document.createElement("option");
+        o.value = t.id;
+        o.textContent = t.name + " (" + (t.spec.trailers || []).length + " trailers)";
+        g.appendChild(o);
+      });
+      ts.appendChild(g);
+    }
+    group("Examples", state.trains.filter(function (t) { return t.id.indexOf("example:") === 0; }));
+    group("Stored", state.trains.filter(function (t) { return t.id.indexOf("example:") !== 0; }));
+    var paste = document.createElement("option");
+    paste.value = "paste";
+    paste.textContent = "Paste a spec…";
+    ts.appendChild(paste);
+  }
+
+  async function start() {
+    setState("loading", "loading maps…");
+    try {
+      var res = await Promise.all([getJSON("/maps"), getJSON("/trains/examples"), getJSON("/trains")]);
+      state.maps = res[0].maps;
+      state.trains = res[1].trains.concat(res[2].trains);
+      fillSelects();
+      loadPage(0);
+      var id = new URLSearchParams(location.search).get("plan");
+      if (id) {
+        await openPlan(id, false);
+      } else {
+        await showMap(state.maps[0].id, true);
+        setState("ready", "pick a start and a goal");
+      }
+    } catch (e) {
+      showError(e.message);
+      setState("error", "could not start");
+    }
+  }
+
+  $("map-select").onchange = function () {
+    clearPlan();
+    $("result").hidden = true;
+    setState("loading", "loading the map…");
+    showMap($("map-select").value, true).then(function () {
+      setState("ready", "pick a start and a goal");
+    }, function (e) {
+      showError(e.message);
+      setState("error", "could not load the map");
+    });
+  };
+  $("train-select").onchange = function () {
+    var paste = $("train-select").value === "paste";
+    $("train-spec").hidden = !paste;
+  };
+  document.querySelectorAll("button.pick").forEach(function (b) {
+    b.onclick = function () { setPick(state.pick === b.dataset.pick ? null : b.dataset.pick); };
+  });
+  ["start", "goal"].forEach(function (w) {
+    ["x", "y", "yaw"].forEach(function (k) { $(w + "-" + k).oninput = function () { drawFormMarker(w); }; });
+  });
+  $("plan-form").onsubmit = submitPlan;
+  $("newer").onclick = function () { loadPage(Math.max(0, state.offset - PAGE)); };
+  $("older").onclick = function () { loadPage(state.offset + PAGE); };
+  $("key-section").onsubmit = function (ev) {
+    ev.preventDefault();
+    sessionStorage.setItem(KEY_STORE, $("api-key").value);
+    $("key-section").hidden = true;
+    showError("");
+    start();
+  };
+  window.onpopstate = function () {
+    var id = new URLSearchParams(location.search).get("plan");
+    if (id) openPlan(id, false);
+  };
+  // For tests and the console: map metres to page pixels, and the Leaflet map.
+  window.viewer = {
+    map: leaf,
+    toPixel: function (x, y) {
+      var p = leaf.latLngToContainerPoint(TP.ll(x, y)), r = leaf.getContainer().getBoundingClientRect();
+      return [r.left + p.x, r.top + p.y];
+    }
+  };
+  start();
+})();

@@ -1,0 +1,369 @@
+"""The viewer (``/``) and the batch report, driven in a real headless Chromium.
+
+Pixels are checked, not only the DOM: the plan's own path points and
+footprint polygons (from the API, read with shapely here) are projected to
+the screen and the screenshot is read there.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+import shapely
+import shapely.geometry
+
+from tests.checks import check_plan
+from tests.scenes import make_train
+from tests.service.server import Server
+from trailerplan.kinematics.train import train_to_mapping
+from trailerplan.planner.document import plan_from_dict
+from trailerplan.planner.problem import Goal
+
+PATH_RGB = (0x0B, 0x1F, 0x66)
+CHROMIUM_FLAGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+DEMO = {
+    "map": {"name": "demo-warehouse"},
+    "train": train_to_mapping(make_train("off_axle", 3)),
+    "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
+    "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
+    "options": {"seed": 1, "time_limit": 5},
+}
+
+
+def _chromium() -> str | None:
+    return (
+        os.environ.get("TRAILERPLAN_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
+    )
+
+
+@pytest.fixture(scope="module")
+def browser():
+    exe = _chromium()
+    if exe is None:
+        if os.environ.get("TRAILERPLAN_REQUIRE_BROWSER"):
+            pytest.fail("TRAILERPLAN_REQUIRE_BROWSER is set but no chromium is installed")
+        pytest.skip("no Chromium found (apt-get install -y chromium, or set TRAILERPLAN_CHROMIUM)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe, args=CHROMIUM_FLAGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("viewer"), workers=2, max_time_limit="30").start()
+    yield srv
+    srv.stop()
+
+
+class Page:
+    """A Chromium page that records console errors and every request it makes."""
+
+    def __init__(self, browser, width: int = 1280, height: int = 800):
+        self.page = browser.new_page(viewport={"width": width, "height": height})
+        self.errors: list[str] = []
+        self.requests: list[str] = []
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("request", lambda r: self.requests.append(r.url))
+
+    def wait(self, state: str, timeout: float = 60_000) -> None:
+        self.page.wait_for_selector(f"body[data-state={state}]", state="attached", timeout=timeout)
+
+    def pixels(self) -> np.ndarray:
+        from PIL import Image
+
+        with Image.open(io.BytesIO(self.page.screenshot())) as img:
+            return np.asarray(img.convert("RGB")).astype(int)
+
+    def to_pixel(self, xy: np.ndarray) -> np.ndarray:
+        pts = self.page.evaluate("(pts) => pts.map(p => window.viewer.toPixel(p[0], p[1]))", xy.tolist())
+        return np.round(np.asarray(pts)).astype(int)
+
+    def set_layers(self, on: set[str]) -> None:
+        for box in self.page.query_selector_all("#legend input[type=checkbox]"):
+            if (box.get_attribute("data-layer") in on) != box.is_checked():
+                box.click()
+
+    def close(self) -> None:
+        self.page.close()
+
+
+@pytest.fixture
+def page(browser):
+    p = Page(browser)
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope="module")
+def stored_plan(server):
+    r = httpx.post(server.url + "/plan", json=DEMO, timeout=60)
+    assert r.status_code == 200, r.text
+    assert r.json()["status"] == "solved"
+    return r.json()
+
+
+def _colour_near(img: np.ndarray, px: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> np.ndarray:
+    h, w, _ = img.shape
+    inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+    px = px[inside]
+    return np.abs(img[px[:, 1], px[:, 0]] - np.array(rgb)).max(axis=1) <= tol
+
+
+def test_viewer_loads_with_no_console_errors_and_talks_only_to_the_service(server, page):
+    r = httpx.get(server.url + "/")
+    assert r.status_code == 200 and "text/html" in r.headers["content-type"]
+    assert "default-src 'self'" in r.headers["content-security-policy"]
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    assert page.errors == []
+    outside = [u for u in page.requests if not u.startswith(server.url + "/") and not u.startswith("blob:")]
+    assert outside == []
+    assert any(u.endswith("/static/vendor/leaflet/leaflet.js") for u in page.requests)
+    # The map picture is drawn: on screen, each cell class covers about the share
+    # of the map that the served picture gives it.
+    from PIL import Image
+
+    first = httpx.get(server.url + "/maps").json()["maps"][0]
+    raw = httpx.get(f"{server.url}/maps/{first['id']}/image.png").content
+    with Image.open(io.BytesIO(raw)) as picture:
+        assert picture.mode == "P"
+        index = np.asarray(picture)
+        palette = np.asarray(picture.getpalette()[: 3 * 5]).reshape(5, 3)
+    img = page.pixels()
+    ex = first["extent"]
+    (x0, y1), (x1, y0) = page.to_pixel(np.array([[ex[0], ex[1]], [ex[2], ex[3]]]))
+    region = img[max(0, y0) : y1, max(0, x0) : x1]
+    for k in np.unique(index):
+        expected = (index == k).mean()
+        on_screen = (np.abs(region - palette[k]).max(axis=2) <= 6).mean()
+        if expected > 0.01:
+            assert 0.6 * expected < on_screen < 1.5 * expected, (k, expected, on_screen)
+
+
+def test_stored_plan_is_drawn_path_and_footprints_on_screen(server, page, stored_plan):
+    page.page.goto(f"{server.url}/?plan={stored_plan['id']}")
+    page.wait("ready")
+    assert page.errors == []
+    text = page.page.inner_text("#metrics")
+    assert f"{stored_plan['metrics']['length_m']:.2f} m" in text
+    assert "off-tracking trailer 3" in text
+    legend = {b.get_attribute("data-layer") for b in page.page.query_selector_all("#legend input")}
+    assert legend >= {
+        "path",
+        "footprint-0",
+        "footprint-1",
+        "footprint-2",
+        "footprint-3",
+        "union",
+        "corridor",
+        "start",
+        "goal",
+        "train",
+    }
+
+    # The tractor path: its own points, projected, are the path's colour on screen.
+    page.set_layers({"path"})
+    path = np.asarray(stored_plan["poses"])[:, 0, :2]
+    on_path = _colour_near(page.pixels(), page.to_pixel(path[::10]), PATH_RGB)
+    assert on_path.mean() > 0.9, on_path.mean()
+
+    # Footprints: with only them shown, points inside the swept area are coloured and
+    # change when they are switched off; points well outside them do not change.
+    feet = {f"footprint-{v}" for v in range(4)}
+    page.set_layers(feet)
+    with_feet = page.pixels()
+    page.set_layers(set())
+    without = page.pixels()
+    union = next(f for f in stored_plan["footprints"]["features"] if f["properties"]["union"])
+    swept = shapely.geometry.shape(union["geometry"])
+    rng = np.random.default_rng(0)
+    lo, hi = np.array(swept.bounds[:2]), np.array(swept.bounds[2:])
+    pts = lo + rng.random((4000, 2)) * (hi - lo)
+    inner = pts[shapely.contains_xy(shapely.buffer(swept, -0.08), pts[:, 0], pts[:, 1])][:300]
+    outer = pts[~shapely.intersects_xy(shapely.buffer(swept, 0.6), pts[:, 0], pts[:, 1])][:300]
+    assert len(inner) > 50 and len(outer) > 50
+    pi, po = page.to_pixel(inner), page.to_pixel(outer)
+    changed_in = np.abs(with_feet[pi[:, 1], pi[:, 0]] - without[pi[:, 1], pi[:, 0]]).max(axis=1) > 20
+    changed_out = np.abs(with_feet[po[:, 1], po[:, 0]] - without[po[:, 1], po[:, 0]]).max(axis=1) > 20
+    assert changed_in.mean() > 0.95, changed_in.mean()
+    assert changed_out.mean() < 0.02, changed_out.mean()
+
+
+def test_animation_moves_the_train_along_the_path(server, page, stored_plan):
+    page.page.goto(f"{server.url}/?plan={stored_plan['id']}")
+    page.wait("ready")
+    page.page.fill("#slider", str(stored_plan["s"][-1]))
+    page.page.dispatch_event("#slider", "input")
+    # At the end the tractor's body is at the goal, and no longer at the start.
+    goal_xy = np.asarray(stored_plan["poses"][-1][0][:2])
+    start_xy = np.asarray(stored_plan["poses"][0][0][:2])
+    page.set_layers({"train"})
+    img = page.pixels()
+    red = (0xD6, 0x27, 0x28)  # the tractor's colour, under the body's 85 % fill
+    near_goal = _colour_near(img, page.to_pixel(goal_xy[None]), red, tol=60)
+    near_start = _colour_near(img, page.to_pixel(start_xy[None]), red, tol=60)
+    assert near_goal.all() and not near_start.any()
+    page.page.click("#play")  # from the end, play starts over from s = 0
+    page.page.wait_for_timeout(800)
+    assert 0 < float(page.page.input_value("#slider")) < stored_plan["s"][-1]
+    assert page.page.inner_text("#play") == "Pause"
+
+
+def _drag(page: Page, button: str, frm: tuple[float, float], to: tuple[float, float]) -> None:
+    page.page.click(button)
+    (ax, ay), (bx, by) = page.to_pixel(np.array([frm, to])).tolist()
+    page.page.mouse.move(ax, ay)
+    page.page.mouse.down()
+    page.page.mouse.move((ax + bx) / 2, (ay + by) / 2)
+    page.page.mouse.move(bx, by)
+    page.page.mouse.up()
+
+
+def test_planning_from_the_page_by_dragging_start_and_goal(server, page, truths):
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    page.page.select_option("#map-select", "demo-warehouse")
+    page.wait("ready")
+    page.page.select_option("#train-select", "example:tugger3")
+    _drag(page, "#set-start", (6.0, 4.0), (8.0, 4.0))
+    _drag(page, "#set-goal", (19.75, 19.5), (19.75, 21.5))
+    assert abs(float(page.page.input_value("#start-x")) - 6.0) < 0.15
+    assert abs(float(page.page.input_value("#goal-yaw")) - 90.0) < 5.0
+    before = httpx.get(server.url + "/plans").json()["total"]
+    page.page.click("#plan-button")
+    page.wait("ready", timeout=90_000)
+    assert page.errors == []
+    plan_id = page.page.url.split("plan=")[1]
+    doc = httpx.get(f"{server.url}/plans/{plan_id}").json()
+    assert httpx.get(server.url + "/plans").json()["total"] == before + 1
+    assert doc["status"] == "solved"
+    start, goal = doc["inputs"]["start"], doc["inputs"]["goal"]
+    assert abs(start["x"] - 6.0) < 0.15 and abs(start["y"] - 4.0) < 0.15 and abs(start["yaw"]) < 0.09
+    assert abs(goal["yaw"] - math.pi / 2) < 0.09
+    assert doc["inputs"]["train"]["name"] == "tugger3"
+    plan = plan_from_dict(doc)
+    g = Goal(x=goal["x"], y=goal["y"], yaw=goal["yaw"])
+    assert check_plan(truths("demo-warehouse"), plan, g) == []
+    # ... and it is on screen.
+    page.set_layers({"path"})
+    path = np.asarray(doc["poses"])[:, 0, :2]
+    assert _colour_near(page.pixels(), page.to_pixel(path[::10]), PATH_RGB).mean() > 0.9
+
+
+def _fill_mission(page: Page) -> None:
+    for k, v in {
+        "start-x": 6,
+        "start-y": 4,
+        "start-yaw": 0,
+        "goal-x": 19.75,
+        "goal-y": 19.5,
+        "goal-yaw": 90,
+    }.items():
+        page.page.fill(f"#{k}", str(v))
+
+
+def test_a_422_is_shown_beside_the_field_it_names(server, page):
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    page.page.select_option("#map-select", "demo-warehouse")
+    page.wait("ready")
+    _fill_mission(page)
+    page.page.fill("#time-limit", "100000")
+    before = httpx.get(server.url + "/plans").json()["total"]
+    page.page.click("#plan-button")
+    page.wait("error")
+    slot = page.page.inner_text('[data-error-for="options.time_limit"]')
+    assert "at most 30" in slot
+    assert page.page.eval_on_selector("#time-limit", "el => el.classList.contains('invalid')")
+    # A pasted train with a bad width: the message sits by the train.
+    page.page.fill("#time-limit", "5")
+    page.page.select_option("#train-select", "paste")
+    bad = {**DEMO["train"], "tractor": {**DEMO["train"]["tractor"], "width": -1}}
+    page.page.fill("#train-spec", json.dumps(bad))
+    page.page.click("#plan-button")
+    page.page.wait_for_selector('[data-error-for="train"]:not(:empty)', timeout=30_000)
+    assert page.page.get_attribute("body", "data-state") == "error"
+    assert page.page.inner_text('[data-error-for="options.time_limit"]') == ""
+    assert "width" in page.page.inner_text('[data-error-for="train"]')
+    assert httpx.get(server.url + "/plans").json()["total"] == before
+
+
+def test_an_unknown_plan_reaches_error_with_the_reason(server, page):
+    page.page.goto(server.url + "/?plan=no-such-plan")
+    page.wait("error")
+    assert "no plan with id 'no-such-plan'" in page.page.inner_text("#error-box")
+
+
+def test_stored_plans_are_listed_newest_first_and_open(server, page, stored_plan):
+    newest = httpx.post(server.url + "/plan", json={**DEMO, "options": {"seed": 2}}, timeout=60).json()
+    listed = httpx.get(server.url + "/plans?limit=2").json()
+    assert next(p["id"] for p in listed["plans"]) == newest["id"]
+    assert listed["next_offset"] == 2 or listed["total"] <= 2
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    first = page.page.query_selector("#plan-list a")
+    assert first.get_attribute("data-plan") == newest["id"]
+    first.click()
+    page.wait("ready")
+    assert page.page.url.endswith(f"?plan={newest['id']}")
+    assert f"{newest['metrics']['length_m']:.2f} m" in page.page.inner_text("#metrics")
+
+
+def test_viewer_fits_a_tablet_screen(server, browser, stored_plan):
+    p = Page(browser, width=768, height=1024)
+    try:
+        p.page.goto(f"{server.url}/?plan={stored_plan['id']}")
+        p.wait("ready")
+        box = p.page.eval_on_selector("#map", "el => el.getBoundingClientRect().toJSON()")
+        assert box["width"] >= 760 and box["height"] >= 400
+        assert p.page.evaluate("() => document.documentElement.scrollWidth") <= 768
+        assert p.page.is_visible("#plan-button")
+    finally:
+        p.close()
+
+
+def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_path, page):
+    from trailerplan.service.batch import load_fleet, run_batch
+
+    fleet = Path(__file__).resolve().parents[2] / "examples" / "fleet.yaml"
+    summary = run_batch(load_fleet(fleet), tmp_path / "out", workers=2)
+    assert summary["conflicts"], "the example fleet's missions cross"
+    report = tmp_path / "out" / "report.html"
+    page.page.goto(report.as_uri())
+    page.wait("ready")
+    assert page.errors == []
+    assert set(page.requests) == {report.as_uri()}
+    rows = [r.get_attribute("data-mission") for r in page.page.query_selector_all("tr.mission")]
+    assert rows == [m["id"] for m in summary["missions"]]
+    listed = page.page.inner_text("#conflicts")
+    for c in summary["conflicts"]:
+        a, b = c["missions"]
+        assert f"{a} × {b}: {c['overlap_m2']:.2f} m²" in listed
+    labels = page.page.inner_text("#map")
+    assert all(m["id"] in labels for m in summary["missions"])
+    page.page.click(f"tr[data-mission={summary['missions'][1]['id']}]")
+    assert "tractor path" in page.page.inner_text("#legend")
+    page.page.click("#play")
+    page.page.wait_for_timeout(600)
+    assert float(page.page.input_value("#slider")) > 0
