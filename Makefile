@@ -26,6 +26,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/rollout.py
 	$(BIN)/python bench/collision.py
 	$(BIN)/python bench/planning.py
+	$(BIN)/python bench/trajectory.py
 	$(BIN)/python bench/service.py
 
 clean:

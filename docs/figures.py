@@ -147,11 +147,56 @@ def hitch_figure(out: Path, stamp: str) -> None:
     plt.close(fig)
 
 
+def speed_figure(out: Path, stamp: str) -> None:
+    """The README's demo mission: curvature of the Dubins path and of the CC drive, and the speed profile."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from trailerplan import load_map, plan
+
+    m = load_map("demo-warehouse")
+    train = load_train(EXAMPLES / "tugger3.yaml")
+    kw = {"start": (6.0, 4.0, 0.0), "goal": (19.75, 19.5, math.pi / 2), "straight_train": True, "seed": 2}
+    cc = plan(m, train, **kw)
+    dubins = plan(m, train, smooth_curvature=False, **kw)
+    drive = train.tractor.drive
+    fig, (ax_k, ax_v) = plt.subplots(2, 1, figsize=(9, 6.5))
+    for p, label, style in ((dubins, "Dubins path (planner)", "-"), (cc, "continuous-curvature drive", "-")):
+        d = np.diff(p.poses[:, 0, :2], axis=0)
+        ds = np.hypot(d[:, 0], d[:, 1])
+        kappa = np.diff(np.unwrap(p.poses[:, 0, 2])) / ds
+        ax_k.plot(p.s[1:], kappa, style, lw=1.2 if p is cc else 0.8, label=label)
+    ax_k.set_ylabel("tractor curvature κ (1/m)")
+    ax_k.set_xlabel("s (m)")
+    ax_k.set_title(f"|dκ/ds| ≤ {drive.max_curvature_rate:g} 1/m² (max_curvature_rate)", fontsize=9)
+    ax_k.legend(fontsize=8)
+    ax_k.grid(alpha=0.3)
+    ax_v.plot(cc.t, cc.v, color="tab:green", label="tractor speed v")
+    ax_v.axhline(drive.max_speed, color="grey", ls=":", lw=1, label=f"max_speed {drive.max_speed:g} m/s")
+    ax_v.set_xlabel("t (s from departure)")
+    ax_v.set_ylabel("v (m/s)")
+    ax_v.set_title(
+        f"{cc.metrics['length_m']:.1f} m in {cc.metrics['duration_s']:.1f} s; accel ≤ {drive.max_accel:g}, "
+        f"decel ≤ {drive.max_decel:g} m/s², v²κ ≤ {drive.max_lateral_accel:g} m/s² for every vehicle",
+        fontsize=9,
+    )
+    ax_v.legend(fontsize=8, loc="lower center")
+    ax_v.grid(alpha=0.3)
+    fig.text(0.99, 0.005, stamp, ha="right", fontsize=7, color="grey")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110, metadata={"Description": stamp})
+    plt.close(fig)
+
+
 def main() -> int:
     out = HERE / "figures"
     out.mkdir(exist_ok=True)
     hitch_figure(out / "hitch-types.png", _stamp())
     print(out / "hitch-types.png")
+    speed_figure(out / "speed-profile.png", _stamp())
+    print(out / "speed-profile.png")
     return 0
 
 

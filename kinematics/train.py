@@ -22,12 +22,14 @@ from trailerplan.errors import InvalidTrainError, closest, suggest
 __all__ = [
     "DEFAULT_MAX_HITCH_ANGLE",
     "DEFAULT_STEERING_GAIN",
+    "DRIVE_RANGES",
     "HITCH_TYPES",
     "MAX_LENGTH",
     "MAX_NAME",
     "MAX_TRAILERS",
     "MIN_LENGTH",
     "Body",
+    "DriveLimits",
     "Tractor",
     "Trailer",
     "Train",
@@ -83,6 +85,42 @@ class Body:
         return math.hypot(max(self.front, self.rear), self.width / 2)
 
 
+# Defaults suited to an indoor tugger; every limit's range is in DRIVE_RANGES.
+DEFAULT_MAX_SPEED = 1.5  # m/s
+DEFAULT_MAX_ACCEL = 0.5  # m/s²
+DEFAULT_MAX_DECEL = 0.8  # m/s²
+DEFAULT_MAX_LATERAL_ACCEL = 0.6  # m/s²
+DEFAULT_MAX_CURVATURE_RATE = 1.0  # 1/m², a car's steering-rate limit along the path
+DRIVE_RANGES: dict[str, tuple[float, float]] = {
+    "max_speed": (0.01, 10.0),
+    "max_accel": (0.01, 10.0),
+    "max_decel": (0.01, 10.0),
+    "max_lateral_accel": (0.01, 10.0),
+    "max_curvature_rate": (0.01, 100.0),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class DriveLimits:
+    """How the tractor may drive: speed, acceleration and steering-rate limits.
+
+    Attributes:
+        max_speed: Top speed (m/s).
+        max_accel: Largest acceleration (m/s²).
+        max_decel: Largest braking deceleration, a positive number (m/s²).
+        max_lateral_accel: Largest ``v²κ`` of any vehicle of the train (m/s²).
+        max_curvature_rate: Largest ``|dκ/ds|`` of the tractor's path (1/m²):
+            the steering-rate limit expressed along the path. ``None`` for
+            no limit (a differential tractor steers by its wheel speeds).
+    """
+
+    max_speed: float = DEFAULT_MAX_SPEED
+    max_accel: float = DEFAULT_MAX_ACCEL
+    max_decel: float = DEFAULT_MAX_DECEL
+    max_lateral_accel: float = DEFAULT_MAX_LATERAL_ACCEL
+    max_curvature_rate: float | None = DEFAULT_MAX_CURVATURE_RATE
+
+
 @dataclass(frozen=True, slots=True)
 class Tractor:
     """The towing vehicle: ``car`` (Ackermann, forward arcs) or ``differential``."""
@@ -90,6 +128,7 @@ class Tractor:
     kind: TractorKind
     body: Body
     min_turning_radius: float = 0.0
+    drive: DriveLimits = DriveLimits()
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +141,7 @@ class Trailer:
     hitch_offset: float = 0.0
     max_hitch_angle: float = DEFAULT_MAX_HITCH_ANGLE
     steering_gain: float = 0.0
+    max_speed: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,13 +209,14 @@ class Train:
 
 
 _BODY_KEYS = ("front", "rear", "width")
-_TRACTOR_KEYS = {"kind", "min_turning_radius", *_BODY_KEYS}
+_TRACTOR_KEYS = {"kind", "min_turning_radius", *_BODY_KEYS, *DRIVE_RANGES}
 _TRAILER_KEYS = {
     "hitch",
     "hitch_offset",
     "link_length",
     "max_hitch_angle",
     "steering_gain",
+    "max_speed",
     *_BODY_KEYS,
 }
 
@@ -243,6 +284,25 @@ def _body(d: Mapping[str, Any], where: str, source: str | None) -> Body:
     return Body(**values)
 
 
+def _limit(d: Mapping[str, Any], key: str, where: str, source: str | None) -> float:
+    lo, hi = DRIVE_RANGES[key]
+    value = _number(d, key, where, source)
+    if not lo <= value <= hi:
+        raise InvalidTrainError(
+            f"must lie in [{lo:g}, {hi:g}], got {value:g}", field=f"{where}.{key}", source=source
+        )
+    return value
+
+
+def _drive(tr: Mapping[str, Any], kind: str, source: str | None) -> DriveLimits:
+    given = {key: _limit(tr, key, "tractor", source) for key in DRIVE_RANGES if key in tr}
+    # A differential tractor has no steering angle to slew: its curvature may change at
+    # once, unless a limit is given.
+    default_rate = None if kind == "differential" else DEFAULT_MAX_CURVATURE_RATE
+    rate = given.pop("max_curvature_rate", default_rate)
+    return DriveLimits(**given, max_curvature_rate=rate)
+
+
 def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int = MAX_TRAILERS) -> Train:
     """Build and validate a :class:`Train` from a parsed spec.
 
@@ -276,7 +336,12 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
         raise InvalidTrainError(
             f"must not be negative, got {radius}", field="tractor.min_turning_radius", source=source
         )
-    tractor = Tractor(kind=kind, body=_body(tr, "tractor", source), min_turning_radius=radius)
+    tractor = Tractor(
+        kind=kind,
+        body=_body(tr, "tractor", source),
+        min_turning_radius=radius,
+        drive=_drive(tr, kind, source),
+    )
 
     raw = spec.get("trailers", [])
     if not isinstance(raw, list):
@@ -332,6 +397,7 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
                 raise InvalidTrainError(
                     f"must lie in [0, 1), got {gain}", field=f"{where}.steering_gain", source=source
                 )
+        speed = _limit(t, "max_speed", where, source) if "max_speed" in t else None
         trailers.append(
             Trailer(
                 hitch=hitch,
@@ -340,6 +406,7 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
                 hitch_offset=offset,
                 max_hitch_angle=limit,
                 steering_gain=gain,
+                max_speed=speed,
             )
         )
     name = spec.get("name", "")
@@ -369,9 +436,16 @@ def train_to_mapping(train: Train) -> dict[str, Any]:
         d["max_hitch_angle"] = t.max_hitch_angle
         if t.hitch == "three_point":
             d["steering_gain"] = t.steering_gain
+        if t.max_speed is not None:
+            d["max_speed"] = t.max_speed
         trailers.append(d)
-    tractor = {"kind": train.tractor.kind, **body(train.tractor.body)}
+    tractor: dict[str, Any] = {"kind": train.tractor.kind, **body(train.tractor.body)}
     tractor["min_turning_radius"] = train.tractor.min_turning_radius
+    drive = train.tractor.drive
+    for key in DRIVE_RANGES:
+        value = getattr(drive, key)
+        if value is not None:
+            tractor[key] = value
     out: dict[str, Any] = {"tractor": tractor, "trailers": trailers}
     if train.name:
         out["name"] = train.name

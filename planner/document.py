@@ -121,6 +121,10 @@ def plan_to_dict(plan: Any) -> dict[str, Any]:
         "metrics": plan.metrics,
         "inputs": plan.inputs,
     }
+    if len(plan.t):
+        doc["t"] = _round(plan.t, 4)
+        doc["v"] = _round(plan.v, 4)
+        doc["kappa"] = _round(plan.kappa, 5)
     if plan.reason:
         doc["reason"] = plan.reason
     return doc
@@ -158,6 +162,9 @@ def plan_from_dict(doc: dict[str, Any]) -> Any:
         metrics=doc.get("metrics", {}),
         inputs=doc.get("inputs", {}),
         reason=doc.get("reason", ""),
+        t=np.asarray(doc.get("t", []), dtype=float),
+        v=np.asarray(doc.get("v", []), dtype=float),
+        kappa=np.asarray(doc.get("kappa", []), dtype=float),
     )
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -23,6 +22,7 @@ from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.planner.search import GoalLane, search
 from trailerplan.planner.smooth import shortcut
+from trailerplan.planner.trajectory import Trajectory, drive, goal_reached
 
 __all__ = ["Plan", "plan"]
 
@@ -42,6 +42,8 @@ class Plan:
         metrics: Figures of the plan and of the search.
         inputs: The inputs echoed back (map, train, start, goal, options).
         reason: Why there is no path (empty when solved).
+        t: (K,) time from departure (s), ``v`` (K,) tractor speed (m/s) and
+            ``kappa`` (K,) tractor curvature (1/m); empty if no path.
     """
 
     status: str
@@ -55,6 +57,9 @@ class Plan:
     metrics: dict[str, Any] = field(default_factory=dict)
     inputs: dict[str, Any] = field(default_factory=dict)
     reason: str = ""
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    v: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    kappa: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def solved(self) -> bool:
@@ -226,12 +231,28 @@ def plan(
         )
     optimize_time = time.perf_counter() - t_opt
     poses, s, verified = _final(model, lane, waypoints, end, start_state, found)
+    on_first = not verified
     if not verified:
         # The shortcut path failed its whole-path check: the first solution stands.
         poses, s, verified = _final(model, lane, first[0], first[1], start_state, found)
         if not verified:
             return _no_path(train, inputs, "the path failed its final whole-train check", t0)
-    return _assemble(world, poses, s, inputs, found.time_s, optimize_time, t0, found.motions)
+    smooth = options.smooth_curvature
+    trajectory = drive(model, goal, poses, s, smooth)
+    if (
+        smooth
+        and not trajectory.continuous
+        and train.tractor.drive.max_curvature_rate is not None
+        and not on_first
+    ):
+        # A shortcut can leave a turn too tight for a steering-rate-limited drive; the
+        # first solution, with its own turns, may not.
+        alt_poses, alt_s, alt_ok = _final(model, lane, first[0], first[1], start_state, found)
+        if alt_ok:
+            alternative = drive(model, goal, alt_poses, alt_s)
+            if alternative.continuous:
+                trajectory = alternative
+    return _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, found.motions)
 
 
 def _no_path(train: Train, inputs: dict, reason: str, t0: float, exc: NoPathFound | None = None) -> Plan:
@@ -268,20 +289,13 @@ def _final(
         if end is not None:
             points.append(np.concatenate([end[:3], [1.0]]))
         poses, s, _ = model.trajectory(points, start_state[3:])
-    ok = bool(model.world.valid(poses).all())
-    final = model.state_of(poses[-1])
-    g = lane.goal
-    ok &= math.hypot(final[0] - g.x, final[1] - g.y) <= g.tolerance_xy + 1e-9
-    ok &= abs(float(wrap_angle(final[2] - g.yaw))) <= g.tolerance_yaw + 1e-9
-    if g.straight_train and len(final) > 3:
-        ok &= float(np.abs(wrap_angle(np.diff(final[2:]))).max()) <= g.straight_tolerance + 1e-9
+    ok = bool(model.world.valid(poses).all()) and goal_reached(lane.goal, model.state_of(poses[-1]))
     return poses, s, ok
 
 
 def _assemble(
     world: CollisionWorld,
-    poses: np.ndarray,
-    s: np.ndarray,
+    trajectory: Trajectory,
     inputs: dict,
     search_time: float,
     optimize_time: float,
@@ -289,6 +303,7 @@ def _assemble(
     motions: int,
 ) -> Plan:
     train = world.train
+    poses, s = trajectory.poses, trajectory.s
     footprints, swept = _swept(poses, train)
     path_xy = extended_path(poses[:, 0], train)
     left, right = _corridor_profile(poses, s, train, path_xy)
@@ -306,5 +321,31 @@ def _assemble(
         "corridor_width_m": round(float(left.max() + right.max()), 4),
         "samples": len(s),
         "motions_checked": motions,
+        "duration_s": round(float(trajectory.t[-1]), 3),
+        "max_speed_mps": round(float(trajectory.v.max()), 4),
+        "max_lateral_accel_mps2": round(float(trajectory.lateral_accel.max()), 4),
+        "curvature_continuous": trajectory.continuous,
+        "max_curvature_rate_per_m2": round(_steepest(trajectory.kappa, s), 4),
     }
-    return Plan("solved", poses, s, train, footprints, swept, left, right, metrics, inputs)
+    return Plan(
+        "solved",
+        poses,
+        s,
+        train,
+        footprints,
+        swept,
+        left,
+        right,
+        metrics,
+        inputs,
+        t=trajectory.t,
+        v=trajectory.v,
+        kappa=trajectory.kappa,
+    )
+
+
+def _steepest(kappa: np.ndarray, s: np.ndarray) -> float:
+    """Largest ``|dkappa/ds|`` between samples (1/m²)."""
+    if len(s) < 2:
+        return 0.0
+    return float(np.max(np.abs(np.diff(kappa)) / np.maximum(np.diff(s), 1e-12)))

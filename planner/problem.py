@@ -132,6 +132,9 @@ class PlanOptions:
         goal_bias: Probability of extending towards the goal.
         goal_shot_range: From new tree states within this Dubins distance (m) of the
             goal, try one direct curve to it (0 turns it off).
+        smooth_curvature: Drive the path with continuous curvature within the
+            tractor's ``max_curvature_rate`` (``False`` keeps the Dubins path,
+            whose curvature jumps at every joint; the bench's baseline).
     """
 
     time_limit: float = 5.0
@@ -144,8 +147,13 @@ class PlanOptions:
     motion_range: float = 4.0
     goal_bias: float = 0.15
     goal_shot_range: float = 25.0
+    smooth_curvature: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.smooth_curvature, bool):
+            raise InvalidRequestError(
+                f"must be true or false, got {self.smooth_curvature!r}", field="options.smooth_curvature"
+            )
         if self.planner not in PLANNERS:
             raise InvalidRequestError(
                 f"unknown planner {self.planner!r}{suggest(self.planner, PLANNERS)}", field="options.planner"

@@ -39,7 +39,8 @@ from trailerplan.service.maprefs import BundledMap, MapFile, MapRef, load_map_re
 
 __all__ = ["Fleet", "FleetError", "load_fleet", "mission_conflicts", "run_batch"]
 
-_MISSION_KEYS = {"id", "train", "start", "goal", "options"}
+_MISSION_KEYS = {"id", "train", "start", "goal", "options", "depart_at", "priority"}
+DEFAULT_TIME_MARGIN_S = 5.0
 _OPTION_KEYS = {
     "time_limit",
     "seed",
@@ -48,6 +49,7 @@ _OPTION_KEYS = {
     "straight_train",
     "tolerance_xy",
     "tolerance_yaw",
+    "smooth_curvature",
 }
 _GOAL_OPTIONS = {"straight_train", "tolerance_xy", "tolerance_yaw"}
 
@@ -67,9 +69,19 @@ class Fleet:
     source: str
     map_name: str
     jobs: tuple[tuple[str, dict[str, Any]], ...]
+    departures: tuple[float, ...] = ()
+    priorities: tuple[int, ...] = ()
+    time_margin_s: float = DEFAULT_TIME_MARGIN_S
+
+    def departure(self, k: int) -> float:
+        """Mission ``k``'s ``depart_at`` (s), 0 if none was given."""
+        return self.departures[k] if self.departures else 0.0
 
 
-_FLEET_KEYS = {"map", "trains", "missions", "defaults"}
+_FLEET_KEYS = {"map", "trains", "missions", "defaults", "time_margin_s"}
+# Clock range of depart_at (s) and of the safety margin between two trains on one floor (s).
+MAX_DEPART_S = 7 * 24 * 3600.0
+MAX_TIME_MARGIN_S = 3600.0
 
 
 def _unknown_keys(doc: dict[Any, Any], allowed: set[str], where: str) -> list[str]:
@@ -141,7 +153,12 @@ def load_fleet(path: str | Path) -> Fleet:
     if not isinstance(missions, list) or not missions:
         problems.append("missions: must be a non-empty list")
         missions = []
+    margin = _seconds(
+        doc.get("time_margin_s", DEFAULT_TIME_MARGIN_S), "time_margin_s", MAX_TIME_MARGIN_S, problems
+    )
     jobs: list[tuple[str, dict[str, Any]]] = []
+    departures: list[float] = []
+    priorities: list[int] = []
     seen: set[str] = set()
     for i, m in enumerate(missions):
         where = f"missions[{i}]"
@@ -175,7 +192,14 @@ def load_fleet(path: str | Path) -> Fleet:
             problems.extend(_unknown_keys(opts, _OPTION_KEYS, f"{where}.options"))
             continue
         goal_kw = {k: opts.pop(k) for k in list(opts) if k in _GOAL_OPTIONS}
-        if start is None or goal is None:
+        depart = _seconds(m.get("depart_at", 0.0), f"{where}.depart_at", MAX_DEPART_S, problems)
+        priority = m.get("priority", i)
+        if isinstance(priority, bool) or not isinstance(priority, int) or not -(10**6) <= priority <= 10**6:
+            problems.append(
+                f"{where}.priority: must be an integer in ±1000000 (lower goes first), got {priority!r}"
+            )
+            continue
+        if start is None or goal is None or depart is None:
             continue
         try:
             PlanOptions(**opts)
@@ -196,9 +220,18 @@ def load_fleet(path: str | Path) -> Fleet:
                 },
             )
         )
-    if problems:
+        departures.append(depart)
+        priorities.append(priority)
+    if problems or margin is None:
         raise FleetError(src, problems)
-    return Fleet(src, map_name, tuple(jobs))
+    return Fleet(src, map_name, tuple(jobs), tuple(departures), tuple(priorities), margin)
+
+
+def _seconds(value: Any, where: str, most: float, problems: list[str]) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= most:
+        problems.append(f"{where}: must be a number of seconds in [0, {most:g}], got {value!r}")
+        return None
+    return float(value)
 
 
 def input_hash(job: dict[str, Any], map_hash: str) -> str:
@@ -253,11 +286,16 @@ def run_batch(
     png: bool = False,
     progress: Callable[[str], None] = lambda line: None,
     vda5050: str | None = None,
+    resolve: bool = False,
+    time_margin: float | None = None,
 ) -> dict[str, Any]:
     """Plan every mission not already planned with the same inputs; write the outputs.
 
     With ``vda5050`` (a version), every solved mission's order is written to
-    ``out/orders/<id>.json`` too.
+    ``out/orders/<id>.json`` too. Conflicts are in time (:mod:`.schedule`),
+    with ``time_margin`` seconds of safety (default: the fleet's
+    ``time_margin_s``); with ``resolve``, later missions (by priority) are
+    delayed by the least that removes every conflict.
 
     Returns:
         The summary written to ``out/summary.json``.
@@ -298,7 +336,8 @@ def run_batch(
     # Every mission's record, read once for all the outputs below (in fleet order).
     records = [json.loads((plans_dir / f"{ident}.json").read_text()) for ident, _ in fleet.jobs]
     overlaps = mission_conflicts(records)
-    summary = _summarise(fleet, records, reused, overlaps)
+    margin = fleet.time_margin_s if time_margin is None else time_margin
+    summary = _summarise(fleet, records, reused, overlaps, _schedule(fleet, records, margin, resolve))
     _atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     _atomic_write(out / "summary.csv", _csv(summary["missions"]))
     _atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
@@ -351,12 +390,61 @@ def mission_conflicts(records: list[dict[str, Any]]) -> list[tuple[str, str, Any
     return out
 
 
+def _schedule(fleet: Fleet, records: list[dict[str, Any]], margin: float, resolve: bool) -> dict[str, Any]:
+    """Departures, conflicts in time and (with ``resolve``) the delays that remove them."""
+    from trailerplan.service.schedule import occupancy, time_conflicts
+    from trailerplan.service.schedule import resolve as least_delays
+
+    wanted = [fleet.departure(k) for k in range(len(records))]
+    occupied = [
+        (k, occupancy(rec["id"], rec["plan"]))
+        for k, rec in enumerate(records)
+        if "plan" in rec and rec["plan"]["status"] == "solved" and rec["plan"].get("t")
+    ]
+    departures = list(wanted)
+    if resolve and occupied:
+        priority = [fleet.priorities[k] if fleet.priorities else k for k, _ in occupied]
+        order = sorted(range(len(occupied)), key=lambda i: (priority[i], occupied[i][0]))
+        moved = least_delays([(occ, wanted[k]) for k, occ in occupied], order, margin)
+        for (k, _), d in zip(occupied, moved, strict=True):
+            departures[k] = d
+    conflicts = time_conflicts([(occ, departures[k]) for k, occ in occupied], margin)
+    duration = {k: occ.duration for k, occ in occupied}
+    return {
+        "time_margin_s": margin,
+        "resolved": resolve,
+        "depart_at": departures,
+        "delay_s": [round(d - w, 3) for d, w in zip(departures, wanted, strict=True)],
+        "arrive_at": [
+            round(departures[k] + duration[k], 3) if k in duration else None for k in range(len(records))
+        ],
+        "conflicts": [
+            {
+                "missions": list(c.missions),
+                "place": list(c.place),
+                "overlap_m2": c.overlap_m2,
+                "window_s": list(c.window),
+            }
+            for c in conflicts
+        ],
+    }
+
+
 def _summarise(
-    fleet: Fleet, records: list[dict[str, Any]], reused: int, overlaps: list[tuple[str, str, Any]]
+    fleet: Fleet,
+    records: list[dict[str, Any]],
+    reused: int,
+    overlaps: list[tuple[str, str, Any]],
+    schedule: dict[str, Any],
 ) -> dict[str, Any]:
     rows = []
-    for rec in records:
-        row: dict[str, Any] = {"id": rec["id"]}
+    for k, rec in enumerate(records):
+        row: dict[str, Any] = {
+            "id": rec["id"],
+            "depart_at": round(schedule["depart_at"][k], 3),
+            "delay_s": schedule["delay_s"][k],
+            "arrive_at": schedule["arrive_at"][k],
+        }
         if "plan" in rec:
             p = rec["plan"]
             m = p["metrics"]
@@ -364,6 +452,7 @@ def _summarise(
                 status=p["status"],
                 planning_time_s=m.get("planning_time_s"),
                 length_m=m.get("length_m"),
+                duration_s=m.get("duration_s"),
                 corridor_width_m=m.get("corridor_width_m"),
                 error=p.get("reason", ""),
             )
@@ -372,14 +461,15 @@ def _summarise(
                 status="error",
                 planning_time_s=None,
                 length_m=None,
+                duration_s=None,
                 corridor_width_m=None,
                 error=rec["error"]["message"],
             )
         rows.append(row)
-    conflicts = []
+    shared = []
     for a, b, overlap in overlaps:
         c = overlap.centroid
-        conflicts.append(
+        shared.append(
             {
                 "missions": [a, b],
                 "overlap_m2": round(float(overlap.area), 4),
@@ -393,13 +483,30 @@ def _summarise(
         "missions": rows,
         "counts": counts,
         "kept_from_earlier_run": reused,
-        "conflicts": conflicts,
+        "time_margin_s": schedule["time_margin_s"],
+        "resolved": schedule["resolved"],
+        "conflicts": schedule["conflicts"],
+        "shared_floor": shared,
     }
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, ["id", "status", "planning_time_s", "length_m", "corridor_width_m", "error"])
+    w = csv.DictWriter(
+        buf,
+        [
+            "id",
+            "status",
+            "depart_at",
+            "delay_s",
+            "arrive_at",
+            "planning_time_s",
+            "length_m",
+            "duration_s",
+            "corridor_width_m",
+            "error",
+        ],
+    )
     w.writeheader()
     w.writerows(rows)
     return buf.getvalue()

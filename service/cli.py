@@ -215,7 +215,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     train = load_train(args.train)
     grid_map = load_map(args.map)
     options = PlanOptions(
-        time_limit=args.time_limit, seed=args.seed, clearance_m=args.clearance, planner=args.planner
+        time_limit=args.time_limit,
+        seed=args.seed,
+        clearance_m=args.clearance,
+        planner=args.planner,
+        smooth_curvature=not args.dubins,
     )
     try:
         start_v = Start(start[0], start[1], start[2], trailer_yaws)
@@ -289,7 +293,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from trailerplan.service.batch import FleetError, load_fleet, print_progress, run_batch
+    from trailerplan.service.batch import MAX_TIME_MARGIN_S, FleetError, load_fleet, print_progress, run_batch
 
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise InvalidRequestError(f"must lie in 1..256, got {args.workers}", field="--workers")
@@ -299,6 +303,10 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         for problem in exc.problems:
             print(f"trailerplan batch: error: {args.fleet}: {problem}", file=sys.stderr)
         return 2
+    if args.time_margin is not None and not 0 <= args.time_margin <= MAX_TIME_MARGIN_S:
+        raise InvalidRequestError(
+            f"must lie in [0, {MAX_TIME_MARGIN_S:g}] s, got {args.time_margin}", field="--time-margin"
+        )
     check_output_dir(args.out, "--out")
     summary = run_batch(
         fleet,
@@ -308,8 +316,13 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         png=args.png,
         progress=print_progress,
         vda5050=args.vda5050,
+        resolve=args.resolve,
+        time_margin=args.time_margin,
     )
-    _write_json({k: summary[k] for k in ("counts", "kept_from_earlier_run", "conflicts")}, None)
+    shown = {k: summary[k] for k in ("counts", "kept_from_earlier_run", "conflicts")}
+    if args.resolve:
+        shown["delays_s"] = {r["id"]: r["delay_s"] for r in summary["missions"] if r["delay_s"]}
+    _write_json(shown, None)
     failed = [r["id"] for r in summary["missions"] if r["status"] != "solved"]
     if failed:
         print(
@@ -421,6 +434,11 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--clearance", type=float, default=defaults.clearance_m, help="safety margin around every body (m)"
     )
+    p.add_argument(
+        "--dubins",
+        action="store_true",
+        help="keep the planner's Dubins path (curvature jumps at joints), not a continuous-curvature drive",
+    )
     p.add_argument("--planner", default=defaults.planner, choices=PLANNERS, help="search algorithm")
     p.add_argument("--out", help="write the plan JSON here (stdout gets a summary)")
     p.add_argument("--png", help="draw the plan to this PNG")
@@ -439,6 +457,19 @@ def _build_parser() -> argparse.ArgumentParser:
         choices=["2.1.0", "3.0.0"],
         help="also write each solved mission's VDA 5050 order to OUT/orders/ID.json (version 2.1.0 "
         "if none is given)",
+    )
+    p.add_argument(
+        "--time-margin",
+        type=float,
+        metavar="S",
+        help="safety margin (s) between two trains on the same floor (default: the fleet's "
+        "time_margin_s, else 5)",
+    )
+    p.add_argument(
+        "--resolve",
+        action="store_true",
+        help="delay later missions (by priority, then fleet order) by the least that removes every "
+        "conflict in time; the delays are in the summary",
     )
     p.set_defaults(func=_cmd_batch)
 

@@ -26,14 +26,19 @@ _PAGE = """<!doctype html>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{title}</title><link rel="icon" href="data:,">
 <style>{leaflet_css}</style><style>{viewer_css}</style>
-</head><body data-state="loading">
+</head><body class="report" data-state="loading">
 <div id="app"><aside id="panel">
 <header><h1>{title}</h1><span id="state-line" role="status">loading…</span></header>
 <p id="summary-line"></p>
-<h2>Conflicts</h2><ul id="conflicts" class="conflict-list"></ul>
+<h2>Conflicts in time</h2><ul id="conflicts" class="conflict-list"></ul>
+<div class="player"><button type="button" id="fleet-play">Play fleet</button>
+<input id="fleet-slider" type="range" min="0" max="1" step="0.1" value="0" aria-label="fleet clock">
+<span id="fleet-label"></span></div>
+<h2>Shared floor <small>(at any time)</small></h2><ul id="shared" class="conflict-list"></ul>
 <h2>Missions <small>(click one to inspect it)</small></h2>
-<table class="report-table"><thead><tr><th>mission</th><th>status</th><th>length (m)</th>
-<th>planning (s)</th><th>total (s)</th><th>error</th></tr></thead><tbody id="missions"></tbody></table>
+<table class="report-table"><thead><tr><th>mission</th><th>status</th><th>departs (s)</th>
+<th>drives (s)</th><th>length (m)</th><th>planning (s)</th><th>total (s)</th><th>error</th></tr></thead>
+<tbody id="missions"></tbody></table>
 <section id="result" hidden><h2>Mission <span id="mission-name"></span></h2>
 <table id="metrics" class="tp-metrics"></table><h3>Layers</h3><div id="legend"></div>
 <h3>Drive</h3><div class="player"><button type="button" id="play">Play</button>
@@ -83,11 +88,10 @@ def batch_report(
     missions = []
     for row, rec in zip(summary["missions"], records, strict=True):
         missions.append({**row, "plan": _thin(rec["plan"]) if "plan" in rec else None})
-    conflicts = [
+    shared = [
         {
             "missions": [a, b],
             "overlap_m2": round(float(g.area), 4),
-            "place": [round(float(g.centroid.x), 3), round(float(g.centroid.y), 3)],
             "geometry": geojson_polygon(g)
             if g.geom_type in ("Polygon", "MultiPolygon")
             else shapely.geometry.mapping(g),
@@ -103,7 +107,9 @@ def batch_report(
         },
         "counts": summary["counts"],
         "missions": missions,
-        "conflicts": conflicts,
+        "conflicts": summary["conflicts"],
+        "time_margin_s": summary["time_margin_s"],
+        "shared_floor": shared,
     }
     title = f"trailerplan batch: {summary['fleet']}"
     parts = {

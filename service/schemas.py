@@ -84,6 +84,9 @@ class OptionsIn(BaseModel):
     seed: int = Field(1, ge=OPTION_RANGES["seed"][0], le=OPTION_RANGES["seed"][1])
     clearance_m: float = Field(0.0, ge=0, le=OPTION_RANGES["clearance_m"][1])
     planner: PlannerName = "rrt"
+    smooth_curvature: bool = Field(
+        True, description="drive the path with continuous curvature (false: the Dubins path, timed)"
+    )
 
 
 class MapRef(BaseModel):
@@ -206,6 +209,13 @@ class MetricsOut(BaseModel):
     motions_checked: int | None = None
     stop_cause: str | None = None
     closest_approach_m: float | None = None
+    duration_s: float | None = Field(None, description="time from departure to arrival at rest (s)")
+    max_speed_mps: float | None = None
+    max_lateral_accel_mps2: float | None = Field(None, description="largest v²κ of any vehicle (m/s²)")
+    curvature_continuous: bool | None = Field(
+        None, description="whether the tractor's curvature was smoothed to its rate limit"
+    )
+    max_curvature_rate_per_m2: float | None = Field(None, description="largest |dκ/ds| of the tractor (1/m²)")
 
 
 class FeatureCollectionOut(BaseModel):
@@ -222,6 +232,9 @@ class PlanOut(BaseModel):
     status: Literal["solved", "no_path"]
     poses: list[list[list[float]]] = Field(description="samples x vehicles x [x, y, yaw]")
     s: list[float]
+    t: list[float] | None = Field(None, description="time of every sample from departure (s)")
+    v: list[float] | None = Field(None, description="tractor speed at every sample (m/s)")
+    kappa: list[float] | None = Field(None, description="tractor curvature at every sample (1/m)")
     footprints: FeatureCollectionOut
     corridor: CorridorOut
     metrics: MetricsOut

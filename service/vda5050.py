@@ -139,6 +139,7 @@ def order_from_plan(
                 "actions": [],
             }
         )
+    speed = np.asarray(plan["v"], dtype=float) if plan.get("v") else None
     edges = []
     for i, (a, b) in enumerate(edges_idx):
         corridor: dict[str, Any] = {
@@ -157,6 +158,9 @@ def order_from_plan(
             "corridor": corridor,
             "actions": [],
         }
+        if speed is not None:
+            # The speed profile's top speed on this edge: what the vehicle may drive there.
+            edge["maxSpeed"] = round(float(speed[a : b + 1].max()), 3)
         if not v3:
             edge["startNodeId"] = nodes[i]["nodeId"]
             edge["endNodeId"] = nodes[i + 1]["nodeId"]

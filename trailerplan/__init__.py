@@ -20,8 +20,8 @@ Python API; the CLI (``trailerplan plan``) and the REST service
 (3, 3)
 >>> 20 < result.metrics["length_m"] < 40
 True
->>> sorted(result.to_dict())[:4]    # the same JSON as `trailerplan plan --out`
-['corridor', 'footprints', 'inputs', 'metrics']
+>>> sorted(result.to_dict())[:5]    # the same JSON as `trailerplan plan --out`
+['corridor', 'footprints', 'inputs', 'kappa', 'metrics']
 
 Bad input raises from the error tree, naming the field:
 

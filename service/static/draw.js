@@ -243,7 +243,8 @@
       var path = doc.poses.map(function (p) { return ll(p[0][0], p[0][1]); });
       out.push({
         key: "path", label: "tractor path", colour: PATH_COLOUR, on: true,
-        layer: L.polyline(path, { color: PATH_COLOUR, weight: 3, opacity: 1, interactive: false })
+        // No simplification: the line goes through every sample, to the pixel.
+        layer: L.polyline(path, { color: PATH_COLOUR, weight: 3, opacity: 1, interactive: false, smoothFactor: 0 })
       });
     }
     var len = 1.5;

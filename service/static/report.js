@@ -19,7 +19,8 @@
 
   $("summary-line").textContent = data.missions.length + " missions on " + data.map.name + ": " +
     data.counts.solved + " solved, " + data.counts.no_path + " no path, " + data.counts.error + " failed; " +
-    data.conflicts.length + " conflicting pair" + (data.conflicts.length === 1 ? "" : "s") + ".";
+    data.conflicts.length + " conflict" + (data.conflicts.length === 1 ? "" : "s") + " in time (margin " +
+    data.time_margin_s + " s).";
 
   data.missions.forEach(function (m, k) {
     if (!m.plan) return;
@@ -35,12 +36,29 @@
     corridors[m.id] = { layer: layer, colour: c };
   });
 
+  var sharedLayer = L.featureGroup().addTo(leaf);
+  data.shared_floor.forEach(function (c) {
+    var text = c.missions[0] + " and " + c.missions[1] + " share " + c.overlap_m2.toFixed(2) + " m²";
+    L.geoJSON(c.geometry, { style: { color: "#b36b00", weight: 1, fillColor: "#ffb347", fillOpacity: 0.5 } })
+      .bindTooltip(text).addTo(sharedLayer);
+    var li = document.createElement("li");
+    li.textContent = text;
+    $("shared").appendChild(li);
+  });
+  if (!data.shared_floor.length) {
+    var free = document.createElement("li");
+    free.textContent = "none: no two trains sweep the same floor";
+    $("shared").appendChild(free);
+  }
+
   var conflictLayer = L.featureGroup().addTo(leaf);
   data.conflicts.forEach(function (c) {
     var text = c.missions[0] + " × " + c.missions[1] + ": " + c.overlap_m2.toFixed(2) + " m² at (" +
-      c.place[0].toFixed(1) + ", " + c.place[1].toFixed(1) + ")";
-    L.geoJSON(c.geometry, { style: { color: "#b00020", weight: 2, fillColor: "#ff0033", fillOpacity: 0.6 } })
-      .bindTooltip(text).addTo(conflictLayer);
+      c.place[0].toFixed(1) + ", " + c.place[1].toFixed(1) + "), " + c.window_s[0].toFixed(1) + "–" +
+      c.window_s[1].toFixed(1) + " s";
+    L.circleMarker(TP.ll(c.place[0], c.place[1]), {
+      radius: 9, color: "#b00020", weight: 3, fillColor: "#ff0033", fillOpacity: 0.5
+    }).bindTooltip(text).addTo(conflictLayer);
     var li = document.createElement("li");
     li.textContent = text;
     li.dataset.missions = c.missions.join(" ");
@@ -48,9 +66,55 @@
   });
   if (!data.conflicts.length) {
     var none = document.createElement("li");
-    none.textContent = "none: no two trains sweep the same floor";
+    none.textContent = "none with a margin of " + data.time_margin_s + " s";
     $("conflicts").appendChild(none);
   }
+
+  // The whole fleet on one clock: every train at its own time since departure.
+  var fleet = [];
+  data.missions.forEach(function (m) {
+    if (!m.plan || !m.plan.poses.length || !Array.isArray(m.plan.t)) return;
+    var train = new TP.Train(m.plan, m.plan.t);
+    fleet.push({ train: train, depart: m.depart_at || 0, end: m.plan.t[m.plan.t.length - 1] });
+  });
+  var fleetEnd = fleet.reduce(function (a, f) { return Math.max(a, f.depart + f.end); }, 0);
+  var fleetLayer = L.featureGroup();
+  fleet.forEach(function (f) { fleetLayer.addLayer(f.train.group); });
+  var clock = { t: 0, playing: false };
+  function setClock(t) {
+    clock.t = Math.max(0, Math.min(fleetEnd, t));
+    fleet.forEach(function (f) {
+      var local = clock.t - f.depart;
+      // Before departure a train waits at its start, after arrival it stands at its goal.
+      f.train.moveTo(Math.max(0, Math.min(f.end, local)));
+    });
+    $("fleet-slider").value = clock.t;
+    $("fleet-label").textContent = "t " + clock.t.toFixed(1) + " s of " + fleetEnd.toFixed(1);
+  }
+  $("fleet-slider").max = fleetEnd;
+  $("fleet-slider").oninput = function () {
+    clock.playing = false;
+    fleetLayer.addTo(leaf);
+    setClock(parseFloat($("fleet-slider").value));
+  };
+  $("fleet-play").disabled = !fleet.length;
+  $("fleet-play").onclick = function () {
+    if (clock.playing) { clock.playing = false; $("fleet-play").textContent = "Play fleet"; return; }
+    fleetLayer.addTo(leaf);
+    if (clock.t >= fleetEnd - 0.05) setClock(0);
+    clock.playing = true;
+    $("fleet-play").textContent = "Pause fleet";
+    var last = performance.now();
+    function tick(now) {
+      if (!clock.playing) return;
+      setClock(clock.t + (now - last) / 1000);
+      last = now;
+      if (clock.t >= fleetEnd) { clock.playing = false; $("fleet-play").textContent = "Play fleet"; return; }
+      requestAnimationFrame(tick);
+    }
+    requestAnimationFrame(tick);
+  };
+  setClock(0);
 
   data.missions.forEach(function (m) {
     var tr = document.createElement("tr");
@@ -65,6 +129,8 @@
     }
     tr.appendChild(name);
     tr.appendChild(td(m.status, "status-" + m.status));
+    tr.appendChild(td(num(m.depart_at, 1) + (m.delay_s ? " (+" + num(m.delay_s, 1) + ")" : ""), "num"));
+    tr.appendChild(td(num(m.duration_s, 1), "num"));
     tr.appendChild(td(num(m.length_m, 1), "num"));
     tr.appendChild(td(num(m.planning_time_s, 2), "num"));
     tr.appendChild(td(m.plan ? num(m.plan.metrics.total_time_s, 2) : "–", "num"));

@@ -5,7 +5,7 @@ import pytest
 
 from tests.scenes import TRACTOR, trailer
 from trailerplan.errors import InvalidTrainError
-from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
+from trailerplan.kinematics.train import DriveLimits, load_train, train_from_mapping, train_to_mapping
 
 BASE = {
     "name": "t",
@@ -52,6 +52,13 @@ DELETE = object()
         (("trailers", 0, "link_length"), "long", "trailers[0].link_length", "must be a number"),
         (("trailers", 0, "link_length"), DELETE, "trailers[0].link_length", "is required"),
         (("tractor", "kind"), "tank", "tractor.kind", "must be one of"),
+        (("tractor", "max_speed"), 0.0, "tractor.max_speed", "must lie in [0.01, 10]"),
+        (("tractor", "max_speed"), 11, "tractor.max_speed", "must lie in [0.01, 10]"),
+        (("tractor", "max_accel"), -1, "tractor.max_accel", "must lie in [0.01, 10]"),
+        (("tractor", "max_decel"), float("inf"), "tractor.max_decel", "must be finite"),
+        (("tractor", "max_lateral_accel"), "fast", "tractor.max_lateral_accel", "must be a number"),
+        (("tractor", "max_curvature_rate"), 1000, "tractor.max_curvature_rate", "at most 100"),
+        (("trailers", 1, "max_speed"), 0.0, "trailers[1].max_speed", "must lie in [0.01, 10]"),
     ],
 )
 def test_invalid_fields_are_named(path, value, field, message):
@@ -60,6 +67,21 @@ def test_invalid_fields_are_named(path, value, field, message):
     assert info.value.field == field
     assert message in str(info.value)
     assert str(info.value).startswith(f"fleet.yaml: {field}: ")
+
+
+def test_drive_limits_defaults_and_round_trip():
+    train = train_from_mapping(BASE)
+    assert train.tractor.drive == DriveLimits()
+    assert train.tractor.drive.max_curvature_rate == 1.0
+    diff = train_from_mapping({"tractor": {"kind": "differential", "front": 0.4, "rear": 0.4, "width": 0.5}})
+    assert diff.tractor.drive.max_curvature_rate is None  # steers by wheel speeds
+    assert train_from_mapping(train_to_mapping(diff)) == diff
+    given = spec_with(("tractor", "max_speed"), 2.5)
+    given["trailers"][1]["max_speed"] = 0.7
+    slow = train_from_mapping(given)
+    assert slow.tractor.drive.max_speed == 2.5 and slow.trailers[1].max_speed == 0.7
+    assert slow.trailers[0].max_speed is None
+    assert train_from_mapping(train_to_mapping(slow)) == slow
 
 
 def test_round_trip_and_defaults():

@@ -183,3 +183,106 @@ def test_fleet_errors_are_each_reported(tmp_path):
     )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 4 and "Traceback" not in proc.stderr
+
+
+HEAD_ON = [
+    # Both ways along the main aisle: at the same time they meet head-on.
+    {"id": "eastbound", "train": "t3", "start": [8.0, 8.2, 0.0], "goal": [33.0, 8.2, 0.0]},
+    {"id": "westbound", "train": "t3", "start": [33.0, 8.2, math.pi], "goal": [8.0, 8.2, math.pi]},
+]
+
+
+def _bodies_over_time(plan: dict, depart: float, every: int = 4) -> tuple[list, np.ndarray]:
+    """Each sample's train as one shapely geometry (rectangles built here from the spec), and its time."""
+    import shapely
+
+    spec = plan["inputs"]["train"]
+    dims = [spec["tractor"], *spec["trailers"]]
+    poses = np.asarray(plan["poses"])[::every]
+    out = []
+    for pose in poses:
+        rects = []
+        for (x, y, yaw), b in zip(pose, dims, strict=True):
+            local = np.array(
+                [
+                    [-b["rear"], -b["width"] / 2],
+                    [b["front"], -b["width"] / 2],
+                    [b["front"], b["width"] / 2],
+                    [-b["rear"], b["width"] / 2],
+                ]
+            )
+            c, s = math.cos(yaw), math.sin(yaw)
+            rects.append(shapely.Polygon(local @ np.array([[c, s], [-s, c]]) + [x, y]))
+        out.append(shapely.union_all(rects))
+    return out, np.asarray(plan["t"])[::every] + depart
+
+
+def _meet(a: dict, da: float, b: dict, db: float, margin: float) -> bool:
+    """Whether the two trains ever overlap within ``margin`` seconds of each other (brute force)."""
+    import shapely
+
+    pa, ta = _bodies_over_time(a, da)
+    pb, tb = _bodies_over_time(b, db)
+    tree = shapely.STRtree(pb)
+    i, j = tree.query(pa, predicate="intersects")
+    close = np.abs(ta[i] - tb[j]) < margin
+    i, j = i[close], j[close]
+    return bool(
+        len(i) and (shapely.area(shapely.intersection(np.array(pa)[i], np.array(pb)[j])) > 1e-6).any()
+    )
+
+
+def test_conflicts_are_in_time_and_resolve_delays_the_least(tmp_path):
+    margin = 5.0
+    out = tmp_path / "out"
+    same = run_batch(load_fleet(fleet_file(tmp_path, HEAD_ON)), out, workers=2)
+    assert same["counts"]["solved"] == 2
+    got = {k: v["plan"] for k, v in plans(out).items()}
+    east, west = got["eastbound"], got["westbound"]
+    # At the same departure the trains meet (checked sample by sample here), and the summary says so.
+    assert _meet(east, 0.0, west, 0.0, margin)
+    (conflict,) = same["conflicts"]
+    assert conflict["missions"] == ["eastbound", "westbound"]
+    assert 8.0 < conflict["place"][0] < 33.0 and abs(conflict["place"][1] - 8.2) < 1.0
+    assert 0 <= conflict["window_s"][0] < conflict["window_s"][1] <= west["t"][-1] + 1
+    assert same["shared_floor"]  # the same floor, spatially, whatever the times
+
+    # Westbound leaves once eastbound has arrived, plus the margin: no conflict, and nothing re-planned.
+    later = east["t"][-1] + margin + 2.0
+    timed = [HEAD_ON[0], {**HEAD_ON[1], "depart_at": later}]
+    apart = run_batch(load_fleet(fleet_file(tmp_path, timed)), out, workers=2)
+    assert apart["kept_from_earlier_run"] == 2
+    assert apart["conflicts"] == [] and apart["shared_floor"]
+    assert not _meet(east, 0.0, west, later, margin)
+    rows = {r["id"]: r for r in apart["missions"]}
+    assert rows["westbound"]["depart_at"] == pytest.approx(later, abs=1e-3)
+    assert rows["westbound"]["arrive_at"] == pytest.approx(later + west["t"][-1], abs=1e-3)
+
+    # --resolve from the same departures: westbound (second in fleet order) waits the least it must.
+    cli = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "trailerplan.service.cli",
+            "batch",
+            str(fleet_file(tmp_path, HEAD_ON)),
+            "--out",
+            str(out),
+            "--resolve",
+            "--time-margin",
+            str(margin),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert cli.returncode == 0, cli.stderr
+    shown = json.loads(cli.stdout)
+    assert shown["conflicts"] == []
+    delay = shown["delays_s"]["westbound"]
+    assert "eastbound" not in shown["delays_s"]
+    assert not _meet(east, 0.0, west, delay, margin - 0.01)  # the delay is rounded to the millisecond
+    assert _meet(east, 0.0, west, delay - 2.5, margin)  # pieces are about a second: nearly the least
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resolved"] is True
+    assert {r["id"]: r["delay_s"] for r in summary["missions"]}["westbound"] == delay

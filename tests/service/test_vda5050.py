@@ -217,3 +217,17 @@ def test_factsheet_validates_and_carries_the_envelopes(tmp_path, version):
         timeout=60,
     )
     assert bad.returncode == 2 and "--speed-max: must be a positive number" in bad.stderr
+
+
+def test_every_edge_carries_the_speed_profiles_top_speed(plan_doc):
+    doc, _ = plan_doc
+    order = order_from_plan(doc, "2.1.0")
+    s, v = np.asarray(doc["s"]), np.asarray(doc["v"])
+    limit = doc["inputs"]["train"]["tractor"]["max_speed"]
+    seen = 0.0
+    for e in order["edges"]:
+        assert 0 < e["maxSpeed"] <= limit + 1e-9
+        seen = max(seen, e["maxSpeed"])
+    # The fastest edge is as fast as the profile gets, and no edge claims more than it.
+    assert seen == pytest.approx(v.max(), abs=1e-3)
+    assert len(s) == len(v)

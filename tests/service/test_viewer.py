@@ -123,11 +123,18 @@ def stored_plan(server):
     return r.json()
 
 
-def _colour_near(img: np.ndarray, px: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> np.ndarray:
+def _colour_near(
+    img: np.ndarray, px: np.ndarray, rgb: tuple[int, int, int], tol: int = 40, reach: int = 1
+) -> np.ndarray:
+    """Per point: whether a pixel of that colour lies within ``reach`` px (Leaflet rounds layer offsets)."""
     h, w, _ = img.shape
-    inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+    inside = (px[:, 0] >= reach) & (px[:, 0] < w - reach) & (px[:, 1] >= reach) & (px[:, 1] < h - reach)
     px = px[inside]
-    return np.abs(img[px[:, 1], px[:, 0]] - np.array(rgb)).max(axis=1) <= tol
+    found = np.zeros(len(px), dtype=bool)
+    for dx in range(-reach, reach + 1):
+        for dy in range(-reach, reach + 1):
+            found |= np.abs(img[px[:, 1] + dy, px[:, 0] + dx] - np.array(rgb)).max(axis=1) <= tol
+    return found
 
 
 def test_viewer_loads_with_no_console_errors_and_talks_only_to_the_service(server, page):
@@ -141,10 +148,13 @@ def test_viewer_loads_with_no_console_errors_and_talks_only_to_the_service(serve
     assert outside == []
     assert any(u.endswith("/static/vendor/leaflet/leaflet.js") for u in page.requests)
     # The map picture is drawn: on screen, each cell class covers about the share
-    # of the map that the served picture gives it.
+    # of the map that the served picture gives it (on a layout of big blocks, so
+    # that no class is thinner than a screen pixel).
     from PIL import Image
 
-    first = httpx.get(server.url + "/maps").json()["maps"][0]
+    page.page.select_option("#map-select", "demo-warehouse")
+    page.wait("ready")
+    first = next(m for m in httpx.get(server.url + "/maps").json()["maps"] if m["id"] == "demo-warehouse")
     raw = httpx.get(f"{server.url}/maps/{first['id']}/image.png").content
     with Image.open(io.BytesIO(raw)) as picture:
         assert picture.mode == "P"
@@ -213,7 +223,9 @@ def test_stored_plan_is_drawn_path_and_footprints_on_screen(server, page, stored
 def test_animation_moves_the_train_along_the_path(server, page, stored_plan):
     page.page.goto(f"{server.url}/?plan={stored_plan['id']}")
     page.wait("ready")
-    page.page.fill("#slider", str(stored_plan["s"][-1]))
+    # The slider runs over time now that plans carry it: to the end.
+    assert "t " in page.page.inner_text("#slider-label")
+    page.page.fill("#slider", str(stored_plan["t"][-1]))
     page.page.dispatch_event("#slider", "input")
     # At the end the tractor's body is at the goal, and no longer at the start.
     goal_xy = np.asarray(stored_plan["poses"][-1][0][:2])
@@ -226,7 +238,8 @@ def test_animation_moves_the_train_along_the_path(server, page, stored_plan):
     assert near_goal.all() and not near_start.any()
     page.page.click("#play")  # from the end, play starts over from s = 0
     page.page.wait_for_timeout(800)
-    assert 0 < float(page.page.input_value("#slider")) < stored_plan["s"][-1]
+    # Real time: 0.8 s of play is about 0.8 s of the plan's clock.
+    assert 0.3 < float(page.page.input_value("#slider")) < 2.0
     assert page.page.inner_text("#play") == "Pause"
 
 
@@ -348,7 +361,7 @@ def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_pat
 
     fleet = Path(__file__).resolve().parents[2] / "examples" / "fleet.yaml"
     summary = run_batch(load_fleet(fleet), tmp_path / "out", workers=2)
-    assert summary["conflicts"], "the example fleet's missions cross"
+    assert summary["conflicts"] and summary["shared_floor"], "the example fleet's missions cross"
     report = tmp_path / "out" / "report.html"
     page.page.goto(report.as_uri())
     page.wait("ready")
@@ -359,7 +372,18 @@ def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_pat
     listed = page.page.inner_text("#conflicts")
     for c in summary["conflicts"]:
         a, b = c["missions"]
-        assert f"{a} × {b}: {c['overlap_m2']:.2f} m²" in listed
+        w0, w1 = c["window_s"]
+        assert f"{a} × {b}: {c['overlap_m2']:.2f} m² at" in listed and f"{w0:.1f}–{w1:.1f} s" in listed
+    shared = page.page.inner_text("#shared")
+    for c in summary["shared_floor"]:
+        a, b = c["missions"]
+        assert f"{a} and {b} share {c['overlap_m2']:.2f} m²" in shared
+    # The whole fleet on one clock: the slider spans the last arrival.
+    last = max(m["arrive_at"] for m in summary["missions"])
+    assert float(page.page.get_attribute("#fleet-slider", "max")) == pytest.approx(last, abs=0.01)
+    page.page.click("#fleet-play")
+    page.page.wait_for_timeout(600)
+    assert float(page.page.input_value("#fleet-slider")) > 0.2
     labels = page.page.inner_text("#map")
     assert all(m["id"] in labels for m in summary["missions"])
     page.page.click(f"tr[data-mission={summary['missions'][1]['id']}]")
