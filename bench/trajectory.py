@@ -74,8 +74,12 @@ def main() -> None:
             "cc_accepted_rate": round(len(smooth) / max(1, len(both)), 4),
             "recheck_failures": sum(not r[k]["recheck_ok"] for r in both for k in ("dubins", "cc")),
             "cc_vs_dubins": {
-                "length_ratio_p50": percentile([r["cc"]["length_m"] / r["dubins"]["length_m"] for r in smooth], 50),
-                "length_ratio_p90": percentile([r["cc"]["length_m"] / r["dubins"]["length_m"] for r in smooth], 90),
+                "length_ratio_p50": percentile(
+                    [r["cc"]["length_m"] / r["dubins"]["length_m"] for r in smooth], 50
+                ),
+                "length_ratio_p90": percentile(
+                    [r["cc"]["length_m"] / r["dubins"]["length_m"] for r in smooth], 90
+                ),
                 "total_time_ratio_p50": percentile(
                     [r["cc"]["total_time_s"] / r["dubins"]["total_time_s"] for r in smooth], 50
                 ),

@@ -163,8 +163,10 @@ def test_fleet_errors_are_each_reported(tmp_path):
         {"id": "ghost", "train": "t9", "start": [0, 0, 0], "goal": [1, 1, 0]},
         {"id": "badpose", "train": "t3", "start": [0, 0], "goal": [1, 1, 0]},
         {"id": "badopt", "train": "t3", "start": [6, 8.2, 0], "goal": [9, 8.2, 0], "options": {"seed": -1}},
+        {"id": "late", "train": "t3", "start": [6, 8.2, 0], "goal": [9, 8.2, 0], "depart_at": -3},
+        {"id": "rank", "train": "t3", "start": [6, 8.2, 0], "goal": [9, 8.2, 0], "priority": "high"},
     ]
-    path = fleet_file(tmp_path, missions)
+    path = fleet_file(tmp_path, missions, time_margin_s=1e9)
     with pytest.raises(FleetError) as info:
         load_fleet(path)
     text = "\n".join(info.value.problems)
@@ -173,6 +175,9 @@ def test_fleet_errors_are_each_reported(tmp_path):
         "mission ghost.train: unknown train 't9'",
         "mission badpose.start: must be [x, y, yaw]",
         "mission badopt: options.seed",
+        "mission late.depart_at: must be a number of seconds in [0, 604800], got -3",
+        "mission rank.priority: must be an integer",
+        "time_margin_s: must be a number of seconds in [0, 3600]",
     ]:
         assert needle in text
     proc = subprocess.run(
@@ -182,7 +187,7 @@ def test_fleet_errors_are_each_reported(tmp_path):
         timeout=120,
     )
     assert proc.returncode == 2
-    assert len(proc.stderr.strip().splitlines()) == 4 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 7 and "Traceback" not in proc.stderr
 
 
 HEAD_ON = [
