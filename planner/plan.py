@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -24,7 +25,25 @@ from trailerplan.planner.search import GoalLane, search
 from trailerplan.planner.smooth import shortcut
 from trailerplan.planner.trajectory import Trajectory, drive, goal_reached
 
-__all__ = ["Plan", "plan"]
+__all__ = ["Plan", "Progress", "plan"]
+
+
+@dataclass(frozen=True, slots=True)
+class Progress:
+    """How a plan is getting on.
+
+    Attributes:
+        stage: ``search``, ``optimize`` (a first path was found and is being
+            shortened) or ``drive`` (the path is being timed and smoothed).
+        elapsed_s: Seconds since planning began.
+        motions_tried: Motions rolled out and checked so far.
+        best_length_m: The best path's length so far (m), once there is one.
+    """
+
+    stage: str
+    elapsed_s: float
+    motions_tried: int
+    best_length_m: float | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -190,11 +209,14 @@ def plan(
     *,
     cache: GeometryCache | None = None,
     should_stop: Callable[[], bool] = lambda: False,
+    progress: Callable[[Progress], None] | None = None,
 ) -> Plan:
     """Plan a path the whole train can drive from ``start`` to ``goal``.
 
     Returns a :class:`Plan` whose status is ``solved`` or ``no_path`` (no path
-    within the time limit, or cancelled through ``should_stop``).
+    within the time limit, or cancelled through ``should_stop``). ``progress``,
+    if given, hears how the work goes: as often as the search polls
+    ``should_stop`` while searching, then once per later stage.
 
     Raises:
         InvalidRequestError: malformed start (e.g. wrong number of trailer headings).
@@ -216,13 +238,26 @@ def plan(
     else:
         search_fn = search
     try:
-        found = search_fn(model, start_state, goal, options, should_stop)
+        if progress is None:
+            poll = should_stop
+        else:
+            report = progress
+
+            def poll() -> bool:
+                report(Progress("search", time.perf_counter() - t0, model.motions_checked))
+                return should_stop()
+
+        found = search_fn(model, start_state, goal, options, poll)
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc)
     lane = GoalLane(model, goal)
     waypoints = list(found.waypoints)
     end = waypoints.pop() if found.straight_last else None
     first = (list(waypoints), end)
+    if progress is not None:
+        first_length = sum(model.length(a, b) for a, b in itertools.pairwise(waypoints))
+        elapsed = time.perf_counter() - t0
+        progress(Progress("optimize", elapsed, model.motions_checked, round(first_length, 3)))
     t_opt = time.perf_counter()
     if not options.planner.startswith("control-") and options.optimize_iterations:
         rng = np.random.default_rng(options.seed)
@@ -238,6 +273,8 @@ def plan(
         if not verified:
             return _no_path(train, inputs, "the path failed its final whole-train check", t0)
     smooth = options.smooth_curvature
+    if progress is not None:
+        progress(Progress("drive", time.perf_counter() - t0, model.motions_checked, round(float(s[-1]), 3)))
     trajectory = drive(model, goal, poses, s, smooth)
     if (
         smooth

@@ -37,7 +37,17 @@ from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.service.jobs import init_worker, run_plan_job
 from trailerplan.service.maprefs import BundledMap, MapFile, MapRef, load_map_ref
 
-__all__ = ["Fleet", "FleetError", "load_fleet", "mission_conflicts", "run_batch"]
+__all__ = [
+    "Fleet",
+    "FleetError",
+    "fleet_from_doc",
+    "input_hash",
+    "load_fleet",
+    "mission_conflicts",
+    "result_record",
+    "run_batch",
+    "write_outputs",
+]
 
 _MISSION_KEYS = {"id", "train", "start", "goal", "options", "depart_at", "priority"}
 DEFAULT_TIME_MARGIN_S = 5.0
@@ -110,8 +120,32 @@ def load_fleet(path: str | Path) -> Fleet:
     src = str(path)
     raw = read_bytes(path, InvalidRequestError)
     doc = parse_text(raw, "yaml", InvalidRequestError, source=src, label="YAML/JSON")
+    return fleet_from_doc(doc, src, path.parent)
+
+
+def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | None = None) -> Fleet:
+    """Validate a parsed fleet document; every error is collected, not just the first.
+
+    Args:
+        doc: The parsed document (the fleet file's YAML, or ``POST /batches``' JSON).
+        src: Named in messages.
+        folder: Where relative map and train paths are read from; ``None`` (over
+            HTTP) allows only bundled maps and inline train specs.
+        max_missions: Most missions accepted (checked before any is read).
+
+    Raises:
+        FleetError: naming each mission and field that is wrong.
+    """
     if not isinstance(doc, dict):
         raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)
+    if (
+        max_missions is not None
+        and isinstance(doc.get("missions"), list)
+        and len(doc["missions"]) > max_missions
+    ):
+        raise FleetError(
+            src, [f"missions: {len(doc['missions'])} missions, over the limit of {max_missions}"]
+        )
     problems: list[str] = []
     problems.extend(_unknown_keys(doc, _FLEET_KEYS, ""))
     map_ref: MapRef | None = None
@@ -120,8 +154,13 @@ def load_fleet(path: str | Path) -> Fleet:
         problems.append("map: is required (a bundled name or a path)")
     elif any(b.name == map_name for b in BUNDLED):
         map_ref = BundledMap(map_name)
+    elif folder is None:
+        problems.append(
+            "map: over HTTP a fleet's map must be a bundled one"
+            + suggest(map_name, [b.name for b in BUNDLED])
+        )
     else:
-        map_path = (path.parent / map_name).resolve()
+        map_path = (folder / map_name).resolve()
         try:
             load_map(map_path)
             map_ref = MapFile(str(map_path))
@@ -133,10 +172,13 @@ def load_fleet(path: str | Path) -> Fleet:
         problems.append("trains: must map names to train files or inline specs")
         raw_trains = {}
     for name, spec in raw_trains.items():
+        if isinstance(spec, str) and folder is None:
+            problems.append(f"trains.{name}: over HTTP a train must be an inline spec, not a file name")
+            continue
         try:
             train = (
-                load_train(path.parent / spec)
-                if isinstance(spec, str)
+                load_train(folder / spec)
+                if isinstance(spec, str) and folder is not None
                 else train_from_mapping(spec, source=f"trains.{name}")
             )
             trains[str(name)] = train_to_mapping(train)
@@ -247,7 +289,8 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _result_record(ident: str, digest: str, result: dict[str, Any]) -> dict[str, Any]:
+def result_record(ident: str, digest: str, result: dict[str, Any]) -> dict[str, Any]:
+    """A mission's record for ``plans/<id>.json``: its plan, or its error, with its input hash."""
     if "ok" in result:
         return {"id": ident, "input_hash": digest, "plan": result["ok"]}
     return {"id": ident, "input_hash": digest, "error": result["error"]}
@@ -322,7 +365,7 @@ def run_batch(
     solved = failed = 0
     runner = _dask(todo, cluster) if cluster else _local(todo, workers or os.cpu_count() or 1)
     for done, (ident, result) in enumerate(runner, start=1):
-        record = _result_record(ident, digests[ident], result)
+        record = result_record(ident, digests[ident], result)
         _atomic_write(plans_dir / f"{ident}.json", json.dumps(record))
         ok = "plan" in record and record["plan"]["status"] == "solved"
         solved += ok
@@ -333,14 +376,40 @@ def run_batch(
             f"[{done}/{len(todo)}] solved {solved} failed {failed} "
             f"{rate:.2f}/s ETA {eta:.0f}s (kept {reused})"
         )
-    # Every mission's record, read once for all the outputs below (in fleet order).
-    records = [json.loads((plans_dir / f"{ident}.json").read_text()) for ident, _ in fleet.jobs]
+    return write_outputs(
+        fleet, out, reused, png=png, vda5050=vda5050, resolve=resolve, time_margin=time_margin
+    )
+
+
+def write_outputs(
+    fleet: Fleet,
+    out: Path,
+    reused: int = 0,
+    *,
+    final: bool = True,
+    png: bool = False,
+    vda5050: str | None = None,
+    resolve: bool = False,
+    time_margin: float | None = None,
+) -> dict[str, Any]:
+    """Write the summary, CSV and footprints (and, when ``final``, the report, pictures and orders).
+
+    Missions whose record is not written yet count as ``pending``, so the
+    server can call this after every mission and show the summary as it grows.
+    """
+    plans_dir = out / "plans"
+    records = []
+    for ident, _ in fleet.jobs:
+        f = plans_dir / f"{ident}.json"
+        records.append(json.loads(f.read_text()) if f.exists() else {"id": ident, "pending": True})
     overlaps = mission_conflicts(records)
     margin = fleet.time_margin_s if time_margin is None else time_margin
     summary = _summarise(fleet, records, reused, overlaps, _schedule(fleet, records, margin, resolve))
     _atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     _atomic_write(out / "summary.csv", _csv(summary["missions"]))
     _atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
+    if not final:
+        return summary
     grid_map = load_map_ref(fleet.jobs[0][1]["map"], MapLimits()) if fleet.jobs else None
     if grid_map is not None:
         from trailerplan.service.report import batch_report
@@ -445,7 +514,16 @@ def _summarise(
             "delay_s": schedule["delay_s"][k],
             "arrive_at": schedule["arrive_at"][k],
         }
-        if "plan" in rec:
+        if rec.get("pending"):
+            row.update(
+                status="pending",
+                planning_time_s=None,
+                length_m=None,
+                duration_s=None,
+                corridor_width_m=None,
+                error="",
+            )
+        elif "plan" in rec:
             p = rec["plan"]
             m = p["metrics"]
             row.update(
@@ -477,6 +555,8 @@ def _summarise(
             }
         )
     counts = {s: sum(r["status"] == s for r in rows) for s in ("solved", "no_path", "error")}
+    if any(r["status"] == "pending" for r in rows):
+        counts["pending"] = sum(r["status"] == "pending" for r in rows)
     return {
         "fleet": fleet.source,
         "map": fleet.map_name,

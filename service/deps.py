@@ -6,25 +6,33 @@ and reached by every route through :data:`RuntimeDep`.
 
 from __future__ import annotations
 
+import hashlib
 import hmac
+import json
 import multiprocessing
+from collections.abc import Awaitable, Callable
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
+from fastapi.concurrency import run_in_threadpool
 
 from trailerplan.errors import InvalidRequestError, InvalidTrainError
 from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.service import maprefs
-from trailerplan.service.errors import Unauthorized
+from trailerplan.service.errors import Conflict, Unauthorized
 from trailerplan.service.pool import PlanningPool
 from trailerplan.service.schemas import MapRef
 from trailerplan.service.serialize import map_summary
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store
+from trailerplan.service.tasks import TaskRegistry
 
-__all__ = ["Runtime", "RuntimeDep", "get_runtime", "require_api_key"]
+__all__ = ["Runtime", "RuntimeDep", "get_runtime", "idempotent", "require_api_key"]
+
+# Longest Idempotency-Key accepted.
+MAX_KEY = 200
 
 
 class Runtime:
@@ -41,6 +49,7 @@ class Runtime:
         self.pool = PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
         self.manager = multiprocessing.get_context("spawn").Manager()
         self.in_flight = 0
+        self.tasks = TaskRegistry(settings.max_jobs)
         self._key = settings.api_key.encode() if settings.api_key is not None else None
         self._bundled: list[dict[str, Any]] | None = None
 
@@ -97,8 +106,16 @@ class Runtime:
             raise InvalidTrainError(exc.problem, field=field) from None
         return train_to_mapping(train)
 
+    async def store_plan(self, doc: dict[str, Any]) -> str:
+        """Store a plan document (pruning old ones if a retention is set); returns its id."""
+        ident: str = await run_in_threadpool(self.store.add_plan, doc)
+        if self.settings.plan_retention is not None:
+            await run_in_threadpool(self.store.prune_plans, self.settings.plan_retention)
+        return ident
+
     def close(self) -> None:
-        """Stop the workers and close the database."""
+        """Stop the background work and the workers, and close the database."""
+        self.tasks.cancel_all()
         self.pool.shutdown()
         self.manager.shutdown()
         self.store.close()
@@ -121,3 +138,48 @@ async def require_api_key(request: Request, rt: RuntimeDep) -> None:
     """
     if not rt.key_matches(request.headers.get("x-api-key")):
         raise Unauthorized
+
+
+async def idempotent(
+    request: Request,
+    rt: Runtime,
+    route: str,
+    body: Any,
+    produce: Callable[[], Awaitable[tuple[int, dict[str, Any]]]],
+) -> tuple[int, dict[str, Any]]:
+    """Answer once per ``Idempotency-Key``: a repeat with the same body gets the first answer.
+
+    ``body`` is the request's parsed body (compared canonically, so spacing and
+    key order do not matter); ``produce`` does the work and returns ``(status,
+    answer)``, where the answer is small (ids), from which the route builds its
+    response. Without the header, ``produce`` just runs.
+
+    Raises:
+        InvalidRequestError: a malformed key, or the key with a different body (422).
+        Conflict: the first request with this key is still being answered (409).
+    """
+    key = request.headers.get("idempotency-key")
+    if key is None:
+        return await produce()
+    if not 0 < len(key) <= MAX_KEY or not key.isascii() or not key.isprintable():
+        raise InvalidRequestError(
+            f"must be 1 to {MAX_KEY} printable ASCII characters", field="Idempotency-Key"
+        )
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), default=str)
+    digest = hashlib.sha256(canonical.encode()).hexdigest()
+    ttl = rt.settings.idempotency_ttl_s
+    state, first = await run_in_threadpool(rt.store.claim_key, key, route, digest, ttl)
+    if state == "mismatch":
+        raise InvalidRequestError("was already used with a different request body", field="Idempotency-Key")
+    if state == "pending":
+        raise Conflict("a request with this key is still being answered; retry", "Idempotency-Key", 1)
+    if state == "done":
+        code, answer = first
+        return code, answer
+    try:
+        code, answer = await produce()
+    except BaseException:
+        await run_in_threadpool(rt.store.release_key, key, route)
+        raise
+    await run_in_threadpool(rt.store.finish_key, key, route, code, answer)
+    return code, answer

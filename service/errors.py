@@ -27,6 +27,7 @@ from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
 
 __all__ = [
+    "Conflict",
     "QueueFull",
     "ReadOnly",
     "Unauthorized",
@@ -41,6 +42,15 @@ log = logging.getLogger("trailerplan.service")
 
 class QueueFull(RuntimeError):
     """Every planning slot is taken; the client should retry later."""
+
+
+class Conflict(RuntimeError):
+    """The request cannot be done in the server's present state (409): a key in use, no broker."""
+
+    def __init__(self, message: str, field: str | None = None, retry_after: int | None = None):
+        self.field = field
+        self.retry_after = retry_after
+        super().__init__(message)
 
 
 class ReadOnly(PermissionError):
@@ -97,7 +107,7 @@ def _validation_message(err: dict[str, Any]) -> str:
 
 
 def install_handlers(app: FastAPI) -> None:
-    """Map every error to its status and the one shape: 422, 404, 403, 401, 413, 503, 500."""
+    """Map every error to its status and the one shape: 422, 404, 403, 401, 409, 413, 503, 500."""
 
     def answer(
         request: Request, status: int, message: str, field: str | None = None, **kw: Any
@@ -144,6 +154,11 @@ def install_handlers(app: FastAPI) -> None:
             f"request body cannot be parsed: {exc.detail}" if exc.status_code == 400 else str(exc.detail)
         )
         return answer(request, status, message, "body" if status == 422 else None, headers=exc.headers)
+
+    @app.exception_handler(Conflict)
+    async def _conflict(request: Request, exc: Conflict) -> JSONResponse:
+        headers = {"Retry-After": str(exc.retry_after)} if exc.retry_after else None
+        return answer(request, 409, str(exc), exc.field, headers=headers)
 
     @app.exception_handler(QueueFull)
     async def _full(request: Request, exc: QueueFull) -> JSONResponse:

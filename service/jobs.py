@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from trailerplan.maps.layout import layout_from_bytes
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.ros import ros_map_from_bytes
 from trailerplan.planner.document import plan_to_dict
-from trailerplan.planner.plan import plan
+from trailerplan.planner.plan import Progress, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.service.maprefs import MapRef, load_map_ref, ref_to_dict
 from trailerplan.service.serialize import map_summary
@@ -113,19 +114,26 @@ def ros_upload_job(
         return _error(exc)
 
 
-def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
+def run_plan_job(job: dict[str, Any], cancel: Any = None, progress: Any = None) -> dict[str, Any]:
     """Plan one request in a worker process.
 
     Args:
         job: ``map`` (a reference for :func:`load_map_ref`), ``train`` (spec
             mapping), ``start``, ``goal``, ``options`` (keyword dicts).
         cancel: An event-like object (``is_set()``) that cancels the search.
+        progress: A mapping (a manager's dict) the worker keeps up to date:
+            ``stage``, ``elapsed_s``, ``motions_tried``, ``best_length_m``.
 
     Returns:
-        ``{"ok": plan_doc}`` or ``{"error": {...}}`` for input errors, so the
-        server maps them without unpickling exception types.
+        ``{"ok": plan_doc}``, ``{"error": {...}}`` for input errors (so the
+        server maps them without unpickling exception types), or
+        ``{"cancelled": True}`` if cancelled before it began.
     """
     state = _state()
+    report = _reporter(progress)
+    report(Progress("loading", 0.0, 0))
+    if cancel is not None and cancel.is_set():
+        return {"cancelled": True}  # while it waited for a worker: nothing to plan
     try:
         grid_map = load_map_ref(job["map"], state.limits)  # a maprefs.MapRef
         train = train_from_mapping(job["train"], source="train")
@@ -142,12 +150,35 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None) -> dict[str, Any]:
                 last["stop"] = bool(cancel.is_set())
             return bool(last["stop"])
 
-        result = plan(grid_map, train, start, goal, options, cache=state.cache, should_stop=should_stop)
+        result = plan(
+            grid_map, train, start, goal, options, cache=state.cache, should_stop=should_stop, progress=report
+        )
         doc = plan_to_dict(result)
         doc["inputs"]["map"]["ref"] = ref_to_dict(job["map"])
         return {"ok": doc}
     except InvalidInputError as exc:
         return _error(exc)
+
+
+def _reporter(box: Any) -> Callable[[Progress], None]:
+    """A progress callback writing to ``box`` (a manager's dict) at most every 0.1 s, or on a new stage."""
+    last: dict[str, Any] = {"t": -1.0, "stage": ""}
+
+    def report(p: Progress) -> None:
+        if box is None:
+            return
+        now = time.monotonic()
+        if p.stage == last["stage"] and now - last["t"] < 0.1:
+            return
+        last["t"], last["stage"] = now, p.stage
+        box.update(
+            stage=p.stage,
+            elapsed_s=round(p.elapsed_s, 3),
+            motions_tried=p.motions_tried,
+            best_length_m=p.best_length_m,
+        )
+
+    return report
 
 
 def render_plan_job(ref: MapRef, doc: dict[str, Any]) -> bytes:

@@ -264,6 +264,63 @@ class PlanListOut(BaseModel):
     next_offset: int | None = Field(description="offset of the next page, or null on the last")
 
 
+class JobProgressOut(BaseModel):
+    """How a job is getting on (fields are null until the worker reports them)."""
+
+    stage: Literal["loading", "search", "optimize", "drive"] | None = None
+    planning_s: float | None = Field(None, description="seconds the worker has planned")
+    motions_tried: int | None = None
+    best_length_m: float | None = Field(None, description="the best path so far (m), once there is one")
+    lower_bound_m: float | None = Field(
+        None, description="a lower bound on the length, when the planner gives one"
+    )
+
+
+class JobOut(BaseModel):
+    """An async planning job."""
+
+    id: str
+    status: Literal["queued", "running", "solved", "no_path", "error", "cancelled"]
+    created: float = Field(description="when it was posted (Unix time, s)")
+    elapsed_s: float = Field(description="since it was posted, to now or to its end (s)")
+    progress: JobProgressOut
+    plan_id: str | None = Field(None, description="the stored plan, once solved or no_path")
+    plan_url: str | None = None
+    error: dict[str, Any] | None = Field(None, description="for status error: field and message")
+
+
+class BatchOut(BaseModel):
+    """A fleet batch run by the server; ``summary`` grows as missions finish."""
+
+    id: str
+    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    created: float
+    missions: int
+    done: int
+    error: str | None = None
+    summary: dict[str, Any] | None = Field(
+        None, description="the summary trailerplan batch writes (summary.json), as far as it has got"
+    )
+
+
+class DispatchIn(BaseModel):
+    """Which vehicle gets the plan's order, and in which VDA 5050 version."""
+
+    model_config = _STRICT
+    manufacturer: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.:-]+$")
+    serialNumber: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.:-]+$")
+    version: Literal["2.1.0", "3.0.0"] = "2.1.0"
+
+
+class DispatchOut(BaseModel):
+    """What was published."""
+
+    topic: str
+    orderId: str
+    headerId: int
+    timestamp: str
+
+
 class MapOut(BaseModel):
     """A bundled or stored map's summary."""
 

@@ -43,6 +43,19 @@ class Settings(BaseSettings):
         None, ge=1, le=10_000_000, description="keep only this many newest plans (unset: keep all)"
     )
 
+    idempotency_ttl_s: float = Field(
+        86_400.0, gt=0, le=30 * 86_400, description="how long an Idempotency-Key is remembered (s)"
+    )
+    max_jobs: int = Field(1000, ge=1, le=1_000_000, description="async jobs kept; the oldest finished go")
+    max_batch_missions: int = Field(500, ge=1, le=100_000, description="missions one POST /batches may hold")
+    cluster: str | None = Field(
+        None, description="tcp://HOST:PORT of a Dask scheduler that plans instead of the local pool"
+    )
+    mqtt_url: str | None = Field(
+        None, description="mqtt://[USER:PASSWORD@]HOST[:PORT] of the broker that carries VDA 5050 orders"
+    )
+    mqtt_interface: str = Field("uagv", min_length=1, max_length=100, description="VDA 5050 interfaceName")
+
     @field_validator("api_key")
     @classmethod
     def _key_not_empty(cls, v: str | None) -> str | None:

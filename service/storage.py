@@ -26,6 +26,13 @@ CREATE TABLE IF NOT EXISTS trains (
 CREATE TABLE IF NOT EXISTS plans (
     id TEXT PRIMARY KEY, created REAL NOT NULL, status TEXT NOT NULL, doc TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS idempotency (
+    key TEXT NOT NULL, route TEXT NOT NULL, body_hash TEXT NOT NULL, created REAL NOT NULL,
+    status INTEGER, answer TEXT, PRIMARY KEY (key, route)
+);
+CREATE TABLE IF NOT EXISTS vehicle_headers (
+    vehicle TEXT PRIMARY KEY, header_id INTEGER NOT NULL
+);
 """
 
 
@@ -176,6 +183,59 @@ class Store:
         return self._write(
             "DELETE FROM plans WHERE id NOT IN (SELECT id FROM plans ORDER BY created DESC LIMIT ?)", (keep,)
         )
+
+    # -- idempotency keys -------------------------------------------------------
+    def claim_key(self, key: str, route: str, body_hash: str, ttl_s: float) -> tuple[str, Any]:
+        """Claim an ``Idempotency-Key`` for a route, atomically.
+
+        Returns:
+            ``("new", None)``: the caller does the work and then calls
+            :meth:`finish_key` (or :meth:`release_key` if it failed);
+            ``("done", (status, answer))``: the first request's answer;
+            ``("pending", None)``: the first request is still being answered;
+            ``("mismatch", None)``: the key came with a different body.
+        """
+        now = time.time()
+        with self._lock:
+            self._db.execute("DELETE FROM idempotency WHERE created < ?", (now - ttl_s,))
+            row = self._db.execute(
+                "SELECT body_hash, status, answer FROM idempotency WHERE key = ? AND route = ?", (key, route)
+            ).fetchone()
+            if row is None:
+                self._db.execute(
+                    "INSERT INTO idempotency VALUES (?, ?, ?, ?, NULL, NULL)", (key, route, body_hash, now)
+                )
+                return "new", None
+        if row[0] != body_hash:
+            return "mismatch", None
+        if row[1] is None:
+            return "pending", None
+        return "done", (int(row[1]), json.loads(row[2]))
+
+    def finish_key(self, key: str, route: str, status: int, answer: dict[str, Any]) -> None:
+        """Remember a claimed key's answer."""
+        self._write(
+            "UPDATE idempotency SET status = ?, answer = ? WHERE key = ? AND route = ?",
+            (status, json.dumps(answer), key, route),
+        )
+
+    def release_key(self, key: str, route: str) -> None:
+        """Forget a claimed key whose request failed, so that a retry does the work."""
+        self._write("DELETE FROM idempotency WHERE key = ? AND route = ? AND status IS NULL", (key, route))
+
+    # -- VDA 5050 header ids ------------------------------------------------------
+    def next_header_id(self, vehicle: str) -> int:
+        """The next ``headerId`` for a vehicle's orders: 0, 1, 2, ... (kept across restarts)."""
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO vehicle_headers VALUES (?, 0) "
+                "ON CONFLICT(vehicle) DO UPDATE SET header_id = header_id + 1",
+                (vehicle,),
+            )
+            row = self._db.execute(
+                "SELECT header_id FROM vehicle_headers WHERE vehicle = ?", (vehicle,)
+            ).fetchone()
+            return int(row[0])
 
     def counts(self) -> dict[str, int]:
         """How many maps, trains and plans are stored."""

@@ -10,7 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from trailerplan.service import maprefs
-from trailerplan.service.deps import RuntimeDep, require_api_key
+from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import QueueFull, error_body, input_error_body, request_id
 from trailerplan.service.jobs import render_plan_job, run_plan_job
 from trailerplan.service.schemas import (
@@ -34,39 +34,55 @@ class GeoJSONResponse(JSONResponse):
     media_type = "application/geo+json"
 
 
+class _Answered(Exception):
+    """A request that ends in an answer of its own (an input error, a hang-up), not a stored plan."""
+
+    def __init__(self, response: JSONResponse):
+        self.response = response
+
+
 @router.post("/plan", response_model=PlanOut, summary="Plan a path for a train")
 async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
-    """Plan in a worker process; ``solved`` and ``no_path`` are both 200. Hanging up cancels it."""
-    settings = rt.settings
-    map_ref, train = rt.map_ref(req.map), rt.train_spec(req.train)
-    job = to_job(req, map_ref, train, settings.default_time_limit, settings.max_time_limit)
-    if rt.in_flight >= settings.queue_size:
-        raise QueueFull(f"{rt.in_flight} plans are queued or running (limit {settings.queue_size})")
-    rt.in_flight += 1
-    cancel = rt.manager.Event()
+    """Plan in a worker process; ``solved`` and ``no_path`` are both 200. Hanging up cancels it.
+
+    With an ``Idempotency-Key`` header, a repeat of the same body gets the first plan again,
+    and nothing more is stored.
+    """
+
+    async def produce() -> tuple[int, dict[str, Any]]:
+        settings = rt.settings
+        map_ref, train = rt.map_ref(req.map), rt.train_spec(req.train)
+        job = to_job(req, map_ref, train, settings.default_time_limit, settings.max_time_limit)
+        if rt.in_flight >= settings.queue_size:
+            raise QueueFull(f"{rt.in_flight} plans are queued or running (limit {settings.queue_size})")
+        rt.in_flight += 1
+        cancel = rt.manager.Event()
+        try:
+            task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
+            while True:
+                done, _ = await asyncio.wait({task}, timeout=0.1)
+                if done:
+                    break
+                if await request.is_disconnected():
+                    cancel.set()  # frees the worker within ~50 ms
+            result = task.result()
+        finally:
+            rt.in_flight -= 1
+        rid = request_id(request)
+        if "cancelled" in result or cancel.is_set():
+            # The client is gone: nothing to answer and nothing worth storing.
+            raise _Answered(JSONResponse(error_body("cancelled by the client", None, rid), 499))
+        if "error" in result:
+            raise _Answered(JSONResponse(input_error_body(result["error"], rid), status_code=422))
+        doc = result["ok"]
+        request.state.planning_time_s = doc["metrics"].get("planning_time_s")
+        return 200, {"plan_id": await rt.store_plan(doc)}
+
     try:
-        task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
-        while True:
-            done, _ = await asyncio.wait({task}, timeout=0.1)
-            if done:
-                break
-            if await request.is_disconnected():
-                cancel.set()  # frees the worker within ~50 ms
-        result = task.result()
-    finally:
-        rt.in_flight -= 1
-    rid = request_id(request)
-    if "error" in result:
-        return JSONResponse(input_error_body(result["error"], rid), status_code=422)
-    doc = result["ok"]
-    if cancel.is_set():
-        # The client is gone: nothing to answer and nothing worth storing.
-        return JSONResponse(error_body("cancelled by the client", None, rid), 499)
-    doc["id"] = await run_in_threadpool(rt.store.add_plan, doc)
-    if settings.plan_retention is not None:
-        await run_in_threadpool(rt.store.prune_plans, settings.plan_retention)
-    request.state.planning_time_s = doc["metrics"].get("planning_time_s")
-    return doc
+        _, answer = await idempotent(request, rt, "plan", req.model_dump(mode="json"), produce)
+    except _Answered as done:
+        return done.response
+    return await run_in_threadpool(rt.store.plan, answer["plan_id"])
 
 
 @router.get("/plans", response_model=PlanListOut, summary="Stored plans, newest first")

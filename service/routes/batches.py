@@ -1,0 +1,174 @@
+"""``/batches``: a fleet's missions over HTTP, run by the same code as ``trailerplan batch``."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from typing import Any
+
+from fastapi import APIRouter, Body, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse, JSONResponse
+
+from trailerplan.service.batch import (
+    Fleet,
+    FleetError,
+    fleet_from_doc,
+    input_hash,
+    result_record,
+    write_outputs,
+)
+from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
+from trailerplan.service.errors import Conflict, request_id
+from trailerplan.service.jobs import run_plan_job
+from trailerplan.service.maprefs import load_map_ref
+from trailerplan.service.pool import WorkerDied
+from trailerplan.service.routes.plans import GeoJSONResponse
+from trailerplan.service.schemas import BatchOut, FeatureCollectionOut
+from trailerplan.service.tasks import BatchTask
+
+router = APIRouter(prefix="/batches", tags=["batches"], dependencies=[Depends(require_api_key)])
+
+_FLEET_EXAMPLE = {
+    "map": "demo-warehouse",
+    "trains": {
+        "t3": {
+            "tractor": {"kind": "car", "min_turning_radius": 1.2, "front": 0.6, "rear": 0.2, "width": 0.6},
+            "trailers": [],
+        }
+    },
+    "missions": [{"id": "dock-run", "train": "t3", "start": [6.0, 2.2, 0.0], "goal": [33.0, 8.2, 0.0]}],
+    "defaults": {"time_limit": 5, "seed": 1},
+}
+
+
+async def _run(rt: Any, task: BatchTask, fleet: Fleet) -> None:
+    """Plan every mission in the pool (as many at once as there are workers), updating the summary."""
+    task.status = "running"
+    plans_dir = task.folder / "plans"
+    plans_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        map_hash = await rt.pool.run(_map_hash, fleet.jobs[0][1]["map"])
+        slots = asyncio.Semaphore(rt.settings.workers)
+
+        async def one(ident: str, job: dict[str, Any]) -> None:
+            async with slots:
+                try:
+                    result = await rt.pool.run(run_plan_job, job)
+                except WorkerDied as exc:
+                    result = {"error": {"type": "WorkerDied", "message": str(exc), "field": None}}
+            if "cancelled" in result:
+                return
+            record = result_record(ident, input_hash(job, map_hash), result)
+            await run_in_threadpool(_write, plans_dir / f"{ident}.json", json.dumps(record))
+            task.done += 1
+            await run_in_threadpool(write_outputs, fleet, task.folder, 0, final=False)
+
+        await asyncio.gather(*(one(i, j) for i, j in fleet.jobs))
+        await run_in_threadpool(write_outputs, fleet, task.folder, 0)
+        task.status = "done"
+    except asyncio.CancelledError:
+        task.status = "cancelled"
+        raise
+    except Exception as exc:  # recorded on the batch; the server goes on
+        task.status, task.error = "failed", f"{type(exc).__name__}: {exc}"
+    finally:
+        task.finished = time.time()
+
+
+def _map_hash(ref: Any) -> str:
+    from trailerplan.maps.model import MapLimits
+
+    return load_map_ref(ref, MapLimits()).content_hash
+
+
+def _write(path: Any, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=BatchOut,
+    summary="Plan a fleet's missions (the fleet file's schema, as JSON)",
+    responses={
+        202: {"headers": {"Location": {"description": "/batches/{id}", "schema": {"type": "string"}}}}
+    },
+)
+async def post_batch(
+    request: Request,
+    rt: RuntimeDep,
+    fleet_doc: dict[str, Any] = Body(..., examples=[_FLEET_EXAMPLE]),  # noqa: B008
+) -> Any:
+    """Validate the fleet at once (422 lists every problem), then plan it in the background.
+
+    Over HTTP the map must be bundled and every train an inline spec.
+    """
+
+    async def start() -> tuple[int, dict[str, Any]]:
+        try:
+            fleet = await run_in_threadpool(
+                fleet_from_doc, fleet_doc, "fleet", None, rt.settings.max_batch_missions
+            )
+        except FleetError as exc:
+            rid = request_id(request)
+            items = [
+                {"field": p.split(": ", 1)[0], "message": p.split(": ", 1)[-1], "request_id": rid}
+                for p in exc.problems
+            ]
+            raise _Invalid(JSONResponse({"detail": items}, status_code=422)) from None
+        ident = rt.tasks.new_id()
+        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.jobs))
+        rt.tasks.add_batch(task)
+        task.task = asyncio.ensure_future(_run(rt, task, fleet))
+        return 202, {"batch_id": ident}
+
+    try:
+        code, ref = await idempotent(request, rt, "batches", fleet_doc, start)
+    except _Invalid as bad:
+        return bad.response
+    task = rt.tasks.batch(ref["batch_id"])
+    return JSONResponse(task.view(), status_code=code, headers={"Location": f"/batches/{task.id}"})
+
+
+class _Invalid(Exception):
+    def __init__(self, response: JSONResponse):
+        self.response = response
+
+
+@router.get("/{batch_id}", response_model=BatchOut, summary="A batch: status and the summary so far")
+def get_batch(batch_id: str, rt: RuntimeDep) -> Any:
+    """Per-mission status (``pending`` until planned), conflicts among the finished ones."""
+    return rt.tasks.batch(batch_id).view()
+
+
+@router.get(
+    "/{batch_id}/footprints.geojson",
+    response_model=FeatureCollectionOut,
+    response_class=GeoJSONResponse,
+    summary="Every finished mission's footprint (GeoJSON, local metres)",
+)
+def get_batch_footprints(batch_id: str, rt: RuntimeDep) -> Any:
+    """The batch's ``footprints.geojson``, as far as it has got."""
+    path = rt.tasks.batch(batch_id).folder / "footprints.geojson"
+    if not path.exists():
+        raise Conflict("no mission has finished yet; retry", retry_after=1)
+    return json.loads(path.read_text())
+
+
+@router.get(
+    "/{batch_id}/report.html",
+    summary="The batch's report page (once it is done)",
+    response_class=FileResponse,
+    responses={200: {"content": {"text/html": {}}}},
+)
+def get_batch_report(batch_id: str, rt: RuntimeDep) -> FileResponse:
+    """The self-contained report ``trailerplan batch`` writes; 409 until the batch is done."""
+    task = rt.tasks.batch(batch_id)
+    path = task.folder / "report.html"
+    if task.status != "done" or not path.exists():
+        raise Conflict(f"the batch is {task.status}; the report comes when it is done", retry_after=2)
+    return FileResponse(path, media_type="text/html")

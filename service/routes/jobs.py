@@ -1,0 +1,122 @@
+"""``/jobs``: planning without holding the request open, with progress, events and cancelling."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse, StreamingResponse
+
+from trailerplan.errors import InvalidInputError, error_info
+from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
+from trailerplan.service.errors import QueueFull
+from trailerplan.service.jobs import run_plan_job
+from trailerplan.service.pool import WorkerDied
+from trailerplan.service.schemas import JobOut, PlanRequest, to_job
+from trailerplan.service.tasks import FINAL, PlanTask
+
+router = APIRouter(prefix="/jobs", tags=["jobs"], dependencies=[Depends(require_api_key)])
+
+# How often the event stream looks at a job (s).
+EVENT_PERIOD_S = 0.25
+
+
+async def _run(rt: Any, task: PlanTask) -> None:
+    """Plan a job in the pool and record how it ended."""
+    rt.in_flight += 1
+    try:
+        result = await rt.pool.run(run_plan_job, task.job, task.cancel, task.progress)
+        if "cancelled" in result or task.cancel.is_set():
+            task.status = "cancelled"
+        elif "error" in result:
+            task.status, task.error = "error", result["error"]
+        else:
+            doc = result["ok"]
+            task.plan_id = await rt.store_plan(doc)
+            task.status = doc["status"]
+    except (WorkerDied, InvalidInputError) as exc:
+        task.status = "error"
+        task.error = (
+            error_info(exc) if isinstance(exc, InvalidInputError) else {"message": str(exc), "field": None}
+        )
+    finally:
+        rt.in_flight -= 1
+        task.finished = time.time()
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=JobOut,
+    summary="Start planning; poll the job, or follow its events",
+    responses={202: {"headers": {"Location": {"description": "/jobs/{id}", "schema": {"type": "string"}}}}},
+)
+async def post_job(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
+    """Queue a plan (same body as ``POST /plan``); answers at once with the job and its ``Location``."""
+
+    async def start() -> tuple[int, dict[str, Any]]:
+        settings = rt.settings
+        map_ref, train = rt.map_ref(req.map), rt.train_spec(req.train)
+        job = to_job(req, map_ref, train, settings.default_time_limit, settings.max_time_limit)
+        if rt.in_flight >= settings.queue_size:
+            raise QueueFull(f"{rt.in_flight} plans are queued or running (limit {settings.queue_size})")
+        task = PlanTask(rt.tasks.new_id(), job, rt.manager.Event(), rt.manager.dict())
+        rt.tasks.add_job(task)
+        task.task = asyncio.ensure_future(_run(rt, task))
+        return 202, {"job_id": task.id}
+
+    code, ref = await idempotent(request, rt, "jobs", req.model_dump(mode="json"), start)
+    task = rt.tasks.job(ref["job_id"])
+    return JSONResponse(task.view(), status_code=code, headers={"Location": f"/jobs/{task.id}"})
+
+
+@router.get("/{job_id}", response_model=JobOut, summary="A job: its status, progress and result")
+def get_job(job_id: str, rt: RuntimeDep) -> Any:
+    """``queued``, ``running``, then ``solved``, ``no_path``, ``error`` or ``cancelled``."""
+    return rt.tasks.job(job_id).view()
+
+
+@router.delete("/{job_id}", response_model=JobOut, summary="Cancel a job")
+async def delete_job(job_id: str, rt: RuntimeDep) -> Any:
+    """Cancel a queued or running job; its worker is free within about 50 ms. A finished job stays."""
+    task = rt.tasks.job(job_id)
+    if task.status not in FINAL:
+        task.cancel.set()
+        if task.task is not None:
+            # Wait for the worker to let go, so the answer (and /health) shows it free.
+            await asyncio.wait({task.task}, timeout=5.0)
+    return task.view()
+
+
+@router.get(
+    "/{job_id}/events",
+    summary="The job's progress as server-sent events, until it ends",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}}}},
+)
+async def job_events(job_id: str, request: Request, rt: RuntimeDep) -> StreamingResponse:
+    """``event: progress`` with the job whenever it changes, then one ``event: end`` with its final state."""
+    task = rt.tasks.job(job_id)
+
+    async def stream() -> AsyncIterator[str]:
+        last = None
+        while True:
+            view = await run_in_threadpool(task.view)
+            finished = view["status"] in FINAL
+            if finished:
+                yield f"event: end\ndata: {json.dumps(view)}\n\n"
+                return
+            shown = json.dumps({k: view[k] for k in ("status", "progress")})
+            if shown != last:
+                last = shown
+                yield f"event: progress\ndata: {json.dumps(view)}\n\n"
+            if await request.is_disconnected():
+                return
+            await asyncio.sleep(EVENT_PERIOD_S)
+
+    return StreamingResponse(stream(), media_type="text/event-stream", headers={"Cache-Control": "no-store"})

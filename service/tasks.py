@@ -1,0 +1,155 @@
+"""Work the server runs in the background: async planning jobs and fleet batches.
+
+A job is one ``POST /plan`` body run without holding the request open; its
+progress comes from the worker through a manager dict. A batch is a fleet
+document run mission by mission through the same pool, written to
+``data_dir/batches/ID/`` in the layout ``trailerplan batch`` writes, with the
+same summary after every mission. Both are kept in memory (a restart forgets
+running work; finished plans are in SQLite, finished batches on disk).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from trailerplan.service.storage import NotFound
+
+__all__ = ["BatchTask", "PlanTask", "TaskRegistry"]
+
+FINAL = frozenset({"solved", "no_path", "error", "cancelled"})
+
+
+@dataclass(eq=False)
+class PlanTask:
+    """One async planning job (mutable: the server updates it as the work goes)."""
+
+    id: str
+    job: dict[str, Any]
+    cancel: Any
+    progress: Any
+    created: float = field(default_factory=time.time)
+    status: str = "queued"
+    plan_id: str | None = None
+    error: dict[str, Any] | None = None
+    finished: float | None = None
+    task: asyncio.Task | None = None
+
+    def view(self) -> dict[str, Any]:
+        """The job as ``GET /jobs/{id}`` shows it."""
+        box = dict(self.progress) if self.progress is not None else {}
+        status = self.status
+        if status == "queued" and box:
+            status = "running"  # the worker has picked it up
+        end = self.finished or time.time()
+        return {
+            "id": self.id,
+            "status": status,
+            "created": self.created,
+            "elapsed_s": round(end - self.created, 3),
+            "progress": {
+                "stage": box.get("stage"),
+                "planning_s": box.get("elapsed_s"),
+                "motions_tried": box.get("motions_tried"),
+                "best_length_m": box.get("best_length_m"),
+                # The planner gives no lower bound yet; the field is kept for when it does.
+                "lower_bound_m": box.get("lower_bound_m"),
+            },
+            "plan_id": self.plan_id,
+            "plan_url": f"/plans/{self.plan_id}" if self.plan_id else None,
+            "error": self.error,
+        }
+
+
+@dataclass(eq=False)
+class BatchTask:
+    """One fleet batch run by the server."""
+
+    id: str
+    folder: Path
+    total: int
+    created: float = field(default_factory=time.time)
+    status: str = "queued"
+    done: int = 0
+    error: str | None = None
+    finished: float | None = None
+    task: asyncio.Task | None = None
+
+    def summary(self) -> dict[str, Any] | None:
+        """The latest summary written, if any."""
+        path = self.folder / "summary.json"
+        return json.loads(path.read_text()) if path.exists() else None
+
+    def view(self) -> dict[str, Any]:
+        """The batch as ``GET /batches/{id}`` shows it."""
+        return {
+            "id": self.id,
+            "status": self.status,
+            "created": self.created,
+            "missions": self.total,
+            "done": self.done,
+            "error": self.error,
+            "summary": self.summary(),
+        }
+
+
+class TaskRegistry:
+    """Jobs and batches by id, the oldest finished dropped past ``capacity``."""
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self.jobs: dict[str, PlanTask] = {}
+        self.batches: dict[str, BatchTask] = {}
+
+    @staticmethod
+    def new_id() -> str:
+        """A fresh id."""
+        return uuid.uuid4().hex
+
+    def add_job(self, task: PlanTask) -> None:
+        """Remember a job (forgetting the oldest finished one if full)."""
+        self._make_room(self.jobs)
+        self.jobs[task.id] = task
+
+    def add_batch(self, task: BatchTask) -> None:
+        """Remember a batch."""
+        self._make_room(self.batches)
+        self.batches[task.id] = task
+
+    def job(self, ident: str) -> PlanTask:
+        """A job by id.
+
+        Raises:
+            NotFound: no such job (or it was forgotten).
+        """
+        if ident not in self.jobs:
+            raise NotFound("job", ident)
+        return self.jobs[ident]
+
+    def batch(self, ident: str) -> BatchTask:
+        """A batch by id.
+
+        Raises:
+            NotFound: no such batch.
+        """
+        if ident not in self.batches:
+            raise NotFound("batch", ident)
+        return self.batches[ident]
+
+    def _make_room(self, table: dict[str, Any]) -> None:
+        if len(table) < self.capacity:
+            return
+        done = sorted((t for t in table.values() if t.finished is not None), key=lambda t: t.finished)
+        for t in done[: len(table) - self.capacity + 1]:
+            del table[t.id]
+
+    def cancel_all(self) -> None:
+        """Cancel every running job and batch (at shutdown)."""
+        for t in list(self.jobs.values()) + list(self.batches.values()):
+            if t.task is not None and not t.task.done():
+                t.task.cancel()
