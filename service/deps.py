@@ -22,7 +22,7 @@ from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.service import maprefs
 from trailerplan.service.errors import Conflict, Unauthorized
-from trailerplan.service.pool import PlanningPool
+from trailerplan.service.pool import ClusterPool, PlanningPool
 from trailerplan.service.schemas import MapRef
 from trailerplan.service.serialize import map_summary
 from trailerplan.service.settings import Settings
@@ -46,7 +46,11 @@ class Runtime:
             max_vertices=settings.max_map_vertices,
         )
         self.store = Store(settings.sqlite_path())
-        self.pool = PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
+        self.pool: PlanningPool | ClusterPool = (
+            ClusterPool(settings.cluster)
+            if settings.cluster
+            else PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
+        )
         self.manager = multiprocessing.get_context("spawn").Manager()
         self.in_flight = 0
         self.tasks = TaskRegistry(settings.max_jobs)

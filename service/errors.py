@@ -23,6 +23,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from trailerplan.errors import InvalidInputError, error_info, http_status
+from trailerplan.service.dispatch import BrokerUnreachable
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
 
@@ -163,6 +164,10 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(QueueFull)
     async def _full(request: Request, exc: QueueFull) -> JSONResponse:
         return answer(request, 503, str(exc), headers={"Retry-After": "2"})
+
+    @app.exception_handler(BrokerUnreachable)
+    async def _broker(request: Request, exc: BrokerUnreachable) -> JSONResponse:
+        return answer(request, 503, str(exc), headers={"Retry-After": "5"})
 
     @app.exception_handler(WorkerDied)
     async def _died(request: Request, exc: WorkerDied) -> JSONResponse:

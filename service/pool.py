@@ -27,7 +27,7 @@ from typing import Any
 from trailerplan.errors import InvalidRequestError
 from trailerplan.maps.model import MapLimits
 
-__all__ = ["PlanningPool", "WorkerDied", "guard_worker"]
+__all__ = ["ClusterPool", "PlanningPool", "WorkerDied", "guard_worker"]
 
 log = logging.getLogger("trailerplan.service")
 
@@ -143,3 +143,49 @@ class PlanningPool:
     def shutdown(self) -> None:
         """Stop every worker."""
         self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+class ClusterPool:
+    """The pool's interface over a Dask distributed scheduler (``TRAILERPLAN_CLUSTER``).
+
+    The same worker functions run on the cluster's workers, so the same seeds
+    give the same plans. What does not cross the network: the cancel event and
+    the progress box (manager proxies of this server), so a job on a cluster
+    reports no progress and runs to its time limit when cancelled; its result
+    is then dropped.
+    """
+
+    workers = 0
+    restarts = 0
+    state = "ok"
+
+    def __init__(self, address: str):
+        from distributed import Client
+
+        self.address = address
+        self._client = Client(address, timeout=30, set_as_default=False)
+
+    def pids(self) -> list[int]:
+        """The cluster's workers are not this machine's processes: none to list."""
+        return []
+
+    async def run(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run ``fn(*args)`` on a cluster worker and await its result.
+
+        Raises:
+            WorkerDied: the cluster lost the task's worker.
+        """
+        local = tuple(None if type(a).__module__.startswith("multiprocessing") else a for a in args)
+        future = self._client.submit(fn, *local, pure=False)
+        try:
+            return await asyncio.to_thread(future.result)
+        except MemoryError:
+            raise InvalidRequestError("needs more memory than a cluster worker has", field="body") from None
+        except Exception as exc:
+            if type(exc).__name__ in ("KilledWorker", "CommClosedError", "CancelledError"):
+                raise WorkerDied(f"the cluster lost the worker running this request ({exc}); retry") from None
+            raise
+
+    def shutdown(self) -> None:
+        """Close the connection to the scheduler (the cluster stays up)."""
+        self._client.close()

@@ -96,8 +96,12 @@ def order_from_plan(
     serial: str = "tugger-1",
     order_id: str | None = None,
     timestamp: str | None = None,
+    header_id: int = 0,
 ) -> dict[str, Any]:
     """A VDA 5050 order for a solved plan document (the JSON ``plan`` writes).
+
+    ``header_id`` is the message counter of the vehicle's order topic (the
+    sender counts up per vehicle).
 
     Raises:
         InvalidRequestError: an unknown version, or a plan without a path.
@@ -168,7 +172,7 @@ def order_from_plan(
         edges.append(edge)
     stamp = timestamp or dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
     return {
-        "headerId": 0,
+        "headerId": header_id,
         "timestamp": stamp,
         "version": version,
         "manufacturer": manufacturer,

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import datetime as dt
+import json
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
@@ -11,9 +13,12 @@ from fastapi.responses import JSONResponse
 
 from trailerplan.service import maprefs
 from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
-from trailerplan.service.errors import QueueFull, error_body, input_error_body, request_id
+from trailerplan.service.errors import Conflict, QueueFull, error_body, input_error_body, request_id
 from trailerplan.service.jobs import render_plan_job, run_plan_job
 from trailerplan.service.schemas import (
+    DispatchIn,
+    DispatchOut,
+    ErrorBody,
     FeatureCollectionOut,
     OrderOut,
     PlanListOut,
@@ -143,3 +148,33 @@ async def get_png(plan_id: str, rt: RuntimeDep) -> Response:
     raw = doc["inputs"]["map"].get("ref") or {"bundled": doc["inputs"]["map"]["name"]}
     ref = await run_in_threadpool(maprefs.ref_from_dict, raw, rt.stored_map)
     return Response(await rt.pool.run(render_plan_job, ref, doc), media_type="image/png")
+
+
+@router.post(
+    "/plans/{plan_id}/dispatch",
+    response_model=DispatchOut,
+    summary="Send the plan's VDA 5050 order to a vehicle over MQTT",
+    responses={409: {"model": ErrorBody, "description": "no MQTT broker is configured"}},
+)
+async def dispatch(plan_id: str, target: DispatchIn, rt: RuntimeDep) -> DispatchOut:
+    """Publish the order on ``{interfaceName}/{majorVersion}/{manufacturer}/{serialNumber}/order`` at QoS 0.
+
+    ``headerId`` counts up per vehicle (kept in SQLite); ``timestamp`` is ISO 8601 UTC.
+    """
+    from trailerplan.service.dispatch import order_topic, parse_broker, publish
+    from trailerplan.service.vda5050 import order_from_plan
+
+    url = rt.settings.mqtt_url
+    if url is None:
+        raise Conflict("no MQTT broker is configured: set TRAILERPLAN_MQTT_URL=mqtt://host:port")
+    broker = parse_broker(url)
+    doc = await run_in_threadpool(rt.store.plan, plan_id)
+    vehicle = f"{target.manufacturer}/{target.serialNumber}"
+    header = await run_in_threadpool(rt.store.next_header_id, vehicle)
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    order = order_from_plan(
+        doc, target.version, target.manufacturer, target.serialNumber, f"{plan_id}-{header}", stamp, header
+    )
+    topic = order_topic(rt.settings.mqtt_interface, target.version, target.manufacturer, target.serialNumber)
+    await run_in_threadpool(publish, broker, topic, json.dumps(order).encode())
+    return DispatchOut(topic=topic, orderId=order["orderId"], headerId=header, timestamp=stamp)

@@ -11,7 +11,7 @@
   var PAGE = 10;
   var state = {
     maps: [], trains: [], mapId: null, mapLayer: null, planEntries: [], trainLayer: null,
-    player: null, pick: null, dragFrom: null, offset: 0, formMarkers: { start: null, goal: null }
+    player: null, pick: null, dragFrom: null, offset: 0, formMarkers: { start: null, goal: null }, job: null
   };
   var leaf = TP.createMap($("map"));
   TP.mapKey($("map-key"));
@@ -252,8 +252,42 @@
     }
   }
 
+  /* Follow a job's server-sent events (read through fetch, so the API key can travel with them). */
+  async function followJob(id, onProgress) {
+    var res = await request("/jobs/" + encodeURIComponent(id) + "/events");
+    var reader = res.body.getReader(), decoder = new TextDecoder(), buffer = "", last = null;
+    for (;;) {
+      var chunk = await reader.read();
+      if (chunk.done) break;
+      buffer += decoder.decode(chunk.value, { stream: true });
+      var parts = buffer.split("\n\n");
+      buffer = parts.pop();
+      parts.forEach(function (block) {
+        var kind = null, data = null;
+        block.split("\n").forEach(function (line) {
+          if (line.indexOf("event: ") === 0) kind = line.slice(7);
+          if (line.indexOf("data: ") === 0) data = JSON.parse(line.slice(6));
+        });
+        if (data) { last = data; if (kind === "progress") onProgress(data); }
+      });
+    }
+    return last;
+  }
+
+  function describeProgress(job) {
+    var p = job.progress || {}, text = "planning… " + job.elapsed_s.toFixed(1) + " s";
+    if (p.stage) text += " · " + p.stage;
+    if (p.motions_tried) text += " · " + p.motions_tried + " motions";
+    if (p.best_length_m) text += " · best " + p.best_length_m.toFixed(1) + " m";
+    return text;
+  }
+
   async function submitPlan(ev) {
     ev.preventDefault();
+    if (state.job) {  // the button cancels a running plan
+      request("/jobs/" + encodeURIComponent(state.job), { method: "DELETE" }).catch(function () {});
+      return;
+    }
     clearFieldErrors();
     showError("");
     var body;
@@ -264,15 +298,23 @@
       setState("error", "the request is not valid");
       return;
     }
-    $("plan-button").disabled = true;
-    var t0 = performance.now();
     setState("working", "planning…");
-    var ticker = setInterval(function () {
-      setState("working", "planning… " + ((performance.now() - t0) / 1000).toFixed(1) + " s");
-    }, 200);
     try {
-      var doc = await (await request("/plan", { method: "POST", body: body })).json();
-      clearInterval(ticker);
+      var job = await (await request("/jobs", { method: "POST", body: body })).json();
+      state.job = job.id;
+      $("plan-button").textContent = "Cancel";
+      var end = await followJob(job.id, function (j) { setState("working", describeProgress(j)); });
+      if (!end || end.status === "cancelled") {
+        setState("ready", "cancelled");
+        return;
+      }
+      if (end.status === "error") {
+        var err = end.error || { field: null, message: "planning failed" };
+        if (err.field) showFieldErrors([err]); else showError(err.message);
+        setState("error", "the request was refused (see the fields)");
+        return;
+      }
+      var doc = await getJSON(end.plan_url);
       await showPlan(doc);
       history.pushState({ plan: doc.id }, "", "?plan=" + encodeURIComponent(doc.id));
       setState("ready", doc.status === "solved"
@@ -280,11 +322,11 @@
         : "no path: " + (doc.reason || ""));
       loadPage(0);
     } catch (e) {
-      clearInterval(ticker);
       if (e.details && e.details.length) showFieldErrors(e.details); else showError(e.message);
       setState("error", e.status === 422 ? "the request was refused (see the fields)" : "planning failed");
     } finally {
-      $("plan-button").disabled = false;
+      state.job = null;
+      $("plan-button").textContent = "Plan";
     }
   }
 

@@ -391,3 +391,28 @@ def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_pat
     page.page.click("#play")
     page.page.wait_for_timeout(600)
     assert float(page.page.input_value("#slider")) > 0
+
+
+def test_the_page_follows_the_jobs_events_and_can_cancel(server, page):
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    page.page.select_option("#map-select", "demo-warehouse")
+    page.wait("ready")
+    page.page.select_option("#train-select", "example:tugger3")
+    # A far goal with a long limit: the job runs long enough to be watched and cancelled.
+    for k, v in {"start-x": 6, "start-y": 4, "start-yaw": 0, "goal-x": 34, "goal-y": 24.2, "goal-yaw": 0}.items():
+        page.page.fill(f"#{k}", str(v))
+    page.page.fill("#time-limit", "30")
+    page.page.fill("#seed", "3")
+    page.page.click("#plan-button")
+    # Progress from the event stream: the stage and the motions tried so far.
+    page.page.wait_for_selector("#state-line:has-text('motions')", timeout=30_000)
+    assert page.page.get_attribute("body", "data-state") == "working"
+    assert page.page.inner_text("#plan-button") == "Cancel"
+    job = next(u for u in reversed(page.requests) if "/jobs/" in u and u.endswith("/events"))
+    page.page.click("#plan-button")
+    page.page.wait_for_selector("#state-line:has-text('cancelled')", timeout=15_000)
+    job_id = job.split("/jobs/")[1].split("/")[0]
+    assert httpx.get(f"{server.url}/jobs/{job_id}").json()["status"] == "cancelled"
+    assert page.page.inner_text("#plan-button") == "Plan"
+    assert page.errors == []
