@@ -400,7 +400,8 @@ def test_the_page_follows_the_jobs_events_and_can_cancel(server, page):
     page.wait("ready")
     page.page.select_option("#train-select", "example:tugger3")
     # A far goal with a long limit: the job runs long enough to be watched and cancelled.
-    for k, v in {"start-x": 6, "start-y": 4, "start-yaw": 0, "goal-x": 34, "goal-y": 24.2, "goal-yaw": 0}.items():
+    far = {"start-x": 6, "start-y": 4, "start-yaw": 0, "goal-x": 34, "goal-y": 24.2, "goal-yaw": 0}
+    for k, v in far.items():
         page.page.fill(f"#{k}", str(v))
     page.page.fill("#time-limit", "30")
     page.page.fill("#seed", "3")
