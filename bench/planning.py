@@ -27,12 +27,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.checks import MapTruth, check_plan
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.geometry import GeometryCache
+from trailerplan.planner.heuristic import HeuristicCache
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
+
+# Planner variants by name: today's default, the first-solution RRT it replaced
+# (no corridor guidance, no anytime restarts: the baseline), and the control baseline.
+VARIANTS: dict[str, dict] = {
+    "rrt": {"planner": "rrt"},
+    "rrt-first": {"planner": "rrt", "restarts": 0, "corridor_bias": 0.0},
+    "control-rrt": {"planner": "control-rrt"},
+}
 
 
 def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: float, seed: int) -> dict:
     train = benchmark_train()
+    heuristics = HeuristicCache()
     rows = []
     for m in missions:
         goal = Goal(*m["goal"])
@@ -42,8 +52,9 @@ def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: 
             train,
             Start(*m["start"]),
             goal,
-            PlanOptions(time_limit=time_limit, seed=seed, planner=planner),
+            PlanOptions(time_limit=time_limit, seed=seed, **VARIANTS[planner]),
             cache=cache,
+            heuristics=heuristics,
         )
         wall = time.perf_counter() - t
         row = {"id": m["id"], "status": result.status, "wall_s": round(wall, 3)}
@@ -53,6 +64,8 @@ def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: 
                 planning_time_s=result.metrics["planning_time_s"],
                 length_m=result.metrics["length_m"],
                 length_ratio=round(result.metrics["length_m"] / m["reference_m"], 4),
+                total_time_s=result.metrics["total_time_s"],
+                over_lower_bound=result.metrics.get("length_over_lower_bound"),
                 corridor_width_m=result.metrics["corridor_width_m"],
                 recheck_ok=not problems,
                 problems=problems,
@@ -74,6 +87,14 @@ def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: 
             "max": round(max(times), 4) if times else None,
         },
         "length_ratio_median": percentile([r["length_ratio"] for r in solved], 50),
+        "length_ratio_p90": percentile([r["length_ratio"] for r in solved], 90),
+        "total_time_s": {
+            "p50": percentile([r["total_time_s"] for r in solved], 50),
+            "p90": percentile([r["total_time_s"] for r in solved], 90),
+        },
+        "length_over_lower_bound_median": percentile(
+            [r["over_lower_bound"] for r in solved if r["over_lower_bound"]], 50
+        ),
         "corridor_width_m_median": percentile([r["corridor_width_m"] for r in solved], 50),
         "rows": rows,
     }
@@ -82,16 +103,20 @@ def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="5 missions per map")
-    ap.add_argument("--planners", default="rrt,control-rrt")
+    ap.add_argument("--planners", default="rrt,rrt-first,control-rrt", help=f"of {', '.join(VARIANTS)}")
     ap.add_argument("--time-limit", type=float, default=5.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--rows", action="store_true", help="include per-mission rows")
+    ap.add_argument("--maps", default="", help="comma-separated map names (default: every mission set)")
     args = ap.parse_args()
     planners = args.planners.split(",")
     out: dict = {"benchmark": "planning", "time_limit_s": args.time_limit, "seed": args.seed, "maps": {}}
     cache = GeometryCache()
+    wanted = set(filter(None, args.maps.split(",")))
     for path in sorted(MISSIONS_DIR.glob("*.json")):
         doc = json.loads(path.read_text())
+        if wanted and doc["map"] not in wanted:
+            continue
         missions = doc["missions"][:5] if args.quick else doc["missions"]
         grid_map = load_map(doc["map"])
         truth = MapTruth(grid_map)

@@ -18,6 +18,7 @@ from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
 from trailerplan.kinematics.train import Train
 from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.dubins import sample_dubins
 
 __all__ = ["MIN_DUBINS_RADIUS", "MotionModel"]
 
@@ -51,10 +52,10 @@ class MotionModel:
         self.dubins.setup()
         self._a = self.dubins.allocState()
         self._b = self.dubins.allocState()
-        self._out = self.dubins.allocState()
         # Tractor travel per sample so that no tractor point moves more than the
         # resolution on the tightest arc; roll() checks the trailers' points.
         self.spacing = resolution / (1.0 + self.reach / self.radius)
+        self.line_spacing = self.spacing if self.train.trailers else resolution
         # The samples are already this close: integrate at their spacing (one step
         # per sample keeps headings within about 1e-3 rad of the exact solution;
         # the tests re-roll plans at a fine step and compare).
@@ -69,20 +70,18 @@ class MotionModel:
         self.dubins.copyFromReals(self._b, [float(v) for v in b[:3]])
         return float(self.dubins.distance(self._a, self._b))
 
-    def curve(self, a: np.ndarray, b: np.ndarray, spacing: float | None = None) -> np.ndarray:
-        """(K, 3) tractor poses along the Dubins curve from ``a`` to ``b``, both included."""
-        length = self.length(a, b)
-        step = spacing or self.spacing
-        n = max(1, math.ceil(length / step))
-        out = np.empty((n + 1, 3))
-        d, get = self.dubins, self.dubins.getValueAddressAtIndex
-        src, dst, res = self._a, self._b, self._out
-        for k in range(n + 1):
-            d.interpolate(src, dst, k / n, res)
-            out[k, 0] = get(res, 0)
-            out[k, 1] = get(res, 1)
-            out[k, 2] = get(res, 2)
-        return out
+    def curve(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(K, 3) tractor poses along the Dubins curve from ``a`` to ``b``, both included.
+
+        Sampled in closed form (:mod:`trailerplan.planner.dubins`, the same
+        curve as OMPL's), each piece at its own spacing: arcs so that no
+        tractor point moves more than the resolution. A trailer-less tractor's
+        straights go at the resolution itself, since a straight moves each of
+        its points by just its length; behind a tractor with trailers, which
+        may still swing on a straight, they keep the arcs' spacing (coarser
+        samples would only be subdivided again by :meth:`roll`).
+        """
+        return sample_dubins(a[:3], b[:3], self.radius, self.spacing, self.line_spacing)
 
     def straight(self, a: np.ndarray, distance: float) -> np.ndarray:
         """(K, 3) tractor poses driving ``distance`` metres straight ahead from ``a``."""

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from trailerplan.kinematics.train import Train, train_to_mapping
 from trailerplan.maps.geometry import GeometryCache, build_geometry
 from trailerplan.maps.model import GridMap
 from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.heuristic import HeuristicCache
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.planner.search import GoalLane, search
@@ -38,12 +40,14 @@ class Progress:
         elapsed_s: Seconds since planning began.
         motions_tried: Motions rolled out and checked so far.
         best_length_m: The best path's length so far (m), once there is one.
+        lower_bound_m: No path is shorter (m): the obstacle heuristic's bound.
     """
 
     stage: str
     elapsed_s: float
     motions_tried: int
     best_length_m: float | None = None
+    lower_bound_m: float | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -210,6 +214,7 @@ def plan(
     cache: GeometryCache | None = None,
     should_stop: Callable[[], bool] = lambda: False,
     progress: Callable[[Progress], None] | None = None,
+    heuristics: HeuristicCache | None = None,
 ) -> Plan:
     """Plan a path the whole train can drive from ``start`` to ``goal``.
 
@@ -231,6 +236,8 @@ def plan(
     start_state = _start_state(start, train)
     _check_start_goal(world, start_state, goal)
     inputs = _inputs(grid_map, train, start, goal, options)
+    field = (heuristics or HeuristicCache(1)).get(grid_map, _inscribed(train, options), (goal.x, goal.y))
+    bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
     if options.planner.startswith("control-"):
         from trailerplan.planner.baseline import control_search
 
@@ -244,56 +251,134 @@ def plan(
             report = progress
 
             def poll() -> bool:
-                report(Progress("search", time.perf_counter() - t0, model.motions_checked))
+                report(Progress("search", time.perf_counter() - t0, model.motions_checked, None, bound))
                 return should_stop()
 
-        found = search_fn(model, start_state, goal, options, poll)
+        extra = (
+            {} if options.planner.startswith("control-") else {"corridor": field.corridor(start.x, start.y)}
+        )
+        # The first search explores freely (the corridor may be too tight for the train);
+        # the anytime restarts below follow the corridor.
+        found = search_fn(model, start_state, goal, replace(options, corridor_bias=0.0), poll, **extra)
     except NoPathFound as exc:
-        return _no_path(train, inputs, str(exc), t0, exc)
+        return _no_path(train, inputs, str(exc), t0, exc, bound)
     lane = GoalLane(model, goal)
+    geometric = not options.planner.startswith("control-")
+    t_opt = time.perf_counter()
+    candidates = [_candidate(model, lane, found, options, options.seed, options.optimize_time)]
+    if progress is not None:
+        progress(
+            Progress("optimize", t_opt - t0, model.motions_checked, round(candidates[0].length, 3), bound)
+        )
+    # Anytime: new trees from new seeds, each shortcut. A new tree often finds another way
+    # round the racks, which no shortcut of the first could. Counted, with fixed limits per
+    # search, so that the outcome never depends on how fast the machine is.
+    for restart in range(1, options.restarts + 1 if geometric else 1):
+        best = min(c.length for c in candidates)
+        if should_stop() or (bound > 0 and best <= (1 + EARLY_STOP) * bound):
+            break
+        seed = _derived_seed(options.seed, restart)
+        limit = min(options.time_limit, RESTART_TIME_S)
+        try:
+            again = search_fn(
+                model, start_state, goal, replace(options, seed=seed, time_limit=limit), poll, **extra
+            )
+        except NoPathFound:
+            continue
+        candidates.append(_candidate(model, lane, again, options, seed, options.optimize_time))
+        if progress is not None:
+            best = min(c.length for c in candidates)
+            progress(
+                Progress("optimize", time.perf_counter() - t0, model.motions_checked, round(best, 3), bound)
+            )
+    optimize_time = time.perf_counter() - t_opt
+    smooth = options.smooth_curvature and train.tractor.drive.max_curvature_rate is not None
+    chosen: tuple[Trajectory, Any] | None = None
+    fallback: tuple[Trajectory, Any] | None = None
+    # Shortest first; each is re-rolled and re-checked whole, and driven. A shortcut can
+    # leave a turn too tight for a steering-rate-limited drive, so a candidate's own first
+    # solution is tried after it.
+    for cand in sorted(candidates, key=lambda c: c.length):
+        for wps, end in (cand.short, cand.first):
+            poses, s, verified = _final(model, lane, wps, end, start_state, cand.found)
+            if not verified:
+                continue
+            if progress is not None:
+                elapsed = time.perf_counter() - t0
+                progress(Progress("drive", elapsed, model.motions_checked, round(float(s[-1]), 3), bound))
+            trajectory = drive(model, goal, poses, s, options.smooth_curvature)
+            if trajectory.continuous or not smooth:
+                chosen = (trajectory, cand.found)
+                break
+            fallback = fallback or (trajectory, cand.found)
+        if chosen is not None:
+            break
+    chosen = chosen or fallback
+    if chosen is None:
+        return _no_path(train, inputs, "the path failed its final whole-train check", t0, None, bound)
+    trajectory, found = chosen
+    plan_ = _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, model.motions_checked)
+    plan_.metrics["lower_bound_m"] = bound
+    plan_.metrics["candidates"] = len(candidates)
+    plan_.metrics["restarts"] = options.restarts
+    if bound > 0:
+        plan_.metrics["length_over_lower_bound"] = round(plan_.metrics["length_m"] / bound, 4)
+    return plan_
+
+
+# Anytime search: each restart's search limit (s), and no more once a route is this close to the bound.
+RESTART_TIME_S = 1.0
+EARLY_STOP = 0.05
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Candidate:
+    """One search's path: shortcut and as found, with its tractor length (m)."""
+
+    length: float
+    short: tuple[list[np.ndarray], np.ndarray | None]
+    first: tuple[list[np.ndarray], np.ndarray | None]
+    found: Any
+
+
+def _candidate(
+    model: MotionModel, lane: GoalLane, found: Any, options: PlanOptions, seed: int, time_cap: float
+) -> _Candidate:
     waypoints = list(found.waypoints)
     end = waypoints.pop() if found.straight_last else None
     first = (list(waypoints), end)
-    if progress is not None:
-        first_length = sum(model.length(a, b) for a, b in itertools.pairwise(waypoints))
-        elapsed = time.perf_counter() - t0
-        progress(Progress("optimize", elapsed, model.motions_checked, round(first_length, 3)))
-    t_opt = time.perf_counter()
     if not options.planner.startswith("control-") and options.optimize_iterations:
-        rng = np.random.default_rng(options.seed)
         waypoints, end = shortcut(
-            model, lane, waypoints, end, rng, options.optimize_iterations, options.optimize_time
+            model, lane, waypoints, end, np.random.default_rng(seed), options.optimize_iterations, time_cap
         )
-    optimize_time = time.perf_counter() - t_opt
-    poses, s, verified = _final(model, lane, waypoints, end, start_state, found)
-    on_first = not verified
-    if not verified:
-        # The shortcut path failed its whole-path check: the first solution stands.
-        poses, s, verified = _final(model, lane, first[0], first[1], start_state, found)
-        if not verified:
-            return _no_path(train, inputs, "the path failed its final whole-train check", t0)
-    smooth = options.smooth_curvature
-    if progress is not None:
-        progress(Progress("drive", time.perf_counter() - t0, model.motions_checked, round(float(s[-1]), 3)))
-    trajectory = drive(model, goal, poses, s, smooth)
-    if (
-        smooth
-        and not trajectory.continuous
-        and train.tractor.drive.max_curvature_rate is not None
-        and not on_first
-    ):
-        # A shortcut can leave a turn too tight for a steering-rate-limited drive; the
-        # first solution, with its own turns, may not.
-        alt_poses, alt_s, alt_ok = _final(model, lane, first[0], first[1], start_state, found)
-        if alt_ok:
-            alternative = drive(model, goal, alt_poses, alt_s)
-            if alternative.continuous:
-                trajectory = alternative
-    return _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, found.motions)
+    length = sum(model.length(a, b) for a, b in itertools.pairwise(waypoints))
+    if end is not None:
+        length += math.hypot(end[0] - waypoints[-1][0], end[1] - waypoints[-1][1])
+    return _Candidate(length, (waypoints, end), first, found)
 
 
-def _no_path(train: Train, inputs: dict, reason: str, t0: float, exc: NoPathFound | None = None) -> Plan:
+def _derived_seed(seed: int, k: int) -> int:
+    """The ``k``-th restart's seed: fixed by the plan's seed, so a seed still gives one plan."""
+    return (seed * 1_000_003 + k * 7_919) % (2**31 - 2) + 1
+
+
+def _inscribed(train: Train, options: PlanOptions) -> float:
+    """Closest the tractor's axle centre can come to an obstacle (m): its body's inscribed radius."""
+    body = train.tractor.body
+    return min(body.front, body.rear, body.width / 2) + options.clearance_m
+
+
+def _no_path(
+    train: Train,
+    inputs: dict,
+    reason: str,
+    t0: float,
+    exc: NoPathFound | None = None,
+    bound: float | None = None,
+) -> Plan:
     metrics: dict[str, Any] = {"planning_time_s": round(time.perf_counter() - t0, 4)}
+    if bound is not None:
+        metrics["lower_bound_m"] = bound
     metrics["stop_cause"] = exc.cause if exc is not None else "final_check_failed"
     if exc is not None and exc.motions is not None:
         metrics["motions_checked"] = exc.motions

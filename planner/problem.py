@@ -36,9 +36,11 @@ OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
     "collision_resolution": (0.0, 0.2, False),
     "motion_range": (0.0, 1000.0, False),
     "goal_bias": (0.0, 1.0, True),
+    "corridor_bias": (0.0, 1.0, True),
+    "restarts": (0, 100, True),
     "goal_shot_range": (0.0, 1000.0, True),
 }
-_INTEGER_OPTIONS = ("seed", "optimize_iterations")
+_INTEGER_OPTIONS = ("seed", "optimize_iterations", "restarts")
 # Geometric planners search Dubins x SO2^N with trailer-writing motions; the
 # control planners propagate random controls (the baseline).
 PLANNERS = ("rrt", "kpiece", "control-rrt", "control-kpiece")
@@ -130,6 +132,14 @@ class PlanOptions:
         collision_resolution: Largest move of any body point between checks (m).
         motion_range: Longest single tree extension (m of Dubins path).
         goal_bias: Probability of extending towards the goal.
+        restarts: New searches after the first solution (new seeds, new trees,
+            following the obstacle heuristic's corridor), whose shortcut routes
+            may be shorter; the shortest that passes every check wins (0: the
+            first solution only). A count, not a time budget, so that one seed
+            gives one plan on any machine.
+        corridor_bias: Probability of extending towards a point of the obstacle
+            heuristic's corridor (the geodesic from the start to the goal, with
+            its heading, a little scattered) instead of a uniform sample.
         goal_shot_range: From new tree states within this Dubins distance (m) of the
             goal, try one direct curve to it (0 turns it off).
         smooth_curvature: Drive the path with continuous curvature within the
@@ -146,6 +156,8 @@ class PlanOptions:
     collision_resolution: float = 0.05
     motion_range: float = 4.0
     goal_bias: float = 0.15
+    corridor_bias: float = 0.6
+    restarts: int = 2
     goal_shot_range: float = 25.0
     smooth_curvature: bool = True
 

@@ -141,6 +141,7 @@ def search(
     goal: Goal,
     options: PlanOptions,
     should_stop: Callable[[], bool] = lambda: False,
+    corridor: np.ndarray | None = None,
 ) -> SearchResult:
     """Find a first path from a full start state to the goal lane.
 
@@ -150,6 +151,8 @@ def search(
         goal: The goal (already checked).
         options: Planner name, seed, limits.
         should_stop: Polled during the search; ``True`` cancels it.
+        corridor: (M, 3) ``[x, y, heading]`` along the obstacle heuristic's
+            geodesic; ``options.corridor_bias`` of the samples are drawn near it.
 
     Raises:
         PlanningTimeout: the time limit passed without a solution.
@@ -188,7 +191,9 @@ def search(
             return ok
 
     arrivals: dict[tuple[float, ...], tuple[float, np.ndarray]] = {}
-    target = _goal_region(si, space, lane, read, rng, n, arrivals)
+    guide = corridor if corridor is not None and len(corridor) and options.corridor_bias > 0 else None
+    share = options.corridor_bias / (options.corridor_bias + options.goal_bias) if guide is not None else 0.0
+    target = _goal_region(si, space, lane, read, rng, n, arrivals, guide, share)
     si.setStateValidityChecker(Validity(si))
     si.setMotionValidator(Motions(si))
     si.setup()
@@ -259,8 +264,16 @@ def _goal_region(
     rng: np.random.Generator,
     n: int,
     arrivals: dict[tuple[float, ...], tuple[float, np.ndarray]],
+    guide: np.ndarray | None = None,
+    share: float = 0.0,
 ) -> ob.GoalSampleableRegion:
-    """OMPL goal over the lane; remembers each arriving state's straight remainder."""
+    """OMPL goal over the lane; remembers each arriving state's straight remainder.
+
+    Its samples steer RRT's goal-biased extensions: ``share`` of them are points
+    of the ``guide`` corridor (scattered by about half a metre and 0.3 rad), the
+    rest lie on the goal's lane. The binding exposes no state-sampler hook, and
+    this is the same bias through the door RRT already opens.
+    """
     goal = lane.goal
 
     class Target(ob.GoalSampleableRegion):
@@ -276,6 +289,13 @@ def _goal_region(
             return 1e-3
 
         def sampleGoal(self, state: ob.State) -> None:
+            if guide is not None and rng.random() < share:
+                p = guide[rng.integers(len(guide))]
+                yaw = float(p[2] + rng.normal(0.0, 0.3))
+                pose = [float(p[0] + rng.normal(0.0, 0.5)), float(p[1] + rng.normal(0.0, 0.5)), yaw]
+                space.copyFromReals(state, pose + [yaw] * n)
+                space.enforceBounds(state)
+                return
             back = rng.uniform(0.0, lane.lane)
             pose = [
                 goal.x - back * math.cos(goal.yaw),
@@ -306,11 +326,11 @@ def _solve_geometric(
     if options.planner == "rrt":
         planner = og.RRT(si)
         planner.setRange(options.motion_range)
-        planner.setGoalBias(options.goal_bias)
+        planner.setGoalBias(min(1.0, options.goal_bias + options.corridor_bias))
     elif options.planner == "kpiece":
         planner = og.KPIECE1(si)
         planner.setRange(options.motion_range)
-        planner.setGoalBias(options.goal_bias)
+        planner.setGoalBias(min(1.0, options.goal_bias + options.corridor_bias))
         space.registerDefaultProjection(xy_projection(space))
     else:  # pragma: no cover - control planners go through planner.baseline
         raise ValueError(options.planner)

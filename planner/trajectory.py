@@ -87,7 +87,8 @@ def _smooth(
     xy = poses[:, 0, :2]
     s, kappa = vertex_curvature(xy)
     feedforward = rate_limited_curvature(s, kappa, share * rate)
-    spacing = float(np.median(np.diff(s)))
+    # Samples as dense as the planner's on its tightest arcs: every stretch of the drive may curve.
+    spacing = model.spacing
     end = poses[-1, 0]
     run_on = np.arange(1, int(_RUN_ON_M / spacing) + 1) * spacing
     extension = np.stack(

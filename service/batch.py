@@ -60,6 +60,7 @@ _OPTION_KEYS = {
     "tolerance_xy",
     "tolerance_yaw",
     "smooth_curvature",
+    "restarts",
 }
 _GOAL_OPTIONS = {"straight_train", "tolerance_xy", "tolerance_yaw"}
 

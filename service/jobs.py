@@ -21,6 +21,7 @@ from trailerplan.maps.layout import layout_from_bytes
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.ros import ros_map_from_bytes
 from trailerplan.planner.document import plan_to_dict
+from trailerplan.planner.heuristic import HeuristicCache
 from trailerplan.planner.plan import Progress, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.service.maprefs import MapRef, load_map_ref, ref_to_dict
@@ -52,6 +53,7 @@ class WorkerState:
     def __init__(self, limits: MapLimits):
         self.limits = limits
         self.cache = GeometryCache(capacity=6)
+        self.heuristics = HeuristicCache(capacity=6)
 
 
 def init_worker(limits: MapLimits) -> None:
@@ -151,7 +153,15 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None, progress: Any = None) 
             return bool(last["stop"])
 
         result = plan(
-            grid_map, train, start, goal, options, cache=state.cache, should_stop=should_stop, progress=report
+            grid_map,
+            train,
+            start,
+            goal,
+            options,
+            cache=state.cache,
+            should_stop=should_stop,
+            progress=report,
+            heuristics=state.heuristics,
         )
         doc = plan_to_dict(result)
         doc["inputs"]["map"]["ref"] = ref_to_dict(job["map"])
@@ -176,6 +186,7 @@ def _reporter(box: Any) -> Callable[[Progress], None]:
             elapsed_s=round(p.elapsed_s, 3),
             motions_tried=p.motions_tried,
             best_length_m=p.best_length_m,
+            lower_bound_m=p.lower_bound_m,
         )
 
     return report

@@ -87,6 +87,12 @@ class OptionsIn(BaseModel):
     smooth_curvature: bool = Field(
         True, description="drive the path with continuous curvature (false: the Dubins path, timed)"
     )
+    restarts: int = Field(
+        PlanOptions().restarts,
+        ge=0,
+        le=OPTION_RANGES["restarts"][1],
+        description="new searches after the first solution, along the corridor, for a shorter route",
+    )
 
 
 class MapRef(BaseModel):
@@ -216,6 +222,12 @@ class MetricsOut(BaseModel):
         None, description="whether the tractor's curvature was smoothed to its rate limit"
     )
     max_curvature_rate_per_m2: float | None = Field(None, description="largest |dκ/ds| of the tractor (1/m²)")
+    lower_bound_m: float | None = Field(
+        None, description="no path of the tractor to the goal is shorter (the obstacle heuristic's bound, m)"
+    )
+    length_over_lower_bound: float | None = Field(None, description="length_m / lower_bound_m")
+    candidates: int | None = Field(None, description="searches whose routes were compared (anytime)")
+    restarts: int | None = Field(None, description="the restarts option the plan had")
 
 
 class FeatureCollectionOut(BaseModel):

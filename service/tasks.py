@@ -57,7 +57,6 @@ class PlanTask:
                 "planning_s": box.get("elapsed_s"),
                 "motions_tried": box.get("motions_tried"),
                 "best_length_m": box.get("best_length_m"),
-                # The planner gives no lower bound yet; the field is kept for when it does.
                 "lower_bound_m": box.get("lower_bound_m"),
             },
             "plan_id": self.plan_id,
