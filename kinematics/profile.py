@@ -70,7 +70,14 @@ def vertex_curvature(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     s = np.concatenate([[0.0], np.cumsum(ds)])
     kappa = np.zeros(len(xy))
     if len(xy) > 2:
-        turn = wrap_angle(np.diff(np.arctan2(d[:, 1], d[:, 0])))
+        heading = np.arctan2(d[:, 1], d[:, 0])
+        # A repeated sample (a zero-length edge) has no heading of its own: it keeps the last one.
+        real = ds > 1e-9
+        if real.any() and not real.all():
+            last = np.maximum.accumulate(np.where(real, np.arange(len(ds)), -1))
+            first = int(np.argmax(real))
+            heading = heading[np.where(last >= 0, last, first)]
+        turn = wrap_angle(np.diff(heading))
         kappa[1:-1] = turn / np.maximum(0.5 * (ds[:-1] + ds[1:]), 1e-12)
         kappa[0], kappa[-1] = kappa[1], kappa[-2]
     return s, kappa

@@ -468,6 +468,8 @@ def _assemble(
 
 def _steepest(kappa: np.ndarray, s: np.ndarray) -> float:
     """Largest ``|dkappa/ds|`` between samples (1/m²)."""
-    if len(s) < 2:
+    ds = np.diff(s)
+    real = ds > 1e-6  # a repeated sample says nothing about the rate
+    if not real.any():
         return 0.0
-    return float(np.max(np.abs(np.diff(kappa)) / np.maximum(np.diff(s), 1e-12)))
+    return float(np.max(np.abs(np.diff(kappa))[real] / ds[real]))
