@@ -48,6 +48,7 @@ class Settings(BaseSettings):
     )
     max_jobs: int = Field(1000, ge=1, le=1_000_000, description="async jobs kept; the oldest finished go")
     max_batch_missions: int = Field(500, ge=1, le=100_000, description="missions one POST /batches may hold")
+    max_running_batches: int = Field(4, ge=1, le=1000, description="batches planning at once before 503")
     cluster: str | None = Field(
         None, description="tcp://HOST:PORT of a Dask scheduler that plans instead of the local pool"
     )

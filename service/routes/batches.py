@@ -20,7 +20,7 @@ from trailerplan.service.batch import (
     write_outputs,
 )
 from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
-from trailerplan.service.errors import Conflict, request_id
+from trailerplan.service.errors import Conflict, QueueFull, request_id
 from trailerplan.service.jobs import run_plan_job
 from trailerplan.service.maprefs import load_map_ref
 from trailerplan.service.pool import WorkerDied
@@ -109,6 +109,9 @@ async def post_batch(
     """
 
     async def start() -> tuple[int, dict[str, Any]]:
+        running = sum(t.finished is None for t in rt.tasks.batches.values())
+        if running >= rt.settings.max_running_batches:
+            raise QueueFull(f"{running} batches are planning (limit {rt.settings.max_running_batches})")
         try:
             fleet = await run_in_threadpool(
                 fleet_from_doc, fleet_doc, "fleet", None, rt.settings.max_batch_missions

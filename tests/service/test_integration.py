@@ -349,3 +349,17 @@ def test_jobs_and_batches_hold_to_the_error_shape(server):
     r = httpx.post(server.url + "/batches", json=huge)
     assert r.status_code == 422 and "over the limit of 500" in r.text
     assert math.isfinite(httpx.get(server.url + "/health").json()["pool"]["in_flight"])
+
+
+def test_too_many_batches_at_once_is_a_503_not_a_pile(tmp_path):
+    srv = Server(tmp_path / "data", workers=1, max_running_batches="1").start()
+    try:
+        first = httpx.post(srv.url + "/batches", json=_http_fleet())
+        second = httpx.post(srv.url + "/batches", json=_http_fleet())
+        assert first.status_code == 202
+        assert second.status_code == 503 and second.headers["retry-after"]
+        assert "batches are planning" in second.json()["detail"]["message"]
+        _poll(srv.url + first.headers["location"], {"done", "failed"}, timeout=120)
+        assert httpx.post(srv.url + "/batches", json=_http_fleet()).status_code == 202
+    finally:
+        srv.stop()
