@@ -64,12 +64,7 @@ def occupancy_from_image(
     Returns:
         (H, W) bool, True = blocked.
     """
-    p = pixels.astype(float) / 255.0
-    occupancy = p if negate else 1.0 - p
-    free = occupancy < free_thresh
-    if alpha is not None:
-        free &= alpha > 0
-    return np.ascontiguousarray(~free[::-1])
+    return _classify(pixels, negate, occupied_thresh, free_thresh, alpha)[0]
 
 
 def unknown_from_image(
@@ -88,12 +83,21 @@ def unknown_from_image(
     Returns:
         (H, W) bool, True = unknown, rows flipped so row 0 is the lower edge.
     """
+    return _classify(pixels, negate, occupied_thresh, free_thresh, alpha)[1]
+
+
+def _classify(
+    pixels: np.ndarray, negate: bool, occupied_thresh: float, free_thresh: float, alpha: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(blocked, unknown)`` of a map_server image, both flipped so row 0 is the lower edge."""
     p = pixels.astype(float) / 255.0
     occupancy = p if negate else 1.0 - p
+    free = occupancy < free_thresh
     unknown = (occupancy >= free_thresh) & (occupancy <= occupied_thresh)
     if alpha is not None:
+        free &= alpha > 0
         unknown |= alpha == 0
-    return np.ascontiguousarray(unknown[::-1])
+    return np.ascontiguousarray(~free[::-1]), np.ascontiguousarray(unknown[::-1])
 
 
 def load_ros_map(
@@ -239,7 +243,4 @@ def _decode_image(
         raise InvalidMapError(f"image {image_name} {why}", field="image", source=src) from None
     if grey.size == 0:
         raise InvalidMapError(f"image {image_name} is empty", field="image", source=src)
-    return (
-        occupancy_from_image(grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha),
-        unknown_from_image(grey, negate=negate, occupied_thresh=occ, free_thresh=free, alpha=alpha),
-    )
+    return _classify(grey, negate, occ, free, alpha)

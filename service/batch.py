@@ -40,6 +40,7 @@ from trailerplan.service.maprefs import BundledMap, MapFile, MapRef, load_map_re
 __all__ = [
     "Fleet",
     "FleetError",
+    "atomic_write",
     "fleet_from_doc",
     "input_hash",
     "load_fleet",
@@ -284,7 +285,8 @@ def input_hash(job: dict[str, Any], map_hash: str) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def atomic_write(path: Path, text: str) -> None:
+    """Write a file so that a reader sees the old text or the new, never part of it."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
@@ -367,7 +369,7 @@ def run_batch(
     runner = _dask(todo, cluster) if cluster else _local(todo, workers or os.cpu_count() or 1)
     for done, (ident, result) in enumerate(runner, start=1):
         record = result_record(ident, digests[ident], result)
-        _atomic_write(plans_dir / f"{ident}.json", json.dumps(record))
+        atomic_write(plans_dir / f"{ident}.json", json.dumps(record))
         ok = "plan" in record and record["plan"]["status"] == "solved"
         solved += ok
         failed += not ok
@@ -406,16 +408,16 @@ def write_outputs(
     overlaps = mission_conflicts(records)
     margin = fleet.time_margin_s if time_margin is None else time_margin
     summary = _summarise(fleet, records, reused, overlaps, _schedule(fleet, records, margin, resolve))
-    _atomic_write(out / "summary.json", json.dumps(summary, indent=1))
-    _atomic_write(out / "summary.csv", _csv(summary["missions"]))
-    _atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
+    atomic_write(out / "summary.json", json.dumps(summary, indent=1))
+    atomic_write(out / "summary.csv", _csv(summary["missions"]))
+    atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
     if not final:
         return summary
     grid_map = load_map_ref(fleet.jobs[0][1]["map"], MapLimits()) if fleet.jobs else None
     if grid_map is not None:
         from trailerplan.service.report import batch_report
 
-        _atomic_write(out / "report.html", batch_report(grid_map, summary, records, overlaps))
+        atomic_write(out / "report.html", batch_report(grid_map, summary, records, overlaps))
     if png and grid_map is not None:
         _pictures(grid_map, fleet, records, overlaps, out)
     if vda5050:
@@ -430,7 +432,7 @@ def _orders(records: list[dict[str, Any]], orders_dir: Path, version: str) -> No
     for rec in records:
         if "plan" in rec and rec["plan"]["status"] == "solved":
             order = order_from_plan(rec["plan"], version, order_id=rec["id"])
-            _atomic_write(orders_dir / f"{rec['id']}.json", json.dumps(order))
+            atomic_write(orders_dir / f"{rec['id']}.json", json.dumps(order))
 
 
 def mission_conflicts(records: list[dict[str, Any]]) -> list[tuple[str, str, Any]]:

@@ -21,18 +21,30 @@ from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.service import maprefs
-from trailerplan.service.errors import Conflict, Unauthorized
+from trailerplan.service.errors import Conflict, QueueFull, Unauthorized
 from trailerplan.service.pool import ClusterPool, PlanningPool
-from trailerplan.service.schemas import MapRef
+from trailerplan.service.schemas import MapRef, PlanRequest, to_job
 from trailerplan.service.serialize import map_summary
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store
 from trailerplan.service.tasks import TaskRegistry
 
-__all__ = ["Runtime", "RuntimeDep", "get_runtime", "idempotent", "require_api_key"]
+__all__ = ["Answered", "Runtime", "RuntimeDep", "get_runtime", "idempotent", "require_api_key"]
 
 # Longest Idempotency-Key accepted.
 MAX_KEY = 200
+
+
+class Answered(Exception):
+    """Ends a request's work with an answer of its own (an input error, a hang-up), not its result.
+
+    Raised inside :func:`idempotent`'s ``produce``, it releases the key (nothing
+    was done that a retry should get back); the route returns ``response``.
+    """
+
+    def __init__(self, response: Any):
+        self.response = response
+        super().__init__("answered")
 
 
 class Runtime:
@@ -109,6 +121,26 @@ class Runtime:
             field = f"train.{exc.field}" if exc.field else "train"
             raise InvalidTrainError(exc.problem, field=field) from None
         return train_to_mapping(train)
+
+    def job_for(self, req: PlanRequest) -> dict[str, Any]:
+        """The worker job of a ``POST /plan`` or ``POST /jobs`` body, once there is room for it.
+
+        Raises:
+            InvalidInputError: a field out of range (naming it).
+            NotFound: an unknown map or train id.
+            QueueFull: every planning slot is taken.
+        """
+        settings = self.settings
+        job = to_job(
+            req,
+            self.map_ref(req.map),
+            self.train_spec(req.train),
+            settings.default_time_limit,
+            settings.max_time_limit,
+        )
+        if self.in_flight >= settings.queue_size:
+            raise QueueFull(f"{self.in_flight} plans are queued or running (limit {settings.queue_size})")
+        return job
 
     async def store_plan(self, doc: dict[str, Any]) -> str:
         """Store a plan document (pruning old ones if a retention is set); returns its id."""

@@ -14,12 +14,13 @@ from fastapi.responses import FileResponse, JSONResponse
 from trailerplan.service.batch import (
     Fleet,
     FleetError,
+    atomic_write,
     fleet_from_doc,
     input_hash,
     result_record,
     write_outputs,
 )
-from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
+from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, QueueFull, request_id
 from trailerplan.service.jobs import run_plan_job
 from trailerplan.service.maprefs import load_map_ref
@@ -61,7 +62,7 @@ async def _run(rt: Any, task: BatchTask, fleet: Fleet) -> None:
             if "cancelled" in result:
                 return
             record = result_record(ident, input_hash(job, map_hash), result)
-            await run_in_threadpool(_write, plans_dir / f"{ident}.json", json.dumps(record))
+            await run_in_threadpool(atomic_write, plans_dir / f"{ident}.json", json.dumps(record))
             task.done += 1
             await run_in_threadpool(write_outputs, fleet, task.folder, 0, final=False)
 
@@ -81,12 +82,6 @@ def _map_hash(ref: Any) -> str:
     from trailerplan.maps.model import MapLimits
 
     return load_map_ref(ref, MapLimits()).content_hash
-
-
-def _write(path: Any, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
 
 
 @router.post(
@@ -122,7 +117,7 @@ async def post_batch(
                 {"field": p.split(": ", 1)[0], "message": p.split(": ", 1)[-1], "request_id": rid}
                 for p in exc.problems
             ]
-            raise _Invalid(JSONResponse({"detail": items}, status_code=422)) from None
+            raise Answered(JSONResponse({"detail": items}, status_code=422)) from None
         ident = rt.tasks.new_id()
         task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.jobs))
         rt.tasks.add_batch(task)
@@ -131,15 +126,10 @@ async def post_batch(
 
     try:
         code, ref = await idempotent(request, rt, "batches", fleet_doc, start)
-    except _Invalid as bad:
+    except Answered as bad:
         return bad.response
     task = rt.tasks.batch(ref["batch_id"])
     return JSONResponse(task.view(), status_code=code, headers={"Location": f"/batches/{task.id}"})
-
-
-class _Invalid(Exception):
-    def __init__(self, response: JSONResponse):
-        self.response = response
 
 
 @router.get("/{batch_id}", response_model=BatchOut, summary="A batch: status and the summary so far")

@@ -14,10 +14,9 @@ from fastapi.responses import JSONResponse, StreamingResponse
 
 from trailerplan.errors import InvalidInputError, error_info
 from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
-from trailerplan.service.errors import QueueFull
 from trailerplan.service.jobs import run_plan_job
 from trailerplan.service.pool import WorkerDied
-from trailerplan.service.schemas import JobOut, PlanRequest, to_job
+from trailerplan.service.schemas import JobOut, PlanRequest
 from trailerplan.service.tasks import FINAL, PlanTask
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], dependencies=[Depends(require_api_key)])
@@ -60,12 +59,7 @@ async def post_job(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
     """Queue a plan (same body as ``POST /plan``); answers at once with the job and its ``Location``."""
 
     async def start() -> tuple[int, dict[str, Any]]:
-        settings = rt.settings
-        map_ref, train = rt.map_ref(req.map), rt.train_spec(req.train)
-        job = to_job(req, map_ref, train, settings.default_time_limit, settings.max_time_limit)
-        if rt.in_flight >= settings.queue_size:
-            raise QueueFull(f"{rt.in_flight} plans are queued or running (limit {settings.queue_size})")
-        task = PlanTask(rt.tasks.new_id(), job, rt.manager.Event(), rt.manager.dict())
+        task = PlanTask(rt.tasks.new_id(), rt.job_for(req), rt.manager.Event(), rt.manager.dict())
         rt.tasks.add_job(task)
         task.task = asyncio.ensure_future(_run(rt, task))
         return 202, {"job_id": task.id}

@@ -12,8 +12,8 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from trailerplan.service import maprefs
-from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
-from trailerplan.service.errors import Conflict, QueueFull, error_body, input_error_body, request_id
+from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
+from trailerplan.service.errors import Conflict, error_body, input_error_body, request_id
 from trailerplan.service.jobs import render_plan_job, run_plan_job
 from trailerplan.service.schemas import (
     DispatchIn,
@@ -25,7 +25,6 @@ from trailerplan.service.schemas import (
     PlanOut,
     PlanRequest,
     PlanSummaryOut,
-    to_job,
 )
 
 MAX_PAGE = 200
@@ -39,13 +38,6 @@ class GeoJSONResponse(JSONResponse):
     media_type = "application/geo+json"
 
 
-class _Answered(Exception):
-    """A request that ends in an answer of its own (an input error, a hang-up), not a stored plan."""
-
-    def __init__(self, response: JSONResponse):
-        self.response = response
-
-
 @router.post("/plan", response_model=PlanOut, summary="Plan a path for a train")
 async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
     """Plan in a worker process; ``solved`` and ``no_path`` are both 200. Hanging up cancels it.
@@ -55,11 +47,7 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
     """
 
     async def produce() -> tuple[int, dict[str, Any]]:
-        settings = rt.settings
-        map_ref, train = rt.map_ref(req.map), rt.train_spec(req.train)
-        job = to_job(req, map_ref, train, settings.default_time_limit, settings.max_time_limit)
-        if rt.in_flight >= settings.queue_size:
-            raise QueueFull(f"{rt.in_flight} plans are queued or running (limit {settings.queue_size})")
+        job = rt.job_for(req)
         rt.in_flight += 1
         cancel = rt.manager.Event()
         try:
@@ -76,16 +64,16 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
         rid = request_id(request)
         if "cancelled" in result or cancel.is_set():
             # The client is gone: nothing to answer and nothing worth storing.
-            raise _Answered(JSONResponse(error_body("cancelled by the client", None, rid), 499))
+            raise Answered(JSONResponse(error_body("cancelled by the client", None, rid), 499))
         if "error" in result:
-            raise _Answered(JSONResponse(input_error_body(result["error"], rid), status_code=422))
+            raise Answered(JSONResponse(input_error_body(result["error"], rid), status_code=422))
         doc = result["ok"]
         request.state.planning_time_s = doc["metrics"].get("planning_time_s")
         return 200, {"plan_id": await rt.store_plan(doc)}
 
     try:
         _, answer = await idempotent(request, rt, "plan", req.model_dump(mode="json"), produce)
-    except _Answered as done:
+    except Answered as done:
         return done.response
     return await run_in_threadpool(rt.store.plan, answer["plan_id"])
 

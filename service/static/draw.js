@@ -257,6 +257,14 @@
     return out;
   }
 
+  /* A colour square for legends and keys. */
+  function swatch(colour) {
+    var sw = document.createElement("span");
+    sw.className = "tp-swatch";
+    sw.style.background = colour;
+    return sw;
+  }
+
   /* A legend with a checkbox per layer; toggling adds or removes it from the map. */
   function legend(el, map, entries) {
     el.innerHTML = "";
@@ -268,11 +276,8 @@
       box.checked = e.on;
       box.dataset.layer = e.key;
       box.onchange = function () { if (box.checked) e.layer.addTo(map); else map.removeLayer(e.layer); };
-      var sw = document.createElement("span");
-      sw.className = "tp-swatch";
-      sw.style.background = e.colour;
       row.appendChild(box);
-      row.appendChild(sw);
+      row.appendChild(swatch(e.colour));
       row.appendChild(document.createTextNode(" " + e.label));
       el.appendChild(row);
       if (e.on) e.layer.addTo(map);
@@ -285,10 +290,7 @@
     MAP_CLASSES.forEach(function (c) {
       var row = document.createElement("span");
       row.className = "tp-key";
-      var sw = document.createElement("span");
-      sw.className = "tp-swatch";
-      sw.style.background = c[1];
-      row.appendChild(sw);
+      row.appendChild(swatch(c[1]));
       row.appendChild(document.createTextNode(" " + c[0]));
       el.appendChild(row);
     });
@@ -339,7 +341,7 @@
 
   global.TP = {
     ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow,
-    planLayers: planLayers, legend: legend, mapKey: mapKey, metricRows: metricRows, fillTable: fillTable,
+    planLayers: planLayers, legend: legend, mapKey: mapKey, swatch: swatch, metricRows: metricRows, fillTable: fillTable,
     Train: Train, Player: Player, vehicleColour: vehicleColour, missionColour: missionColour,
     PATH_COLOUR: PATH_COLOUR, START_COLOUR: START_COLOUR, GOAL_COLOUR: GOAL_COLOUR
   };

@@ -122,10 +122,7 @@
     tr.dataset.mission = m.id;
     var name = td(m.id);
     if (corridors[m.id]) {
-      var sw = document.createElement("span");
-      sw.className = "tp-swatch";
-      sw.style.background = corridors[m.id].colour;
-      name.prepend(sw, " ");
+      name.prepend(TP.swatch(corridors[m.id].colour), " ");
     }
     tr.appendChild(name);
     tr.appendChild(td(m.status, "status-" + m.status));

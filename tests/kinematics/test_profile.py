@@ -64,7 +64,6 @@ def test_speed_profile_is_the_fastest_such_profile():
     expect = np.minimum.reduce([np.full(len(s), 1.5), np.sqrt(2 * 0.5 * s), np.sqrt(2 * 0.8 * (20 - s))])
     assert np.allclose(v, expect, atol=1e-9)
     # t: accelerate 3 s (2.25 m), brake 1.875 s (1.40625 m), cruise the rest at 1.5 m/s.
-    assert arrival_times(s, v)[-1] == np.float64(arrival_times(s, v)[-1])
     assert abs(arrival_times(s, v)[-1] - (3 + 1.875 + (20 - 2.25 - 1.40625) / 1.5)) < 1e-3
 
 

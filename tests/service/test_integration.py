@@ -6,7 +6,6 @@ and a client generated from the OpenAPI document.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import sqlite3
@@ -348,7 +347,8 @@ def test_jobs_and_batches_hold_to_the_error_shape(server):
     huge = {**_http_fleet(), "missions": [dict(_http_fleet()["missions"][0], id=f"m{i}") for i in range(501)]}
     r = httpx.post(server.url + "/batches", json=huge)
     assert r.status_code == 422 and "over the limit of 500" in r.text
-    assert math.isfinite(httpx.get(server.url + "/health").json()["pool"]["in_flight"])
+    # Nothing refused was queued: the pool is idle.
+    assert httpx.get(server.url + "/health").json()["pool"]["in_flight"] == 0
 
 
 def test_too_many_batches_at_once_is_a_503_not_a_pile(tmp_path):
