@@ -54,7 +54,25 @@ def load_graph(map_name: str) -> tuple[dict[int, np.ndarray], dict[int, list[tup
 
 def route_distances(edges: dict[int, list[tuple[int, float]]], source: int) -> dict[int, float]:
     """Dijkstra over the directed route graph."""
+    return _dijkstra(edges, source)[0]
+
+
+def shortest_route(edges: dict[int, list[tuple[int, float]]], source: int, target: int) -> list[int] | None:
+    """The nodes of the shortest directed route from source to target, or None if there is none."""
+    dist, previous = _dijkstra(edges, source)
+    if target not in dist:
+        return None
+    route = [target]
+    while route[-1] != source:
+        route.append(previous[route[-1]])
+    return route[::-1]
+
+
+def _dijkstra(
+    edges: dict[int, list[tuple[int, float]]], source: int
+) -> tuple[dict[int, float], dict[int, int]]:
     dist = {source: 0.0}
+    previous: dict[int, int] = {}
     heap = [(0.0, source)]
     while heap:
         d, u = heapq.heappop(heap)
@@ -63,8 +81,9 @@ def route_distances(edges: dict[int, list[tuple[int, float]]], source: int) -> d
         for v, w in edges.get(u, []):
             if d + w < dist.get(v, math.inf):
                 dist[v] = d + w
+                previous[v] = u
                 heapq.heappush(heap, (d + w, v))
-    return dist
+    return dist, previous
 
 
 def straight_pose(x: float, y: float, yaw: float, train: Train) -> np.ndarray:

@@ -16,6 +16,7 @@ rectangle grown, not rounded: conservative).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -111,6 +112,23 @@ class CollisionWorld:
         radii = np.array([b.circumradius for b in train.bodies])
         self._pair_reach = radii[self._pairs[:, 0]] + radii[self._pairs[:, 1]]
         self._limits = train.max_hitch_angles
+
+    def grown(self, margin: float) -> CollisionWorld:
+        """This world with every body grown by ``margin`` (m) more against the map.
+
+        The map's FCL objects and the check counters are shared, so it costs a
+        few body objects; self-overlap and hitch limits are checked as before.
+        """
+        other = copy.copy(self)
+        c = self.clearance + float(margin)
+        other.clearance = c
+        other._bodies = [
+            fcl.CollisionObject(fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform())
+            for b in self.train.bodies
+        ]
+        other._circ = np.array([b.circumradius + c * math.sqrt(2) for b in self.train.bodies])
+        other._inr = np.array([b.inradius + c for b in self.train.bodies])
+        return other
 
     @staticmethod
     def _obstacles(m: GridMap, g: MapGeometry, train: Train) -> list[fcl.CollisionObject]:

@@ -25,6 +25,10 @@ __all__ = ["MIN_DUBINS_RADIUS", "MotionModel"]
 # A differential tractor may turn in place: a Dubins radius this small makes
 # every turn a rotation on the spot (the sampling below keeps checks dense).
 MIN_DUBINS_RADIUS = 0.02
+# Final paths are checked between samples too (MotionModel.verify): intervals are refined down
+# to body moves of VERIFY_STEP_M (m); bodies are grown by half the move plus VERIFY_SLACK_M (m).
+VERIFY_STEP_M = 0.004
+VERIFY_SLACK_M = 0.002
 
 
 class MotionModel:
@@ -62,6 +66,7 @@ class MotionModel:
         hitch = max((t.hitch_offset for t in self.train.trailers), default=0.0)
         self.rollout_step = (self.spacing + hitch * self.spacing / self.radius) * 1.01
         self.motions_checked = 0
+        self._swept: dict[int, CollisionWorld] = {}
 
     # -- tractor curves ------------------------------------------------------------
     def length(self, a: np.ndarray, b: np.ndarray) -> float:
@@ -106,6 +111,48 @@ class MotionModel:
             tractor = subdivide(tractor, math.ceil(moved / self.resolution))
             poses = rollout(tractor, self.train, trailer_yaws, self.rollout_step)
         return poses
+
+    def verify(self, poses: np.ndarray) -> bool:
+        """Whether a whole train motion is free between its samples too, not only at them.
+
+        Used on final paths. Between two samples a body point moves along a path
+        no longer (to within the arc's sagitta) than the distance its body's
+        farthest-moving corner moves, so an obstacle point inside a body midway
+        lies within half that distance of the body at one of the two samples.
+        An interval is therefore free when both its samples are free with every
+        body grown by half its largest corner move, plus :data:`VERIFY_SLACK_M`
+        for what two rollouts of one tractor path may disagree by. Intervals
+        that fail are re-rolled four times finer and tried again, down to moves
+        of :data:`VERIFY_STEP_M`; a motion that still fails there passes within
+        a few millimetres of the map, and is refused.
+        """
+        poses = np.asarray(poses, dtype=float)
+        if len(poses) < 2:
+            return bool(self.world.valid(poses).all())
+        corners = body_corners(poses, self.train)
+        moved = np.hypot(*np.moveaxis(np.diff(corners, axis=0), -1, 0)).reshape(len(poses) - 1, -1).max(axis=1)
+        step = float(moved.max())
+        free = self._grown(step / 2).valid(poses)
+        bad = ~(free[:-1] & free[1:])
+        if not bad.any():
+            return True
+        if step <= VERIFY_STEP_M:
+            return False
+        # Runs of failing intervals, each re-rolled finer from its own first sample.
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
+        for i, j in zip(edges[::2], edges[1::2], strict=True):
+            piece = rollout(subdivide(poses[i : j + 1, 0], 4), self.train, poses[i, 1:, 2], self.rollout_step)
+            if not self.verify(piece):
+                return False
+        return True
+
+    def _grown(self, margin: float) -> CollisionWorld:
+        """The world with bodies grown by ``margin`` plus the slack, rounded up to 0.1 mm (cached)."""
+        key = math.ceil((margin + VERIFY_SLACK_M) * 1e4)
+        world = self._swept.get(key)
+        if world is None:
+            world = self._swept[key] = self.world.grown(key * 1e-4)
+        return world
 
     def valid(self, poses: np.ndarray) -> bool:
         """Whether every train pose of a sequence is valid (stops at the first invalid one)."""

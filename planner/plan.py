@@ -259,7 +259,8 @@ def plan(
         )
         # The first search explores freely (the corridor may be too tight for the train);
         # the anytime restarts below follow the corridor.
-        found = search_fn(model, start_state, goal, replace(options, corridor_bias=0.0), poll, **extra)
+        first = replace(options, corridor_bias=options.corridor_bias * FIRST_CORRIDOR_SHARE)
+        found = search_fn(model, start_state, goal, first, poll, **extra)
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
     lane = GoalLane(model, goal)
@@ -328,6 +329,7 @@ def plan(
 
 # Anytime search: each restart's search limit (s), and no more once a route is this close to the bound.
 RESTART_TIME_S = 1.0
+FIRST_CORRIDOR_SHARE = 0.0
 EARLY_STOP = 0.05
 
 
@@ -411,7 +413,7 @@ def _final(
         if end is not None:
             points.append(np.concatenate([end[:3], [1.0]]))
         poses, s, _ = model.trajectory(points, start_state[3:])
-    ok = bool(model.world.valid(poses).all()) and goal_reached(lane.goal, model.state_of(poses[-1]))
+    ok = goal_reached(lane.goal, model.state_of(poses[-1])) and model.verify(poses)
     return poses, s, ok
 
 

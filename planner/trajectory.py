@@ -140,9 +140,8 @@ def drive(
             smooth_poses, smooth_s, smooth_kappa = _smooth(
                 model, goal, poses, limits.max_curvature_rate, share
             )
-            # Checked exactly as the planner's own final check: every sample, and the goal.
-            ok = bool(model.world.valid(smooth_poses).all())
-            if ok and goal_reached(goal, model.state_of(smooth_poses[-1])):
+            # Checked as the planner's own final check: the goal, and the whole motion.
+            if goal_reached(goal, model.state_of(smooth_poses[-1])) and model.verify(smooth_poses):
                 poses, s, kappa = smooth_poses, smooth_s, smooth_kappa
                 continuous = True
                 break

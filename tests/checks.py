@@ -64,6 +64,26 @@ def check_plan(truth: MapTruth, plan, goal=None, clearance: float = 0.0, step: f
         problems.append(f"trailers re-rolled from the tractor path differ by {drift:.4f} m")
     factor = max(1, math.ceil(float(gaps.max(initial=0)) / step))
     fine = rollout(subdivide(tractor, factor), train, poses[0, 1:, 2], max_step=0.002)
+    found, polys = check_bodies(truth, fine, train, goal, clearance)
+    problems += found
+    # The footprint must hold every body the plan drives: its own samples exactly, the
+    # finely re-rolled ones (between samples) within the 1 cm the drift check allows.
+    own = shapely.polygons(body_corners(poses, train).reshape(-1, 4, 2))
+    outside = ~shapely.covers(shapely.buffer(plan.swept, 1e-6), own)
+    if outside.any():
+        problems.append(f"{int(outside.sum())} plan bodies lie outside the swept footprint")
+    outside = ~shapely.covers(shapely.buffer(plan.swept, 0.01), polys.ravel())
+    if outside.any():
+        problems.append(f"{int(outside.sum())} bodies between samples lie outside the footprint")
+    return problems
+
+
+def check_bodies(truth: MapTruth, fine: np.ndarray, train, goal=None, clearance: float = 0.0):
+    """Problems of a finely sampled (K, N+1, 3) train motion: map, hitch limits, self-overlap, goal.
+
+    Returns the problems and the (K, N+1) body polygons, so a caller can test them further.
+    """
+    problems = []
     corners = body_corners(fine, train)
     polys = shapely.polygons(corners.reshape(-1, 4, 2))
     hits = truth.overlapping(polys, clearance).reshape(corners.shape[:2])
@@ -91,13 +111,4 @@ def check_plan(truth: MapTruth, plan, goal=None, clearance: float = 0.0, step: f
             and np.abs(wrap_angle(np.diff(end[:, 2]))).max() > goal.straight_tolerance + 1e-6
         ):
             problems.append("train not straight at the goal")
-    # The footprint must hold every body the plan drives: its own samples exactly, the
-    # finely re-rolled ones (between samples) within the 1 cm the drift check allows.
-    own = shapely.polygons(body_corners(poses, train).reshape(-1, 4, 2))
-    outside = ~shapely.covers(shapely.buffer(plan.swept, 1e-6), own)
-    if outside.any():
-        problems.append(f"{int(outside.sum())} plan bodies lie outside the swept footprint")
-    outside = ~shapely.covers(shapely.buffer(plan.swept, 0.01), polys.ravel())
-    if outside.any():
-        problems.append(f"{int(outside.sum())} bodies between samples lie outside the footprint")
-    return problems
+    return problems, polys

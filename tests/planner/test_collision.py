@@ -124,3 +124,41 @@ def test_self_collision_and_hitch_limits():
     assert strict.first_bad_vehicle(bent[0]) == 2
     straight = chain_positions(np.array([[20.0, 8.0, 0.0]]), np.zeros((1, 4)), train)
     assert strict.valid(straight).all() and world.explain(straight[0]) == []
+
+
+def test_verify_covers_the_motion_between_samples():
+    """A final path's check (MotionModel.verify) refuses every motion that clips the map between samples.
+
+    Coarse samples (0.8 m of body travel) make clipped corners common; each
+    accepted motion is re-rolled 40 times finer and checked with shapely.
+    """
+    from tests.checks import MapTruth, check_bodies
+    from trailerplan.kinematics.rollout import rollout, subdivide
+    from trailerplan.planner.motion import MotionModel
+
+    m = load_map("nav2-depot")
+    train = benchmark_train()
+    world = CollisionWorld(m, CACHE.get(m), train)
+    model = MotionModel(world, 0.8)
+    truth = MapTruth(m)
+    rng = np.random.default_rng(5)
+    near = sample_poses(m, train, 20000, rng, near=True)[:, 0]
+    starts = chain_positions(near, np.repeat(near[:, 2:], train.n_vehicles - 1, axis=1), train)
+    starts = starts[world.valid(starts)]
+    clipped = accepted = 0
+    for pose in starts[:800]:
+        state = model.state_of(pose)
+        heading = pose[0, 2] + rng.uniform(-1.0, 1.0)
+        reach = rng.uniform(0.5, 2.0)
+        target = state[:3] + [reach * np.cos(heading), reach * np.sin(heading), rng.uniform(-1.0, 1.0)]
+        ok, poses = model.motion(state, target)
+        if not ok:
+            continue
+        fine = rollout(subdivide(poses[:, 0], 40), train, poses[0, 1:, 2], max_step=0.002)
+        problems, _ = check_bodies(truth, fine, train)
+        clipped += bool(problems)
+        if model.verify(poses):
+            accepted += 1
+            assert not problems, problems
+    assert clipped > 0, "no motion clipped the map between samples: the test proves nothing"
+    assert accepted > 50
