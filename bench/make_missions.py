@@ -17,6 +17,7 @@ solves them, so the hard ones stay in the set.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
@@ -58,7 +59,7 @@ def filleted(points: np.ndarray, radius: float, step: float = STEP_M) -> np.ndar
     if (before + after > lengths + 1e-9).any():
         return None
     pieces = []
-    for i, (h, length) in enumerate(zip(headings, lengths)):
+    for i, (h, length) in enumerate(zip(headings, lengths, strict=True)):
         a = points[i] + (points[i + 1] - points[i]) * (before[i] / length)
         run = length - before[i] - after[i]
         s = np.linspace(0.0, run, max(2, math.ceil(run / step) + 1))
@@ -120,7 +121,7 @@ def main(map_name: str, count: int, seed: int = 2026) -> None:
             rejected["no_route"] += 1
             continue
         route = [s, *middle, g]
-        graph_m = sum(weight[u, v] for u, v in zip(route, route[1:]))
+        graph_m = sum(weight[u, v] for u, v in itertools.pairwise(route))
         if graph_m < MIN_ROUTE_M:
             rejected["short"] += 1
             continue

@@ -1,14 +1,17 @@
-"""Planning benchmark on the route-graph mission sets (bench/missions/*.json).
+"""Planning benchmark on the route-graph witness mission sets (bench/missions/*.json).
 
-Every mission is planned by our planner and by the baseline (OMPL control RRT
-with random controls) in the same process, with the same 5 s limit and seed;
-every solved plan is re-checked independently (tests/checks.py: trailers
-re-rolled from the tractor path, every body checked against the map at 2 cm).
-Prints JSON: success rate, planning-time percentiles, path length against the
-route-graph reference, corridor width, re-check passes, and our figures as
-ratios to the baseline's.
+Every mission is planned by each variant in the same process, with the same
+5 s limit and seed: today's default (``rrt``), the first-solution RRT it
+replaced (``rrt-first``, the baseline) and OMPL's control RRT. Every solved
+plan is re-checked independently (tests/checks.py: trailers re-rolled from the
+tractor path, every body checked against the map at 2 cm); a plan that fails
+the re-check counts as a failure. Prints JSON: success, search and total time
+percentiles, length against the witness route (``length_ratio``), against
+``lower_bound_m`` and against the best of K long runs of the first-solution
+planner (bench/references/, made by bench/references.py), turning-direction
+changes, and the default's figures as ratios to the baseline's.
 
-    python bench/planning.py [--quick] [--planners rrt,control-rrt]
+    python bench/planning.py [--quick] [--planners rrt,rrt-first] [--maps nav2-depot]
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import MISSIONS_DIR, benchmark_train, emit, percentile
+from common import BENCH_DIR, MISSIONS_DIR, benchmark_train, emit, percentile
+from references import load as load_references
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -40,7 +44,16 @@ VARIANTS: dict[str, dict] = {
 }
 
 
-def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: float, seed: int) -> dict:
+def run(
+    planner: str,
+    missions: list[dict],
+    grid_map,
+    cache,
+    truth,
+    time_limit: float,
+    seed: int,
+    references: dict[str, dict] | None,
+) -> dict:
     train = benchmark_train()
     heuristics = HeuristicCache()
     rows = []
@@ -67,14 +80,20 @@ def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: 
                 total_time_s=result.metrics["total_time_s"],
                 over_lower_bound=result.metrics.get("length_over_lower_bound"),
                 corridor_width_m=result.metrics["corridor_width_m"],
+                turn_changes_per_10m=result.metrics["turn_changes_per_10m"],
+                total_turning_rad=result.metrics["total_turning_rad"],
                 recheck_ok=not problems,
                 problems=problems,
             )
+            best = (references or {}).get(m["id"], {}).get("best_m")
+            if best:
+                row["over_best_of_k"] = round(result.metrics["length_m"] / best, 4)
         rows.append(row)
         print(f"{planner} {m['id']}: {row['status']} {row.get('planning_time_s')}", file=sys.stderr)
     solved = [r for r in rows if r["status"] == "solved"]
     ok = [r for r in solved if r["recheck_ok"]]
     times = [r["planning_time_s"] for r in solved]
+    over_best = [r["over_best_of_k"] for r in solved if "over_best_of_k" in r]
     return {
         "planner": planner,
         "missions": len(rows),
@@ -95,6 +114,16 @@ def run(planner: str, missions: list[dict], grid_map, cache, truth, time_limit: 
         "length_over_lower_bound_median": percentile(
             [r["over_lower_bound"] for r in solved if r["over_lower_bound"]], 50
         ),
+        "length_over_best_of_k": {
+            "p50": percentile(over_best, 50),
+            "p90": percentile(over_best, 90),
+            "missions": len(over_best),
+        },
+        "turn_changes_per_10m": {
+            "p50": percentile([r["turn_changes_per_10m"] for r in solved], 50),
+            "p90": percentile([r["turn_changes_per_10m"] for r in solved], 90),
+        },
+        "total_turning_rad_median": percentile([r["total_turning_rad"] for r in solved], 50),
         "corridor_width_m_median": percentile([r["corridor_width_m"] for r in solved], 50),
         "rows": rows,
     }
@@ -120,7 +149,11 @@ def main() -> None:
         missions = doc["missions"][:5] if args.quick else doc["missions"]
         grid_map = load_map(doc["map"])
         truth = MapTruth(grid_map)
-        results = {p: run(p, missions, grid_map, cache, truth, args.time_limit, args.seed) for p in planners}
+        references = load_references(doc["map"], path)
+        results = {
+            p: run(p, missions, grid_map, cache, truth, args.time_limit, args.seed, references)
+            for p in planners
+        }
         if not args.rows:
             for r in results.values():
                 r.pop("rows")
@@ -141,6 +174,17 @@ def main() -> None:
                     if base["length_ratio_median"] and ours["length_ratio_median"]
                     else None
                 ),
+                "total_time_p50": (
+                    round(ours["total_time_s"]["p50"] / base["total_time_s"]["p50"], 3)
+                    if base["total_time_s"]["p50"] and ours["total_time_s"]["p50"]
+                    else None
+                ),
+            }
+        if references is not None:
+            entry["best_of_k"] = {
+                "runs": 10,
+                "missions_with_reference": sum(r["best_m"] is not None for r in references.values()),
+                "stamp": json.loads((BENCH_DIR / "references" / f"{doc['map']}.json").read_text())["stamp"],
             }
         out["maps"][doc["map"]] = entry
     all_solved = [r for e in out["maps"].values() for r in [e["results"][planners[0]]]]

@@ -18,6 +18,7 @@ import argparse
 import hashlib
 import json
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -68,10 +69,12 @@ def _runs(job: tuple[str, dict]) -> dict:
     train = benchmark_train()
     goal = Goal(*mission["goal"])
     lengths: dict[str, float | None] = {}
+    seconds: dict[str, float] = {}
     for planner, seed in RUNS:
-        result = plan(
-            grid_map, train, Start(*mission["start"]), goal, PlanOptions(planner=planner, seed=seed, **LONG_RUN)
-        )
+        options = PlanOptions(planner=planner, seed=seed, **LONG_RUN)
+        t = time.perf_counter()
+        result = plan(grid_map, train, Start(*mission["start"]), goal, options)
+        seconds[f"{planner}:{seed}"] = round(time.perf_counter() - t, 2)
         ok = result.solved and not check_plan(truth, result, goal)
         lengths[f"{planner}:{seed}"] = round(result.metrics["length_m"], 4) if ok else None
     found = {k: v for k, v in lengths.items() if v is not None}
@@ -83,6 +86,7 @@ def _runs(job: tuple[str, dict]) -> dict:
         "best_run": best,
         "solved_runs": len(found),
         "lengths": lengths,
+        "seconds": seconds,
     }
 
 
@@ -93,6 +97,7 @@ def main() -> None:
     args = ap.parse_args()
     wanted = set(filter(None, args.maps.split(",")))
     REFERENCES_DIR.mkdir(exist_ok=True)
+    made = stamp()  # the code the runs use: taken before they start
     for path in sorted(MISSIONS_DIR.glob("*.json")):
         doc = json.loads(path.read_text())
         if wanted and doc["map"] not in wanted:
@@ -104,7 +109,7 @@ def main() -> None:
             "missions_digest": digest(path),
             "runs": [f"{p}:{s}" for p, s in RUNS],
             "options": LONG_RUN,
-            "stamp": stamp(),
+            "stamp": made,
             "rows": rows,
         }
         (REFERENCES_DIR / f"{doc['map']}.json").write_text(json.dumps(out, indent=1) + "\n")

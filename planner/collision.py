@@ -114,7 +114,7 @@ class CollisionWorld:
         self._limits = train.max_hitch_angles
 
     def grown(self, margin: float) -> CollisionWorld:
-        """This world with every body grown by ``margin`` (m) more against the map.
+        """A copy of this world with every body grown by ``margin`` (m) more against the map.
 
         The map's FCL objects and the check counters are shared, so it costs a
         few body objects; self-overlap and hitch limits are checked as before.

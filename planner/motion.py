@@ -130,8 +130,7 @@ class MotionModel:
         if len(poses) < 2:
             return bool(self.world.valid(poses).all())
         corners = body_corners(poses, self.train)
-        moved = np.hypot(*np.moveaxis(np.diff(corners, axis=0), -1, 0)).reshape(len(poses) - 1, -1).max(axis=1)
-        step = float(moved.max())
+        step = float(np.hypot(*np.moveaxis(np.diff(corners, axis=0), -1, 0)).max())
         free = self._grown(step / 2).valid(poses)
         bad = ~(free[:-1] & free[1:])
         if not bad.any():

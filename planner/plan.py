@@ -450,6 +450,7 @@ def _assemble(
         "max_lateral_accel_mps2": round(float(trajectory.lateral_accel.max()), 4),
         "curvature_continuous": trajectory.continuous,
         "max_curvature_rate_per_m2": round(_steepest(trajectory.kappa, s), 4),
+        **turning_metrics(poses[:, 0], s),
     }
     return Plan(
         "solved",
@@ -466,6 +467,45 @@ def _assemble(
         v=trajectory.v,
         kappa=trajectory.kappa,
     )
+
+
+# Curvature (1/m) below which the tractor counts as driving straight, neither left nor right.
+TURNING_CURVATURE = 0.05
+
+
+def turning_metrics(tractor: np.ndarray, s: np.ndarray) -> dict[str, float]:
+    """How much a path winds: turning-direction changes per 10 m, and the total heading change.
+
+    Args:
+        tractor: (K, 3) tractor poses (m, rad).
+        s: (K,) arc length (m).
+
+    Returns:
+        ``turn_changes_per_10m``: left-to-right or right-to-left changes (a
+        straight between two turns the same way is none) per 10 m of path;
+        ``total_turning_rad``: the sum of absolute heading changes.
+
+    >>> import numpy as np
+    >>> a = np.linspace(0, np.pi / 2, 50)
+    >>> left = np.column_stack([np.sin(a), 1 - np.cos(a), a])  # a quarter turn left ...
+    >>> right = np.column_stack([2 - np.cos(a), 1 + np.sin(a), np.pi / 2 - a])  # ... then right
+    >>> path = np.vstack([left, right[1:]])
+    >>> s = np.concatenate([[0], np.cumsum(np.hypot(*np.diff(path[:, :2], axis=0).T))])
+    >>> m = turning_metrics(path, s)
+    >>> round(m["total_turning_rad"], 3), round(float(m["turn_changes_per_10m"] * s[-1] / 10), 3)
+    (3.142, 1.0)
+    """
+    dyaw = wrap_angle(np.diff(tractor[:, 2]))
+    ds = np.diff(s)
+    moving = ds > 1e-9
+    side = np.sign(dyaw[moving]) * (np.abs(dyaw[moving]) > TURNING_CURVATURE * ds[moving])
+    turns = side[side != 0]
+    changes = int(np.count_nonzero(np.diff(turns))) if len(turns) > 1 else 0
+    length = float(s[-1]) if len(s) else 0.0
+    return {
+        "turn_changes_per_10m": round(10.0 * changes / length, 4) if length > 0 else 0.0,
+        "total_turning_rad": round(float(np.abs(dyaw).sum()), 4),
+    }
 
 
 def _steepest(kappa: np.ndarray, s: np.ndarray) -> float:

@@ -228,6 +228,10 @@ class MetricsOut(BaseModel):
     length_over_lower_bound: float | None = Field(None, description="length_m / lower_bound_m")
     candidates: int | None = Field(None, description="searches whose routes were compared (anytime)")
     restarts: int | None = Field(None, description="the restarts option the plan had")
+    turn_changes_per_10m: float | None = Field(
+        None, description="left-to-right or right-to-left turning changes per 10 m of path"
+    )
+    total_turning_rad: float | None = Field(None, description="sum of the tractor's absolute heading changes")
 
 
 class FeatureCollectionOut(BaseModel):

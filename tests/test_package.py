@@ -83,9 +83,9 @@ def test_distribution_installs_one_top_level_name(tmp_path):
 
 def test_doctests_pass(tmp_path):
     code = (
-        "import doctest, sys, trailerplan, trailerplan.errors, trailerplan._parse\n"
+        "import doctest, sys, trailerplan, trailerplan.errors, trailerplan._parse, trailerplan.planner.plan\n"
         "total = 0\n"
-        "for mod in (trailerplan, trailerplan.errors, trailerplan._parse):\n"
+        "for mod in (trailerplan, trailerplan.errors, trailerplan._parse, trailerplan.planner.plan):\n"
         "    r = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)\n"
         "    total += r.attempted\n"
         "    assert r.failed == 0, (mod.__name__, r)\n"

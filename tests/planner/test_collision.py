@@ -150,7 +150,8 @@ def test_verify_covers_the_motion_between_samples():
         state = model.state_of(pose)
         heading = pose[0, 2] + rng.uniform(-1.0, 1.0)
         reach = rng.uniform(0.5, 2.0)
-        target = state[:3] + [reach * np.cos(heading), reach * np.sin(heading), rng.uniform(-1.0, 1.0)]
+        offset = np.array([reach * np.cos(heading), reach * np.sin(heading), rng.uniform(-1.0, 1.0)])
+        target = state[:3] + offset
         ok, poses = model.motion(state, target)
         if not ok:
             continue
