@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from trailerplan.kinematics.rollout import wrap_angle
@@ -192,14 +193,41 @@ def track_path(
     tx, ty = d[:, 0] / np.maximum(seg, 1e-12), d[:, 1] / np.maximum(seg, 1e-12)
     ff = np.asarray(feedforward, dtype=float)
     ff_rate = np.diff(ff) / np.maximum(seg, 1e-12)
-    k_e, k_th, k_k = gains
-    x, y, th = float(ref[0, 0]), float(ref[0, 1]), float(ref[0, 2])
-    kap = float(np.clip(ff[0], -max_curvature, max_curvature))
+    k_e, k_th, k_k = (float(g) for g in gains)
+    poses, kappa = _track(
+        ref, seg, tx, ty, ff, ff_rate, float(max_rate), float(max_curvature), float(step), k_e, k_th, k_k
+    )
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    return poses, kappa
+
+
+# The controller's loop, compiled: thousands of steps per drive, each a few scalar operations.
+@numba.njit(cache=True)
+def _track(
+    ref: np.ndarray,
+    seg: np.ndarray,
+    tx: np.ndarray,
+    ty: np.ndarray,
+    ff: np.ndarray,
+    ff_rate: np.ndarray,
+    max_rate: float,
+    max_curvature: float,
+    step: float,
+    k_e: float,
+    k_th: float,
+    k_k: float,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    x, y, th = ref[0, 0], ref[0, 1], ref[0, 2]
+    kap = min(max(ff[0], -max_curvature), max_curvature)
     j = 0
     last = len(seg) - 1
-    out = [(x, y, th)]
-    kout = [kap]
-    for _ in range(int(3 * seg.sum() / step) + 10):
+    n = int(3 * seg.sum() / step) + 10
+    out = np.empty((n + 1, 3))
+    kout = np.empty(n + 1)
+    out[0, 0], out[0, 1], out[0, 2] = x, y, th
+    kout[0] = kap
+    m = 1
+    for _ in range(n):
         # Nearest point of the reference, searching forwards from the last one.
         while j < last:
             if (x - ref[j + 1, 0]) * tx[j + 1] + (y - ref[j + 1, 1]) * ty[j + 1] < 0:
@@ -210,7 +238,7 @@ def track_path(
             break
         f = min(max(u / max(seg[j], 1e-12), 0.0), 1.0)
         e = -(x - ref[j, 0]) * ty[j] + (y - ref[j, 1]) * tx[j]  # left of the path is positive
-        e_th = float(wrap_angle(th - math.atan2(ty[j], tx[j])))
+        e_th = (th - math.atan2(ty[j], tx[j]) + math.pi) % (2 * math.pi) - math.pi
         kff = ff[j] + f * (ff[j + 1] - ff[j])
         rate = ff_rate[j] - (k_e * e + k_th * e_th + k_k * (kap - kff))
         new = kap + min(max(rate, -max_rate), max_rate) * step
@@ -220,11 +248,10 @@ def track_path(
         y += step * math.sin(th + 0.5 * mean * step)
         th += mean * step
         kap = new
-        out.append((x, y, th))
-        kout.append(kap)
-    poses = np.array(out)
-    poses[:, 2] = wrap_angle(poses[:, 2])
-    return poses, np.array(kout)
+        out[m, 0], out[m, 1], out[m, 2] = x, y, th
+        kout[m] = kap
+        m += 1
+    return out[:m].copy(), kout[:m].copy()
 
 
 def lateral_demand(poses: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

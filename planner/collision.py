@@ -322,6 +322,27 @@ class CollisionWorld:
             out[k] = 0.0 if off[k].any() else best
         return out
 
+    def min_clearance(self, poses: np.ndarray) -> float:
+        """The smallest of :meth:`clearance_of` over all poses, measuring far fewer bodies.
+
+        One bound for the whole sequence: bodies are measured in order of their
+        lower bounds until the next lower bound cannot beat the best distance.
+        """
+        poses = np.asarray(poses, dtype=float)
+        centres = body_centres(poses, self.train)
+        d_free, off = self._field(self._geometry.free_distance, centres)
+        if off.any():
+            return 0.0
+        lower = np.maximum(0.0, d_free - 2 * self._half_diag - self._circ).ravel()
+        best = float(np.maximum(0.0, d_free + self._half_diag - self._inr).min())
+        n = self.train.n_vehicles
+        for i in np.argsort(lower, kind="stable"):
+            if lower[i] >= best:
+                break
+            k, v = divmod(int(i), n)
+            best = min(best, self._fcl_distance(v, centres[k, v, 0], centres[k, v, 1], poses[k, v, 2]))
+        return best
+
     def _fcl_distance(self, vehicle: int, cx: float, cy: float, yaw: float) -> float:
         obj = self._placed(vehicle, cx, cy, yaw)
         data = fcl.DistanceData(request=fcl.DistanceRequest())

@@ -59,6 +59,24 @@ class Field:
         h, w = self.dist.shape
         return float(self.dist[r, c]) if 0 <= r < h and 0 <= c < w else math.inf
 
+    def all_open(self, xy: np.ndarray) -> bool:
+        """Whether every point may hold the axle on a way to the goal (a finite cell of the field).
+
+        A point on an infinite cell is surely blocked for the axle, or cut off
+        from the goal, on the eroded map: no valid path to the goal passes it.
+
+        Args:
+            xy: (K, 2) points (m).
+        """
+        xy = np.asarray(xy, dtype=float)
+        r = np.floor((xy[:, 1] - self.origin[1]) / self.cell).astype(np.int64)
+        c = np.floor((xy[:, 0] - self.origin[0]) / self.cell).astype(np.int64)
+        h, w = self.dist.shape
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        if not inside.all():
+            return False
+        return bool(np.isfinite(self.dist[r, c]).all())
+
     def lower_bound(self, x: float, y: float, goal_xy: tuple[float, float], tolerance: float) -> float:
         """A length (m) no tractor path from ``(x, y)`` to within ``tolerance`` of the goal can undercut."""
         straight = math.hypot(x - goal_xy[0], y - goal_xy[1]) - tolerance

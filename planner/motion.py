@@ -19,6 +19,7 @@ from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
 from trailerplan.kinematics.train import Train
 from trailerplan.planner.collision import CollisionWorld
 from trailerplan.planner.dubins import sample_dubins
+from trailerplan.planner.heuristic import Field
 
 __all__ = ["MIN_DUBINS_RADIUS", "MotionModel"]
 
@@ -67,6 +68,9 @@ class MotionModel:
         self.rollout_step = (self.spacing + hitch * self.spacing / self.radius) * 1.01
         self.motions_checked = 0
         self._swept: dict[int, CollisionWorld] = {}
+        # The goal's obstacle heuristic, if set: motions whose tractor crosses its blocked
+        # cells are refused before any rollout (planner.plan sets it).
+        self.field: Field | None = None
 
     # -- tractor curves ------------------------------------------------------------
     def length(self, a: np.ndarray, b: np.ndarray) -> float:
@@ -170,6 +174,8 @@ class MotionModel:
         """
         self.motions_checked += 1
         tractor = self.curve(start[:3], target[:3])
+        if self.field is not None and not self.field.all_open(tractor[:, :2]):
+            return False, np.zeros((0, self.train.n_vehicles, 3))
         trailers = start[3:]
         # Cheap rejection first: where the motion ends.
         poses = self.roll(tractor, trailers)

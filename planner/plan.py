@@ -238,6 +238,8 @@ def plan(
     inputs = _inputs(grid_map, train, start, goal, options)
     field = (heuristics or HeuristicCache(1)).get(grid_map, _inscribed(train, options), (goal.x, goal.y))
     bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
+    if math.isfinite(field.at(start.x, start.y)):
+        model.field = field
     if options.planner.startswith("control-"):
         from trailerplan.planner.baseline import control_search
 
@@ -433,13 +435,13 @@ def _assemble(
     left, right = _corridor_profile(poses, s, train, path_xy)
     hitch = np.abs(wrap_angle(poses[:, :-1, 2] - poses[:, 1:, 2]))
     offtracking = tracking_errors(poses, path_xy).max(axis=0) if train.trailers else np.zeros(0)
-    clearance = world.clearance_of(poses)
+    clearance = world.min_clearance(poses)
     metrics = {
         "length_m": round(float(s[-1]), 4),
         "planning_time_s": round(search_time, 4),
         "optimize_time_s": round(optimize_time, 4),
         "total_time_s": round(time.perf_counter() - t0, 4),
-        "min_clearance_m": round(float(clearance.min()), 4),
+        "min_clearance_m": round(clearance, 4),
         "max_hitch_angle_rad": round(float(hitch.max(initial=0.0)), 4),
         "max_offtracking_m": [round(float(v), 4) for v in offtracking],
         "corridor_width_m": round(float(left.max() + right.max()), 4),

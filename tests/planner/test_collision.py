@@ -109,6 +109,26 @@ def test_clearance_margin_and_distance():
     assert "vehicle 0 (tractor) overlaps" in margin.explain(pose[0])[0]
 
 
+@pytest.mark.parametrize("name", ["nav2-depot", "demo-warehouse"])
+def test_min_clearance_is_the_smallest_distance_to_the_map(name):
+    """The plan's ``min_clearance_m`` against shapely's distance of every body to the blocked cells."""
+    from tests.checks import MapTruth
+
+    m = load_map(name)
+    train = benchmark_train()
+    world = CollisionWorld(m, CACHE.get(m), train)
+    truth = MapTruth(m)
+    rng = np.random.default_rng(11)
+    poses = sample_poses(m, train, 4000, rng, near=True)
+    poses = poses[world.valid(poses)][:60]
+    assert len(poses) > 20
+    polys = shapely.polygons(body_corners(poses, train).reshape(-1, 4, 2))
+    geoms = truth.geoms[truth.tree.query_nearest(polys, all_matches=False)[1]]
+    expected = float(shapely.distance(polys, geoms).min())
+    assert world.min_clearance(poses) == pytest.approx(expected, abs=2e-3)
+    assert world.min_clearance(poses) == pytest.approx(float(world.clearance_of(poses).min()), abs=1e-9)
+
+
 def test_self_collision_and_hitch_limits():
     m = load_map("demo-warehouse")
     train = make_train("on_axle", n=4, link=0.7, max_hitch_angle=3.0)

@@ -106,3 +106,44 @@ def test_every_plan_is_at_least_its_lower_bound():
         p.metrics["length_m"] / p.metrics["lower_bound_m"], rel=1e-3
     )
     assert math.isfinite(p.metrics["lower_bound_m"])
+
+
+@pytest.mark.parametrize("name", ["nav2-depot", "nav2-warehouse"])
+def test_the_field_never_closes_a_place_a_valid_tractor_can_be(name):
+    """Motions are refused on the field's infinite cells: every valid pose must lie on a finite one.
+
+    Valid straight trains (the collision world's verdict) are sampled near the
+    map's walls, where erosion errors would show; each one's tractor cell must
+    be open in the eroded graph the fields are computed on.
+    """
+    from tests.scenes import benchmark_train
+    from trailerplan.kinematics.rollout import chain_positions
+    from trailerplan.maps.bundled import load_map
+    from trailerplan.maps.geometry import GeometryCache
+    from trailerplan.planner.collision import CollisionWorld
+    from trailerplan.planner.heuristic import _graph
+
+    m = load_map(name)
+    train = benchmark_train()
+    world = CollisionWorld(m, GeometryCache().get(m), train)
+    body = train.tractor.body
+    radius = min(body.front, body.rear, body.width / 2)
+    graph = _graph(m, radius)
+    rng = np.random.default_rng(3)
+    rows, cols = np.nonzero(m.blocked & ~np.roll(m.blocked, 1, axis=0))
+    pick = rng.integers(0, len(rows), 20000)
+    xy = np.stack([m.origin[0] + cols[pick] * m.resolution, m.origin[1] + rows[pick] * m.resolution], 1)
+    xy += rng.normal(0, 0.4, xy.shape)
+    yaw = rng.uniform(-np.pi, np.pi, len(xy))
+    poses = chain_positions(np.column_stack([xy, yaw]), np.repeat(yaw[:, None], 3, axis=1), train)
+    valid = poses[world.valid(poses)][:, 0, :2]
+    assert len(valid) > 500
+    r = np.floor((valid[:, 1] - graph.origin[1]) / graph.cell).astype(int)
+    c = np.floor((valid[:, 0] - graph.origin[0]) / graph.cell).astype(int)
+    assert (graph.index[r, c] >= 0).all(), "a valid tractor position lies on a cell the erosion closed"
+    # Non-vacuous: the field does close cells, and a line through a wall is refused.
+    assert (graph.index < 0).mean() > 0.01
+    field = distance_field(m, radius, tuple(valid[0]))
+    assert field.all_open(valid[:1])
+    through = np.linspace(valid[0], valid[0] + [60.0, 0.0], 400)
+    assert not field.all_open(through)
