@@ -63,7 +63,56 @@ def shortcut(
         if not rejoined:
             end = new_end
         lengths = [model.length(a, b) for a, b in itertools.pairwise(w)]
+    # Then each waypoint's own pose: an RRT waypoint keeps the random heading it was sampled
+    # with, which bends the curves on both sides of it. Try it along its neighbours' chord.
+    for _ in range(_HEADING_PASSES):
+        changed = False
+        for k in range(1, len(w) - 1):
+            if time.perf_counter() > deadline:
+                break
+            a, b = w[k - 1], w[k + 1]
+            for pose in _heading_choices(a, w[k], b):
+                if model.length(a, pose) + model.length(pose, b) >= lengths[k - 1] + lengths[k] - 1e-3:
+                    continue
+                result = _try_pose(model, lane, w, k, pose)
+                if result is None:
+                    continue
+                new_tail, rejoined, new_end = result
+                w = w[:k] + new_tail
+                if not rejoined:
+                    end = new_end
+                lengths = [model.length(p, q) for p, q in itertools.pairwise(w)]
+                changed = True
+                break
+        if not changed:
+            break
     return w, end
+
+
+# Passes of the waypoint-heading improvement over the whole path.
+_HEADING_PASSES = 2
+
+
+def _heading_choices(a: np.ndarray, p: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+    """Poses for waypoint ``p`` between ``a`` and ``b``, best first.
+
+    On its spot along their chord, or half way to it; then a third of the way
+    towards the chord's midpoint, along the chord.
+    """
+    chord = float(np.arctan2(b[1] - a[1], b[0] - a[0]))
+    half = float(p[2] + 0.5 * wrap_angle(chord - p[2]))
+    mid = p[:2] + (0.5 * (a[:2] + b[:2]) - p[:2]) / 3
+    return [np.array([p[0], p[1], chord]), np.array([p[0], p[1], half]), np.array([mid[0], mid[1], chord])]
+
+
+def _try_pose(
+    model: MotionModel, lane: GoalLane, w: list[np.ndarray], k: int, pose: np.ndarray
+) -> tuple[list[np.ndarray], bool, np.ndarray | None] | None:
+    """Move waypoint ``w[k]`` to ``pose`` and re-roll from ``w[k - 1]`` until the chain rejoins."""
+    ok, poses = model.motion(w[k - 1], pose)
+    if not ok:
+        return None
+    return _reroll(model, lane, w, k, model.state_of(poses[-1]))
 
 
 def _try(
@@ -79,7 +128,13 @@ def _try(
     ok, poses = model.motion(w[i], w[j])
     if not ok:
         return None
-    cur = model.state_of(poses[-1])
+    return _reroll(model, lane, w, j, model.state_of(poses[-1]))
+
+
+def _reroll(
+    model: MotionModel, lane: GoalLane, w: list[np.ndarray], j: int, cur: np.ndarray
+) -> tuple[list[np.ndarray], bool, np.ndarray | None] | None:
+    """The path's tail after a new state ``cur`` in place of ``w[j]``: re-rolled until it rejoins."""
     tail = [cur]
     for k in range(j, len(w) - 1):
         if np.abs(wrap_angle(cur[3:] - w[k][3:])).max(initial=0.0) < _REJOINED:
