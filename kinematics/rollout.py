@@ -341,6 +341,9 @@ def chain_positions(tractor_poses: np.ndarray, headings: np.ndarray, train: Trai
     """
     tractor_poses = np.asarray(tractor_poses, dtype=float)
     headings = np.asarray(headings, dtype=float)
+    if tractor_poses.ndim == 2 and headings.ndim == 2:
+        # The planner's case, once per motion: one compiled pass instead of a dozen array operations.
+        return _chain_kernel(tractor_poses, headings, train.hitch_offsets, train.link_lengths)
     yaw = np.concatenate([tractor_poses[..., 2:3], headings], axis=-1)  # (..., N+1)
     u = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)  # (..., N+1, 2)
     D = train.hitch_offsets[:, None]
@@ -350,6 +353,27 @@ def chain_positions(tractor_poses: np.ndarray, headings: np.ndarray, train: Trai
     origin = np.zeros((*step.shape[:-2], 1, 2))
     xy = tractor_poses[..., None, :2] - np.concatenate([origin, np.cumsum(step, axis=-2)], axis=-2)
     return np.concatenate([xy, wrap_angle(yaw)[..., None]], axis=-1)
+
+
+@numba.njit(cache=True)
+def _chain_kernel(
+    tractor: np.ndarray, headings: np.ndarray, hitch: np.ndarray, link: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    k, n = headings.shape
+    out = np.empty((k, n + 1, 3))
+    for i in range(k):
+        x, y = tractor[i, 0], tractor[i, 1]
+        yaw = tractor[i, 2]
+        out[i, 0, 0], out[i, 0, 1] = x, y
+        out[i, 0, 2] = (yaw + np.pi) % (2 * np.pi) - np.pi
+        for j in range(n):
+            nxt = headings[i, j]
+            x -= hitch[j] * math.cos(yaw) + link[j] * math.cos(nxt)
+            y -= hitch[j] * math.sin(yaw) + link[j] * math.sin(nxt)
+            out[i, j + 1, 0], out[i, j + 1, 1] = x, y
+            out[i, j + 1, 2] = (nxt + np.pi) % (2 * np.pi) - np.pi
+            yaw = nxt
+    return out
 
 
 def rollout(

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 import fcl
+import numba
 import numpy as np
 
 from trailerplan.kinematics.geometry import body_centres, body_corners
@@ -107,11 +108,24 @@ class CollisionWorld:
         self._circ = np.array([b.circumradius + c * math.sqrt(2) for b in train.bodies])
         self._inr = np.array([b.inradius + c for b in train.bodies])
         self._half_diag = grid_map.resolution * math.sqrt(2) / 2
+        self._halves = self._half_discs(train, c)
+        self._offsets = np.array([b.centre_offset for b in train.bodies])
         n = train.n_vehicles
         self._pairs = np.array([(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int).reshape(-1, 2)
         radii = np.array([b.circumradius for b in train.bodies])
         self._pair_reach = radii[self._pairs[:, 0]] + radii[self._pairs[:, 1]]
         self._limits = train.max_hitch_angles
+
+    @staticmethod
+    def _half_discs(train: Train, c: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each (grown) body's front and rear halves, as offsets and radii.
+
+        Returns the offset of each half's centre along the body from its centre,
+        (V,), and the radius of the disc that holds each half, (V,).
+        """
+        length = np.array([b.length + 2 * c for b in train.bodies])
+        width = np.array([b.width + 2 * c for b in train.bodies])
+        return length / 4, np.hypot(length / 4, width / 2)
 
     def grown(self, margin: float) -> CollisionWorld:
         """A copy of this world with every body grown by ``margin`` (m) more against the map.
@@ -128,6 +142,7 @@ class CollisionWorld:
         ]
         other._circ = np.array([b.circumradius + c * math.sqrt(2) for b in self.train.bodies])
         other._inr = np.array([b.inradius + c for b in self.train.bodies])
+        other._halves = self._half_discs(self.train, c)
         return other
 
     @staticmethod
@@ -161,14 +176,6 @@ class CollisionWorld:
         off = (row < 1) | (row > h - 2) | (col < 1) | (col > w - 2)
         return field_[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], off
 
-    def _precheck(self, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(free_sure, hit_sure) bool arrays shaped like ``centres[..., 0]``."""
-        d_free, off = self._field(self._geometry.free_distance, centres)
-        d_hit, _ = self._field(self._geometry.hit_distance, centres)
-        free = (d_free - 2 * self._half_diag > self._circ) & ~off
-        hit = (d_hit + self._half_diag < self._inr) | off
-        return free, hit & ~free
-
     # -- FCL ---------------------------------------------------------------------
     def _placed(self, vehicle: int, cx: float, cy: float, yaw: float) -> fcl.CollisionObject:
         """The vehicle's (reused) FCL body, moved to a pose."""
@@ -190,15 +197,30 @@ class CollisionWorld:
             poses: (M, N+1, 3) train poses.
         """
         poses = np.asarray(poses, dtype=float)
-        centres = body_centres(poses, self.train)
-        hit = np.zeros(poses.shape[:2], dtype=bool)
         if self.use_prechecks:
-            free, sure = self._precheck(centres)
-            hit |= sure
-            todo = ~(free | sure)
-            self.stats.pre_free += int(free.sum())
-            self.stats.pre_hit += int(sure.sum())
+            g = self._geometry
+            along, radius = self._halves
+            state, centres = _classify(
+                poses,
+                self._offsets,
+                self._circ,
+                self._inr,
+                along,
+                radius,
+                g.free_distance,
+                g.hit_distance,
+                float(self.map.origin[0]),
+                float(self.map.origin[1]),
+                float(self.map.resolution),
+                self._half_diag,
+            )
+            hit = state == _HIT
+            todo = state == _UNDECIDED
+            self.stats.pre_free += int((state == _FREE).sum())
+            self.stats.pre_hit += int(hit.sum())
         else:
+            centres = body_centres(poses, self.train)
+            hit = np.zeros(poses.shape[:2], dtype=bool)
             todo = np.ones_like(hit)
         self.stats.bodies += hit.size
         for k, v in zip(*np.nonzero(todo), strict=True):
@@ -348,3 +370,62 @@ class CollisionWorld:
         data = fcl.DistanceData(request=fcl.DistanceRequest())
         self._manager.distance(obj, data, fcl.defaultDistanceCallback)
         return max(0.0, float(data.result.min_distance))
+
+
+_FREE, _HIT, _UNDECIDED = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _classify(
+    poses: np.ndarray,
+    offsets: np.ndarray,
+    circ: np.ndarray,
+    inr: np.ndarray,
+    along: np.ndarray,
+    half_r: np.ndarray,
+    free_d: np.ndarray,
+    hit_d: np.ndarray,
+    ox: float,
+    oy: float,
+    res: float,
+    half_diag: float,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """The distance-field pre-check of every body, in one pass: (M, V) states and (M, V, 2) centres.
+
+    A body is free when its circumscribed disc, or else both discs that hold its
+    front and rear halves, are clear of every touched cell; hit when its
+    inscribed disc holds the centre of a cell wholly inside an obstacle, or it
+    leaves the map; otherwise undecided (FCL decides).
+    """
+    m, v = poses.shape[0], poses.shape[1]
+    h, w = free_d.shape
+    state = np.empty((m, v), dtype=np.int8)
+    centres = np.empty((m, v, 2))
+    for i in range(m):
+        for j in range(v):
+            c, s = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
+            x = poses[i, j, 0] + offsets[j] * c
+            y = poses[i, j, 1] + offsets[j] * s
+            centres[i, j, 0], centres[i, j, 1] = x, y
+            col = int((x - ox) // res) + 1
+            row = int((y - oy) // res) + 1
+            if row < 1 or row > h - 2 or col < 1 or col > w - 2:
+                state[i, j] = _HIT
+                continue
+            if free_d[row, col] - 2 * half_diag > circ[j]:
+                state[i, j] = _FREE
+                continue
+            if hit_d[row, col] + half_diag < inr[j]:
+                state[i, j] = _HIT
+                continue
+            state[i, j] = _FREE
+            for sign in (1.0, -1.0):
+                hx = x + sign * along[j] * c
+                hy = y + sign * along[j] * s
+                hc = int((hx - ox) // res) + 1
+                hr = int((hy - oy) // res) + 1
+                outside = hr < 1 or hr > h - 2 or hc < 1 or hc > w - 2
+                if outside or free_d[hr, hc] - 2 * half_diag <= half_r[j]:
+                    state[i, j] = _UNDECIDED
+                    break
+    return state, centres

@@ -11,10 +11,10 @@ from __future__ import annotations
 import itertools
 import math
 
+import numba
 import numpy as np
 import ompl.base as ob
 
-from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
 from trailerplan.kinematics.train import Train
 from trailerplan.planner.collision import CollisionWorld
@@ -67,6 +67,8 @@ class MotionModel:
         hitch = max((t.hitch_offset for t in self.train.trailers), default=0.0)
         self.rollout_step = (self.spacing + hitch * self.spacing / self.radius) * 1.01
         self.motions_checked = 0
+        bodies = self.train.bodies
+        self._extents = tuple(np.array([getattr(b, k) for b in bodies]) for k in ("front", "rear", "width"))
         self._swept: dict[int, CollisionWorld] = {}
         # The goal's obstacle heuristic, if set: motions whose tractor crosses its blocked
         # cells are refused before any rollout (planner.plan sets it).
@@ -108,8 +110,7 @@ class MotionModel:
         """
         poses = rollout(tractor, self.train, trailer_yaws, self.rollout_step)
         for _ in range(6):
-            corners = body_corners(poses, self.train)
-            moved = np.hypot(*np.moveaxis(np.diff(corners, axis=0), -1, 0)).max(initial=0.0)
+            moved = _largest_corner_move(poses, *self._extents)
             if moved <= self.resolution:
                 return poses
             tractor = subdivide(tractor, math.ceil(moved / self.resolution))
@@ -133,8 +134,7 @@ class MotionModel:
         poses = np.asarray(poses, dtype=float)
         if len(poses) < 2:
             return bool(self.world.valid(poses).all())
-        corners = body_corners(poses, self.train)
-        step = float(np.hypot(*np.moveaxis(np.diff(corners, axis=0), -1, 0)).max())
+        step = _largest_corner_move(poses, *self._extents)
         free = self._grown(step / 2).valid(poses)
         bad = ~(free[:-1] & free[1:])
         if not bad.any():
@@ -217,3 +217,29 @@ class MotionModel:
         step = np.hypot(*np.diff(poses[:, 0, :2], axis=0).T)
         s = np.concatenate([[0.0], np.cumsum(step)])
         return poses, s, np.array(index) * factor
+
+
+@numba.njit(cache=True)
+def _largest_corner_move(
+    poses: np.ndarray, front: np.ndarray, rear: np.ndarray, width: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """Largest distance (m) any body corner moves between consecutive samples of (K, V, 3) poses.
+
+    A rigid motion moves a body's points by an affine function of the point, so
+    the largest move over the rectangle is at a corner.
+    """
+    best = 0.0
+    for k in range(poses.shape[0] - 1):
+        for v in range(poses.shape[1]):
+            c0, s0 = math.cos(poses[k, v, 2]), math.sin(poses[k, v, 2])
+            c1, s1 = math.cos(poses[k + 1, v, 2]), math.sin(poses[k + 1, v, 2])
+            dx0 = poses[k + 1, v, 0] - poses[k, v, 0]
+            dy0 = poses[k + 1, v, 1] - poses[k, v, 1]
+            for lx in (-rear[v], front[v]):
+                for ly in (-0.5 * width[v], 0.5 * width[v]):
+                    dx = dx0 + (c1 - c0) * lx - (s1 - s0) * ly
+                    dy = dy0 + (s1 - s0) * lx + (c1 - c0) * ly
+                    d = math.sqrt(dx * dx + dy * dy)
+                    if d > best:
+                        best = d
+    return best

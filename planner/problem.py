@@ -157,7 +157,7 @@ class PlanOptions:
     motion_range: float = 4.0
     goal_bias: float = 0.15
     corridor_bias: float = 0.6
-    restarts: int = 2
+    restarts: int = 3
     goal_shot_range: float = 25.0
     smooth_curvature: bool = True
 
