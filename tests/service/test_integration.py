@@ -29,7 +29,12 @@ from trailerplan.service.vda5050 import load_schema
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 # Unreachable within the limit: the goal inside the walled-off back of the demo layout is
 # reachable, but 30 s of search for a far goal keeps a worker busy long enough to cancel.
-LONG = {**DEMO, "goal": {"x": 34.0, "y": 24.2, "yaw": 0.0}, "options": {"time_limit": 30, "seed": 3}}
+# Out of reach: the train fits straight there, but has no room behind to have driven in straight.
+LONG = {
+    **DEMO,
+    "goal": {"x": 3.5, "y": 13.0, "yaw": 0.0, "straight_train": True},
+    "options": {"time_limit": 30, "seed": 3},
+}
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +73,10 @@ def test_a_job_is_polled_to_solved_and_its_plan_rechecks(server, truths):
 
 
 def test_the_event_stream_gives_progress_then_the_end(server):
-    loc = httpx.post(server.url + "/jobs", json=DEMO).headers["location"]
+    # A search that runs its whole 2 s limit, so the stream sees it searching.
+    loc = httpx.post(server.url + "/jobs", json={**LONG, "options": {"time_limit": 2, "seed": 3}}).headers[
+        "location"
+    ]
     events = []
     with httpx.stream("GET", server.url + loc + "/events", timeout=60) as stream:
         assert stream.headers["content-type"].startswith("text/event-stream")
@@ -81,8 +89,10 @@ def test_the_event_stream_gives_progress_then_the_end(server):
     kinds = [k for k, _ in events]
     assert kinds[-1] == "end" and kinds.count("end") == 1 and "progress" in kinds
     stages = [d["progress"]["stage"] for k, d in events if k == "progress"]
-    assert "search" in stages or "optimize" in stages
-    assert events[-1][1]["status"] == "solved"
+    assert "search" in stages
+    end = events[-1][1]
+    assert end["status"] == "no_path"
+    assert httpx.get(server.url + end["plan_url"]).json()["metrics"]["stop_cause"] == "time_limit"
 
 
 def test_a_cancelled_job_frees_its_worker(server):
