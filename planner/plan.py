@@ -240,6 +240,16 @@ def plan(
     bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
     if math.isfinite(field.at(start.x, start.y)):
         model.field = field
+    elif _cut_off(heuristics or HeuristicCache(1), grid_map, _inscribed(train, options), start, goal):
+        return _no_path(
+            train,
+            inputs,
+            "the goal is out of reach: on the map eroded by the tractor's inscribed radius, no way "
+            "leads from the start to within the goal's tolerance",
+            t0,
+            NoPathFound("out of reach", cause="unreachable", motions=0),
+            bound,
+        )
     if options.planner.startswith("control-"):
         from trailerplan.planner.baseline import control_search
 
@@ -359,6 +369,20 @@ def _candidate(
     if end is not None:
         length += math.hypot(end[0] - waypoints[-1][0], end[1] - waypoints[-1][1])
     return _Candidate(length, (waypoints, end), first, found)
+
+
+def _cut_off(heuristics: HeuristicCache, grid_map: GridMap, radius: float, start: Start, goal: Goal) -> bool:
+    """Whether no open cell within the goal's tolerance can be reached from the start's cell.
+
+    Every valid axle position lies on an open cell of the eroded grid, so a
+    start cut off from the whole goal disc cannot reach it, whatever the search.
+    """
+    from_start = heuristics.get(grid_map, radius, (start.x, start.y))
+    reach = goal.tolerance_xy + from_start.cell * math.sqrt(2)
+    span = np.linspace(-reach, reach, max(3, math.ceil(2 * reach / from_start.cell) + 1))
+    gx, gy = np.meshgrid(goal.x + span, goal.y + span)
+    near = np.hypot(gx - goal.x, gy - goal.y) <= reach
+    return not any(math.isfinite(from_start.at(x, y)) for x, y in zip(gx[near], gy[near], strict=True))
 
 
 def _derived_seed(seed: int, k: int) -> int:

@@ -63,6 +63,10 @@ WALLED_ROOM = {
         },
     ],
 }
-# Start in the hall, goal inside the room: unreachable.
+# Start in the hall, goal inside the room: unreachable, and answered before any search.
 WALLED_START = (6.0, 3.0, 0.0)
 WALLED_GOAL = (22.0, 10.0, 0.0)
+# On the hall's connected floor, but out of any forward drive's reach: the straight train fits
+# with its last trailer at the west wall, and has no room behind to have driven in straight.
+# A search for it runs its whole time limit.
+HOPELESS_GOAL = {"x": 3.5, "y": 10.0, "yaw": 0.0, "straight_train": True}

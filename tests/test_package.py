@@ -259,11 +259,9 @@ def test_batch_exit_codes_no_path_reason_and_vda5050_export(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert {r["id"]: r["status"] for r in summary["missions"]} == {"ok": "solved", "walled": "no_path"}
     walled = json.loads((out / "plans" / "walled.json").read_text())["plan"]
-    assert walled["reason"].startswith("no path within the time limit of 1.5 s")
-    assert "closest approach" in walled["reason"]
-    # The goal (22, 10) lies in the closed room [15, 27] x [5, 15]: every point outside is >= 5 m away.
-    assert walled["metrics"]["closest_approach_m"] >= min(22 - 15, 27 - 22, 10 - 5, 15 - 10)
-    assert walled["metrics"]["stop_cause"] == "time_limit"
+    # The goal (22, 10) lies in the closed room [15, 27] x [5, 15]: answered without a search.
+    assert walled["reason"].startswith("the goal is out of reach")
+    assert walled["metrics"]["stop_cause"] == "unreachable" and walled["metrics"]["motions_checked"] == 0
     # --vda5050 wrote the solved mission's order, and the batch's plan record exports like a plan.
     schema = json.loads((REPO / "service" / "vda5050_schemas" / "2.1.0" / "order.schema.json").read_text())
     jsonschema.validate(json.loads((out / "orders" / "ok.json").read_text()), schema)

@@ -114,7 +114,8 @@ class NoPathFound(PlanningError):
     """The search ended without reaching the goal.
 
     Attributes:
-        cause: ``time_limit``, ``cancelled`` or ``search_failed``.
+        cause: ``time_limit``, ``cancelled``, ``search_failed`` or ``unreachable`` (no way to
+            the goal on the eroded map: answered before any search).
         motions: Motions the search tried, if known.
         closest_m: Closest approach of any reached tractor pose to the goal (m), if known.
     """

@@ -134,7 +134,7 @@ def _walled_room_layout():
     return layout_from_geojson(WALLED_ROOM, name="walled-room")
 
 
-def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
+def test_a_goal_cut_off_from_the_start_is_answered_at_once(geometry_cache):
     m = _walled_room_layout()
     t0 = time.perf_counter()
     result = plan(
@@ -142,11 +142,29 @@ def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
         benchmark_train(),
         Start(*WALLED_START),
         Goal(*WALLED_GOAL),
+        PlanOptions(time_limit=10, seed=1),
+        cache=geometry_cache,
+    )
+    elapsed = time.perf_counter() - t0
+    assert result.status == "no_path" and result.metrics["stop_cause"] == "unreachable"
+    assert "out of reach" in result.reason
+    assert elapsed < 2.0  # no search: not the 10 s limit
+    assert result.poses.shape[0] == 0
+
+
+def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
+    # Connected floor, but no room behind the goal to have driven in with a straight train.
+    t0 = time.perf_counter()
+    result = plan(
+        load_map("demo-warehouse"),
+        benchmark_train(),
+        Start(6.0, 4.0, 0.0),
+        Goal(3.5, 13.0, 0.0, straight_train=True),
         PlanOptions(time_limit=1.5, seed=1),
         cache=geometry_cache,
     )
     elapsed = time.perf_counter() - t0
-    assert result.status == "no_path"
+    assert result.status == "no_path" and result.metrics["stop_cause"] == "time_limit"
     assert "time limit of 1.5 s" in result.reason
     assert elapsed < 1.5 + 2.0  # the limit plus set-up, never a hang
     assert result.poses.shape[0] == 0

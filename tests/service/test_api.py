@@ -13,7 +13,7 @@ import jsonschema
 import pytest
 
 from tests.checks import check_plan
-from tests.scenes import TRACTOR, WALLED_ROOM, trailer
+from tests.scenes import HOPELESS_GOAL, TRACTOR, WALLED_ROOM, trailer
 from tests.service.server import Server
 from trailerplan.maps.bundled import bundled_dir
 from trailerplan.planner.document import plan_from_dict
@@ -32,12 +32,12 @@ DEMO = {
     "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
 }
 ROOM = WALLED_ROOM
-# Unreachable: inside the walled room.
+# Out of reach, but only a search can tell: it runs its whole time limit.
 STUCK = {
     "map": {"geojson": ROOM},
     "train": TRAIN,
     "start": {"x": 6.0, "y": 3.0, "yaw": 0.0},
-    "goal": {"x": 22.0, "y": 10.0, "yaw": 0.0},
+    "goal": HOPELESS_GOAL,
 }
 
 

@@ -71,7 +71,7 @@ def test_plan_no_path_exits_1(tmp_path):
     )
     assert proc.returncode == 1, proc.stderr
     doc = json.loads(proc.stdout)
-    assert doc["status"] == "no_path" and "time limit" in doc["reason"]
+    assert doc["status"] == "no_path" and "out of reach" in doc["reason"]
 
 
 @pytest.mark.parametrize(

@@ -11,7 +11,7 @@ import time
 import httpx
 import pytest
 
-from tests.scenes import TRACTOR, TRAILER_BODY, WALLED_GOAL, WALLED_ROOM, WALLED_START
+from tests.scenes import HOPELESS_GOAL, TRACTOR, TRAILER_BODY, WALLED_ROOM, WALLED_START
 from tests.service.server import Server
 
 TRAIN = {
@@ -249,7 +249,7 @@ def test_killed_worker_gives_json_503_and_the_pool_recovers(tmp_path):
         hopeless = body(
             map={"geojson": WALLED_ROOM},
             start=dict(zip(("x", "y", "yaw"), WALLED_START, strict=True)),
-            goal=dict(zip(("x", "y", "yaw"), WALLED_GOAL, strict=True)),
+            goal=HOPELESS_GOAL,
             options={"time_limit": 30},
         )
         answer: dict = {}
@@ -350,7 +350,7 @@ def test_default_time_limit_is_capped_and_a_larger_one_refused(tmp_path):
         hopeless = body(
             map={"geojson": WALLED_ROOM},
             start=dict(zip(("x", "y", "yaw"), WALLED_START, strict=True)),
-            goal=dict(zip(("x", "y", "yaw"), WALLED_GOAL, strict=True)),
+            goal=HOPELESS_GOAL,
         )
         hopeless.pop("options")
         # No limit given: the server's default (5 s) is cut to its maximum, 0.5 s.
@@ -398,7 +398,7 @@ def test_a_cancelled_plan_is_not_stored(tmp_path):
         hopeless = body(
             map={"geojson": WALLED_ROOM},
             start=dict(zip(("x", "y", "yaw"), WALLED_START, strict=True)),
-            goal=dict(zip(("x", "y", "yaw"), WALLED_GOAL, strict=True)),
+            goal=HOPELESS_GOAL,
             options={"time_limit": 20},
         )
         with pytest.raises(httpx.ReadTimeout):
