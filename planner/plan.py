@@ -271,8 +271,7 @@ def plan(
         )
         # The first search explores freely (the corridor may be too tight for the train);
         # the anytime restarts below follow the corridor.
-        first = replace(options, corridor_bias=options.corridor_bias * FIRST_CORRIDOR_SHARE)
-        found = search_fn(model, start_state, goal, first, poll, **extra)
+        found = search_fn(model, start_state, goal, replace(options, corridor_bias=0.0), poll, **extra)
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
     lane = GoalLane(model, goal)
@@ -341,7 +340,6 @@ def plan(
 
 # Anytime search: each restart's search limit (s), and no more once a route is this close to the bound.
 RESTART_TIME_S = 1.0
-FIRST_CORRIDOR_SHARE = 0.0
 EARLY_STOP = 0.05
 
 

@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 
 from tests.checks import check_plan
-from tests.scenes import TRACTOR, WALLED_GOAL, WALLED_ROOM, WALLED_START, benchmark_train, make_train
+from tests.scenes import (
+    HOPELESS_GOAL,
+    TRACTOR,
+    WALLED_GOAL,
+    WALLED_ROOM,
+    WALLED_START,
+    benchmark_train,
+    make_train,
+)
 from trailerplan.errors import GoalInCollision, InvalidRequestError, StartInCollision
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.layout import layout_from_geojson
@@ -182,7 +190,7 @@ def test_cancel_stops_search(geometry_cache):
         _walled_room_layout(),
         benchmark_train(),
         Start(*WALLED_START),
-        Goal(*WALLED_GOAL),
+        Goal(**HOPELESS_GOAL),
         PlanOptions(time_limit=30),
         cache=geometry_cache,
         should_stop=stop,

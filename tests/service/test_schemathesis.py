@@ -10,8 +10,10 @@ from tests.service.server import Server
 
 
 def test_openapi_fuzzing_finds_no_server_error_or_schema_violation(tmp_path):
-    # Plans that do get through stop after 0.3 s, so fuzzing stays quick.
-    srv = Server(tmp_path, workers=2, max_time_limit=0.3).start()
+    # Plans that do get through stop after 0.3 s, so fuzzing stays quick. The fuzzer posts
+    # batches faster than they plan; the 503 for too many at once has its own test
+    # (test_integration), so here the limit is out of its way.
+    srv = Server(tmp_path, workers=2, max_time_limit=0.3, max_running_batches=1000).start()
     try:
         st = shutil.which("st", path=str(Path(sys.executable).parent))
         assert st, "schemathesis is a dev dependency"
