@@ -91,7 +91,6 @@ class CollisionWorld:
     ):
         self.map = grid_map
         self.train = train
-        self.clearance = float(clearance)
         self.use_prechecks = use_prechecks
         self.stats = CheckStats()
         self._geometry = geometry
@@ -100,15 +99,8 @@ class CollisionWorld:
         self._manager.registerObjects(objects)
         self._manager.setup()
         self._obstacle_objects = objects  # FCL keeps raw pointers: hold the Python objects
-        c = self.clearance
-        self._bodies = [
-            fcl.CollisionObject(fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform())
-            for b in train.bodies
-        ]
-        self._circ = np.array([b.circumradius + c * math.sqrt(2) for b in train.bodies])
-        self._inr = np.array([b.inradius + c for b in train.bodies])
+        self._size_bodies(float(clearance))
         self._half_diag = grid_map.resolution * math.sqrt(2) / 2
-        self._halves = self._half_discs(train, c)
         self._offsets = np.array([b.centre_offset for b in train.bodies])
         n = train.n_vehicles
         self._pairs = np.array([(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int).reshape(-1, 2)
@@ -116,16 +108,24 @@ class CollisionWorld:
         self._pair_reach = radii[self._pairs[:, 0]] + radii[self._pairs[:, 1]]
         self._limits = train.max_hitch_angles
 
-    @staticmethod
-    def _half_discs(train: Train, c: float) -> tuple[np.ndarray, np.ndarray]:
-        """Each (grown) body's front and rear halves, as offsets and radii.
+    def _size_bodies(self, clearance: float) -> None:
+        """Every body grown by ``clearance`` (m): its FCL box and the discs the pre-check uses.
 
-        Returns the offset of each half's centre along the body from its centre,
-        (V,), and the radius of the disc that holds each half, (V,).
+        The discs: each body's circumscribed and inscribed ones, and the two that
+        hold its front and rear halves (their centres' offset along the body
+        from its centre, and their radius).
         """
-        length = np.array([b.length + 2 * c for b in train.bodies])
-        width = np.array([b.width + 2 * c for b in train.bodies])
-        return length / 4, np.hypot(length / 4, width / 2)
+        c = self.clearance = clearance
+        bodies = self.train.bodies
+        self._bodies = [
+            fcl.CollisionObject(fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform())
+            for b in bodies
+        ]
+        self._circ = np.array([b.circumradius + c * math.sqrt(2) for b in bodies])
+        self._inr = np.array([b.inradius + c for b in bodies])
+        length = np.array([b.length + 2 * c for b in bodies])
+        width = np.array([b.width + 2 * c for b in bodies])
+        self._halves = (length / 4, np.hypot(length / 4, width / 2))
 
     def grown(self, margin: float) -> CollisionWorld:
         """A copy of this world with every body grown by ``margin`` (m) more against the map.
@@ -134,15 +134,7 @@ class CollisionWorld:
         few body objects; self-overlap and hitch limits are checked as before.
         """
         other = copy.copy(self)
-        c = self.clearance + float(margin)
-        other.clearance = c
-        other._bodies = [
-            fcl.CollisionObject(fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform())
-            for b in self.train.bodies
-        ]
-        other._circ = np.array([b.circumradius + c * math.sqrt(2) for b in self.train.bodies])
-        other._inr = np.array([b.inradius + c for b in self.train.bodies])
-        other._halves = self._half_discs(self.train, c)
+        other._size_bodies(self.clearance + float(margin))
         return other
 
     @staticmethod
@@ -328,21 +320,15 @@ class CollisionWorld:
         lower bound could beat the best upper bound so far.
         """
         poses = np.asarray(poses, dtype=float)
-        centres = body_centres(poses, self.train)
-        d_free, off = self._field(self._geometry.free_distance, centres)
-        lower = np.maximum(0.0, d_free - 2 * self._half_diag - self._circ)
-        upper = np.maximum(0.0, d_free + self._half_diag - self._inr)
-        out = np.empty(len(poses))
-        for k in range(len(poses)):
-            bound = float(upper[k].min())
-            best = bound
-            for v in np.argsort(lower[k]):
-                if lower[k, v] >= best:
-                    break
-                cx, cy = centres[k, v]
-                best = min(best, self._fcl_distance(int(v), cx, cy, poses[k, v, 2]))
-            out[k] = 0.0 if off[k].any() else best
-        return out
+        centres, lower, upper, off = self._distance_bounds(poses)
+        return np.array(
+            [
+                0.0
+                if off[k].any()
+                else self._smallest(poses[k : k + 1], centres[k : k + 1], lower[k], upper[k])
+                for k in range(len(poses))
+            ]
+        )
 
     def min_clearance(self, poses: np.ndarray) -> float:
         """The smallest of :meth:`clearance_of` over all poses, measuring far fewer bodies.
@@ -351,15 +337,26 @@ class CollisionWorld:
         lower bounds until the next lower bound cannot beat the best distance.
         """
         poses = np.asarray(poses, dtype=float)
+        centres, lower, upper, off = self._distance_bounds(poses)
+        return 0.0 if off.any() else self._smallest(poses, centres, lower, upper)
+
+    def _distance_bounds(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Body centres, lower and upper bounds (m) on each body's distance to the map, and off-map flags."""
         centres = body_centres(poses, self.train)
         d_free, off = self._field(self._geometry.free_distance, centres)
-        if off.any():
-            return 0.0
-        lower = np.maximum(0.0, d_free - 2 * self._half_diag - self._circ).ravel()
-        best = float(np.maximum(0.0, d_free + self._half_diag - self._inr).min())
+        lower = np.maximum(0.0, d_free - 2 * self._half_diag - self._circ)
+        upper = np.maximum(0.0, d_free + self._half_diag - self._inr)
+        return centres, lower, upper, off
+
+    def _smallest(
+        self, poses: np.ndarray, centres: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> float:
+        """Branch and bound: FCL measures bodies by rising lower bound until none can beat the best."""
+        flat = lower.ravel()
+        best = float(upper.min())
         n = self.train.n_vehicles
-        for i in np.argsort(lower, kind="stable"):
-            if lower[i] >= best:
+        for i in np.argsort(flat, kind="stable"):
+            if flat[i] >= best:
                 break
             k, v = divmod(int(i), n)
             best = min(best, self._fcl_distance(v, centres[k, v, 0], centres[k, v, 1], poses[k, v, 2]))

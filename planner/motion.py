@@ -69,7 +69,7 @@ class MotionModel:
         self.motions_checked = 0
         bodies = self.train.bodies
         self._extents = tuple(np.array([getattr(b, k) for b in bodies]) for k in ("front", "rear", "width"))
-        self._swept: dict[int, CollisionWorld] = {}
+        self._grown_worlds: dict[int, CollisionWorld] = {}
         # The goal's obstacle heuristic, if set: motions whose tractor crosses its blocked
         # cells are refused before any rollout (planner.plan sets it).
         self.field: Field | None = None
@@ -152,9 +152,9 @@ class MotionModel:
     def _grown(self, margin: float) -> CollisionWorld:
         """The world with bodies grown by ``margin`` plus the slack, rounded up to 0.1 mm (cached)."""
         key = math.ceil((margin + VERIFY_SLACK_M) * 1e4)
-        world = self._swept.get(key)
+        world = self._grown_worlds.get(key)
         if world is None:
-            world = self._swept[key] = self.world.grown(key * 1e-4)
+            world = self._grown_worlds[key] = self.world.grown(key * 1e-4)
         return world
 
     def valid(self, poses: np.ndarray) -> bool:

@@ -236,11 +236,13 @@ def plan(
     start_state = _start_state(start, train)
     _check_start_goal(world, start_state, goal)
     inputs = _inputs(grid_map, train, start, goal, options)
-    field = (heuristics or HeuristicCache(1)).get(grid_map, _inscribed(train, options), (goal.x, goal.y))
+    # One cache for both fields below: the eroded graph is the costly part, built once.
+    heuristics = heuristics or HeuristicCache(1)
+    field = heuristics.get(grid_map, _inscribed(train, options), (goal.x, goal.y))
     bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
     if math.isfinite(field.at(start.x, start.y)):
         model.field = field
-    elif _cut_off(heuristics or HeuristicCache(1), grid_map, _inscribed(train, options), start, goal):
+    elif _cut_off(heuristics, grid_map, _inscribed(train, options), start, goal):
         return _no_path(
             train,
             inputs,

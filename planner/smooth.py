@@ -58,10 +58,7 @@ def shortcut(
         result = _try(model, lane, w, i, j)
         if result is None:
             continue
-        new_tail, rejoined, new_end = result
-        w = w[: i + 1] + new_tail
-        if not rejoined:
-            end = new_end
+        w, end = _spliced(w, end, i + 1, result)
         lengths = [model.length(a, b) for a, b in itertools.pairwise(w)]
     # Then each waypoint's own pose: an RRT waypoint keeps the random heading it was sampled
     # with, which bends the curves on both sides of it. Try it along its neighbours' chord.
@@ -77,16 +74,24 @@ def shortcut(
                 result = _try_pose(model, lane, w, k, pose)
                 if result is None:
                     continue
-                new_tail, rejoined, new_end = result
-                w = w[:k] + new_tail
-                if not rejoined:
-                    end = new_end
+                w, end = _spliced(w, end, k, result)
                 lengths = [model.length(p, q) for p, q in itertools.pairwise(w)]
                 changed = True
                 break
         if not changed:
             break
     return w, end
+
+
+def _spliced(
+    w: list[np.ndarray],
+    end: np.ndarray | None,
+    keep: int,
+    result: tuple[list[np.ndarray], bool, np.ndarray | None],
+) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """The path with its waypoints from ``keep`` on replaced by a re-rolled tail, and its straight leg."""
+    tail, rejoined, new_end = result
+    return w[:keep] + tail, (end if rejoined else new_end)
 
 
 # Passes of the waypoint-heading improvement over the whole path.

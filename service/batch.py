@@ -517,15 +517,9 @@ def _summarise(
             "delay_s": schedule["delay_s"][k],
             "arrive_at": schedule["arrive_at"][k],
         }
+        unplanned = {"planning_time_s": None, "length_m": None, "duration_s": None, "corridor_width_m": None}
         if rec.get("pending"):
-            row.update(
-                status="pending",
-                planning_time_s=None,
-                length_m=None,
-                duration_s=None,
-                corridor_width_m=None,
-                error="",
-            )
+            row.update(unplanned, status="pending", error="")
         elif "plan" in rec:
             p = rec["plan"]
             m = p["metrics"]
@@ -538,14 +532,7 @@ def _summarise(
                 error=p.get("reason", ""),
             )
         else:
-            row.update(
-                status="error",
-                planning_time_s=None,
-                length_m=None,
-                duration_s=None,
-                corridor_width_m=None,
-                error=rec["error"]["message"],
-            )
+            row.update(unplanned, status="error", error=rec["error"]["message"])
         rows.append(row)
     shared = []
     for a, b, overlap in overlaps:

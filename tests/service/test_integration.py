@@ -324,23 +324,22 @@ from client.api.jobs import post_job_jobs_post, get_job_jobs_job_id_get
 from client.api.batches import post_batch_batches_post, get_batch_batches_batch_id_get
 from client.models import PlanRequest, PostBatchBatchesPostFleetDoc
 c = Client(base_url={server.url!r}, timeout=120)
+
+def settled(get, thing, polls):
+    for _ in range(polls):
+        thing = get.sync(thing.id, client=c)
+        if thing.status not in ("queued", "running"):
+            break
+        time.sleep(0.2)
+    return thing
+
 req = PlanRequest.from_dict(json.loads({json.dumps(json.dumps(DEMO))}))
 plan = post_plan_plan_post.sync(client=c, body=req)
 assert plan.status == "solved", plan
-job = post_job_jobs_post.sync(client=c, body=req)
-for _ in range(300):
-    job = get_job_jobs_job_id_get.sync(job.id, client=c)
-    if job.status not in ("queued", "running"):
-        break
-    time.sleep(0.2)
+job = settled(get_job_jobs_job_id_get, post_job_jobs_post.sync(client=c, body=req), 300)
 assert job.status == "solved" and job.plan_id, job
 fleet = PostBatchBatchesPostFleetDoc.from_dict(json.loads({json.dumps(json.dumps(_http_fleet()))}))
-batch = post_batch_batches_post.sync(client=c, body=fleet)
-for _ in range(600):
-    batch = get_batch_batches_batch_id_get.sync(batch.id, client=c)
-    if batch.status not in ("queued", "running"):
-        break
-    time.sleep(0.2)
+batch = settled(get_batch_batches_batch_id_get, post_batch_batches_post.sync(client=c, body=fleet), 600)
 assert batch.status == "done" and batch.done == 3, batch
 print("ok", plan.metrics.length_m, job.plan_id, batch.id)
 """
