@@ -106,7 +106,9 @@ class CollisionWorld:
         self._pairs = np.array([(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int).reshape(-1, 2)
         radii = np.array([b.circumradius for b in train.bodies])
         self._pair_reach = radii[self._pairs[:, 0]] + radii[self._pairs[:, 1]]
-        self._limits = train.max_hitch_angles
+        self._limits = np.asarray(train.max_hitch_angles, dtype=float)
+        # Unclearanced body rectangles for the self-overlap test: front, rear, half width.
+        self._shape = np.array([[b.front, b.rear, b.width / 2] for b in train.bodies])
 
     def _size_bodies(self, clearance: float) -> None:
         """Every body grown by ``clearance`` (m): its FCL box and the discs the pre-check uses.
@@ -126,6 +128,9 @@ class CollisionWorld:
         length = np.array([b.length + 2 * c for b in bodies])
         width = np.array([b.width + 2 * c for b in bodies])
         self._halves = (length / 4, np.hypot(length / 4, width / 2))
+        # A 3 x 3 cover: nine discs, each round a ninth of the body, reach less than
+        # 5 cm past its edges, so a body that close to a wall needs no FCL call.
+        self._ninths = (length / 3, width / 3, np.hypot(length / 6, width / 6))
 
     def grown(self, margin: float) -> CollisionWorld:
         """A copy of this world with every body grown by ``margin`` (m) more against the map.
@@ -192,6 +197,7 @@ class CollisionWorld:
         if self.use_prechecks:
             g = self._geometry
             along, radius = self._halves
+            step_l, step_w, ninth_r = self._ninths
             state, centres = _classify(
                 poses,
                 self._offsets,
@@ -199,6 +205,9 @@ class CollisionWorld:
                 self._inr,
                 along,
                 radius,
+                step_l,
+                step_w,
+                ninth_r,
                 g.free_distance,
                 g.hit_distance,
                 float(self.map.origin[0]),
@@ -260,29 +269,57 @@ class CollisionWorld:
     def valid(self, poses: np.ndarray) -> np.ndarray:
         """(M,) bool: whether each train pose is free of the map, itself, and within hitch limits.
 
-        Cheap tests run first; a pose already rejected costs no FCL call.
+        One compiled pass screens every pose (hitch limits, then self-overlap,
+        then the map pre-check), stopping at its first failure; only the bodies
+        of still-valid poses that the pre-check cannot decide go to FCL. The
+        same verdicts as :meth:`hitch_violations`, :meth:`self_hits` and
+        :meth:`map_hits` together.
         """
-        poses = np.asarray(poses, dtype=float)
+        poses = np.ascontiguousarray(poses, dtype=float)
         self.stats.poses += len(poses)
-        ok: np.ndarray = np.asarray(~self.hitch_violations(poses).any(axis=1))
-        if ok.any():
-            idx = np.flatnonzero(ok)
-            ok[idx] = ~self.self_hits(poses[idx]).any(axis=1)
-        if ok.any():
-            idx = np.flatnonzero(ok)
-            ok[idx] = ~self.map_hits(poses[idx]).any(axis=1)
+        if not self.use_prechecks:
+            ok: np.ndarray = np.asarray(~self.hitch_violations(poses).any(axis=1))
+            if ok.any():
+                idx = np.flatnonzero(ok)
+                ok[idx] = ~self.self_hits(poses[idx]).any(axis=1)
+            if ok.any():
+                idx = np.flatnonzero(ok)
+                ok[idx] = ~self.map_hits(poses[idx]).any(axis=1)
+            return ok
+        g = self._geometry
+        along, radius = self._halves
+        step_l, step_w, ninth_r = self._ninths
+        ok, state, centres = _screen(
+            poses,
+            self._limits,
+            self._shape,
+            self._pairs,
+            self._pair_reach,
+            self._offsets,
+            self._circ,
+            self._inr,
+            along,
+            radius,
+            step_l,
+            step_w,
+            ninth_r,
+            g.free_distance,
+            g.hit_distance,
+            float(self.map.origin[0]),
+            float(self.map.origin[1]),
+            float(self.map.resolution),
+            self._half_diag,
+        )
+        self.stats.bodies += int((state >= 0).sum())
+        self.stats.pre_free += int((state == _FREE).sum())
+        self.stats.pre_hit += int((state == _HIT).sum())
+        calls = 0
+        for k, v in zip(*np.nonzero(state == _UNDECIDED), strict=True):
+            if ok[k]:
+                calls += 1
+                ok[k] = not self._fcl_hit(int(v), centres[k, v, 0], centres[k, v, 1], poses[k, v, 2])
+        self.stats.fcl += calls
         return ok
-
-    def all_valid(self, poses: np.ndarray, stride: int = 8) -> bool:
-        """Whether every pose of a dense sequence is valid.
-
-        Every ``stride``-th pose is checked first: a motion that fails usually
-        fails over a stretch, so most rejections cost a fraction of a full check.
-        """
-        poses = np.asarray(poses, dtype=float)
-        if len(poses) > 2 * stride and not self.valid(poses[::stride]).all():
-            return False
-        return bool(self.valid(poses).all())
 
     def explain(self, pose: np.ndarray) -> list[str]:
         """Why one train pose (N+1, 3) is invalid, vehicle by vehicle; empty if it is valid."""
@@ -380,6 +417,9 @@ def _classify(
     inr: np.ndarray,
     along: np.ndarray,
     half_r: np.ndarray,
+    step_l: np.ndarray,
+    step_w: np.ndarray,
+    ninth_r: np.ndarray,
     free_d: np.ndarray,
     hit_d: np.ndarray,
     ox: float,
@@ -390,12 +430,12 @@ def _classify(
     """The distance-field pre-check of every body, in one pass: (M, V) states and (M, V, 2) centres.
 
     A body is free when its circumscribed disc, or else both discs that hold its
-    front and rear halves, are clear of every touched cell; hit when its
+    front and rear halves, or else all nine discs that hold the ninths of a 3 x 3
+    split of it, are clear of every touched cell; hit when its
     inscribed disc holds the centre of a cell wholly inside an obstacle, or it
     leaves the map; otherwise undecided (FCL decides).
     """
     m, v = poses.shape[0], poses.shape[1]
-    h, w = free_d.shape
     state = np.empty((m, v), dtype=np.int8)
     centres = np.empty((m, v, 2))
     for i in range(m):
@@ -404,25 +444,192 @@ def _classify(
             x = poses[i, j, 0] + offsets[j] * c
             y = poses[i, j, 1] + offsets[j] * s
             centres[i, j, 0], centres[i, j, 1] = x, y
-            col = int((x - ox) // res) + 1
-            row = int((y - oy) // res) + 1
-            if row < 1 or row > h - 2 or col < 1 or col > w - 2:
-                state[i, j] = _HIT
-                continue
-            if free_d[row, col] - 2 * half_diag > circ[j]:
-                state[i, j] = _FREE
-                continue
-            if hit_d[row, col] + half_diag < inr[j]:
-                state[i, j] = _HIT
-                continue
-            state[i, j] = _FREE
-            for sign in (1.0, -1.0):
-                hx = x + sign * along[j] * c
-                hy = y + sign * along[j] * s
-                hc = int((hx - ox) // res) + 1
-                hr = int((hy - oy) // res) + 1
-                outside = hr < 1 or hr > h - 2 or hc < 1 or hc > w - 2
-                if outside or free_d[hr, hc] - 2 * half_diag <= half_r[j]:
-                    state[i, j] = _UNDECIDED
-                    break
+            state[i, j] = _classify_body(
+                x,
+                y,
+                c,
+                s,
+                circ[j],
+                inr[j],
+                along[j],
+                half_r[j],
+                step_l[j],
+                step_w[j],
+                ninth_r[j],
+                free_d,
+                hit_d,
+                ox,
+                oy,
+                res,
+                half_diag,
+            )
     return state, centres
+
+
+@numba.njit(cache=True)
+def _classify_body(
+    x: float,
+    y: float,
+    c: float,
+    s: float,
+    circ: float,
+    inr: float,
+    along: float,
+    half_r: float,
+    step_l: float,
+    step_w: float,
+    ninth_r: float,
+    free_d: np.ndarray,
+    hit_d: np.ndarray,
+    ox: float,
+    oy: float,
+    res: float,
+    half_diag: float,
+) -> int:  # pragma: no cover - compiled
+    """One body's pre-check state, its centre at ``(x, y)`` heading ``(c, s)`` (cos, sin)."""
+    h, w = free_d.shape
+    col = int((x - ox) // res) + 1
+    row = int((y - oy) // res) + 1
+    if row < 1 or row > h - 2 or col < 1 or col > w - 2:
+        return _HIT
+    if free_d[row, col] - 2 * half_diag > circ:
+        return _FREE
+    if hit_d[row, col] + half_diag < inr:
+        return _HIT
+    if _disc_clear(x + along * c, y + along * s, half_r, free_d, ox, oy, res, half_diag) and _disc_clear(
+        x - along * c, y - along * s, half_r, free_d, ox, oy, res, half_diag
+    ):
+        return _FREE
+    for a in (-1.0, 0.0, 1.0):
+        for b in (-1.0, 0.0, 1.0):
+            px = x + a * step_l * c - b * step_w * s
+            py = y + a * step_l * s + b * step_w * c
+            if not _disc_clear(px, py, ninth_r, free_d, ox, oy, res, half_diag):
+                return _UNDECIDED
+    return _FREE
+
+
+@numba.njit(cache=True)
+def _disc_clear(
+    x: float, y: float, r: float, free_d: np.ndarray, ox: float, oy: float, res: float, half_diag: float
+) -> bool:  # pragma: no cover - compiled
+    """Whether a disc is clear of every touched cell, by the free-distance field at its centre's cell."""
+    h, w = free_d.shape
+    col = int((x - ox) // res) + 1
+    row = int((y - oy) // res) + 1
+    if row < 1 or row > h - 2 or col < 1 or col > w - 2:
+        return False
+    return bool(free_d[row, col] - 2 * half_diag > r)
+
+
+_TAU = 2 * math.pi
+
+
+@numba.njit(cache=True)
+def _screen(
+    poses: np.ndarray,
+    limits: np.ndarray,
+    shape: np.ndarray,
+    pairs: np.ndarray,
+    reach: np.ndarray,
+    offsets: np.ndarray,
+    circ: np.ndarray,
+    inr: np.ndarray,
+    along: np.ndarray,
+    half_r: np.ndarray,
+    step_l: np.ndarray,
+    step_w: np.ndarray,
+    ninth_r: np.ndarray,
+    free_d: np.ndarray,
+    hit_d: np.ndarray,
+    ox: float,
+    oy: float,
+    res: float,
+    half_diag: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Screen (M, V, 3) poses: (M,) verdicts so far, (M, V) pre-check states and (M, V, 2) centres.
+
+    Per pose, in order: hitch limits, self-overlap of non-adjacent bodies
+    (separating axes), then each body's map pre-check as in :func:`_classify`,
+    stopping at the first failure. States are -1 for bodies not looked at.
+    """
+    m, v = poses.shape[0], poses.shape[1]
+    ok = np.ones(m, dtype=np.bool_)
+    state = np.full((m, v), -1, dtype=np.int8)
+    centres = np.zeros((m, v, 2))
+    corners = np.empty((v, 4, 2))
+    for i in range(m):
+        for j in range(v - 1):
+            d = (poses[i, j, 2] - poses[i, j + 1, 2] + math.pi) % _TAU - math.pi
+            if abs(d) > limits[j]:
+                ok[i] = False
+                break
+        if not ok[i]:
+            continue
+        if pairs.shape[0]:
+            for j in range(v):
+                c, s = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
+                front, rear, hw = shape[j, 0], shape[j, 1], shape[j, 2]
+                for q in range(4):
+                    lx = front if q == 1 or q == 2 else -rear
+                    ly = hw if q >= 2 else -hw
+                    corners[j, q, 0] = poses[i, j, 0] + c * lx - s * ly
+                    corners[j, q, 1] = poses[i, j, 1] + s * lx + c * ly
+            for p in range(pairs.shape[0]):
+                a, b = pairs[p, 0], pairs[p, 1]
+                ca = 0.5 * (corners[a, 0] + corners[a, 2])
+                cb = 0.5 * (corners[b, 0] + corners[b, 2])
+                if math.hypot(ca[0] - cb[0], ca[1] - cb[1]) > reach[p]:
+                    continue
+                if not _separated(corners[a], corners[b]):
+                    ok[i] = False
+                    break
+            if not ok[i]:
+                continue
+        for j in range(v):
+            c, s = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
+            x = poses[i, j, 0] + offsets[j] * c
+            y = poses[i, j, 1] + offsets[j] * s
+            centres[i, j, 0], centres[i, j, 1] = x, y
+            st = _classify_body(
+                x,
+                y,
+                c,
+                s,
+                circ[j],
+                inr[j],
+                along[j],
+                half_r[j],
+                step_l[j],
+                step_w[j],
+                ninth_r[j],
+                free_d,
+                hit_d,
+                ox,
+                oy,
+                res,
+                half_diag,
+            )
+            state[i, j] = st
+            if st == _HIT:
+                ok[i] = False
+                break
+    return ok, state, centres
+
+
+@numba.njit(cache=True)
+def _separated(a: np.ndarray, b: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Whether a separating axis (an edge normal of either) parts two (4, 2) rectangles."""
+    for poly in (a, b):
+        for e in range(2):
+            nx = -(poly[e + 1, 1] - poly[e, 1])
+            ny = poly[e + 1, 0] - poly[e, 0]
+            amin, amax, bmin, bmax = math.inf, -math.inf, math.inf, -math.inf
+            for q in range(4):
+                pa = a[q, 0] * nx + a[q, 1] * ny
+                pb = b[q, 0] * nx + b[q, 1] * ny
+                amin, amax = min(amin, pa), max(amax, pa)
+                bmin, bmax = min(bmin, pb), max(bmax, pb)
+            if amax < bmin or bmax < amin:
+                return True
+    return False

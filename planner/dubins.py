@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 __all__ = ["dubins_words", "sample_dubins", "shortest_dubins"]
@@ -83,28 +84,61 @@ def sample_dubins(
     Examples:
         >>> import numpy as np
         >>> q = sample_dubins(np.zeros(3), np.array([0.0, 2.0, np.pi]), 1.0, 0.01, 0.05)
-        >>> bool(np.allclose(q[-1], [0.0, 2.0, np.pi])), len(q)   # a half circle, every 1 cm
-        (True, 316)
+        >>> bool(np.allclose(q[-1, :2], [0.0, 2.0])), bool(np.isclose(abs(q[-1, 2]), np.pi))
+        (True, True)
+        >>> len(q)   # a half circle, every 1 cm
+        316
     """
     letters, lengths = shortest_dubins(a, b, radius)
-    x, y, th = float(a[0]), float(a[1]), float(a[2])
-    pieces = [np.array([[x, y, th]])]
-    for letter, seg in zip(letters, lengths, strict=True):
-        length = seg * radius
-        if length <= 0:
-            continue
-        step = line_step if letter == "S" else arc_step
-        n = max(1, math.ceil(length / step))
-        s = np.linspace(0.0, length, n + 1)[1:]
-        if letter == "S":
-            px, py, pt = x + s * math.cos(th), y + s * math.sin(th), np.full(n, th)
-        else:
-            sign = 1.0 if letter == "L" else -1.0
-            pt = th + sign * s / radius
-            px = x + sign * radius * (np.sin(pt) - math.sin(th))
-            py = y - sign * radius * (np.cos(pt) - math.cos(th))
-        pieces.append(np.column_stack([px, py, pt]))
-        x, y, th = float(px[-1]), float(py[-1]), float(pt[-1])
-    out = np.concatenate(pieces)
-    out[:, 2] = (out[:, 2] + math.pi) % _TAU - math.pi
+    turns = np.array([0.0 if c == "S" else (1.0 if c == "L" else -1.0) for c in letters])
+    return _sample_word(
+        float(a[0]),
+        float(a[1]),
+        float(a[2]),
+        turns,
+        np.asarray(lengths) * radius,
+        radius,
+        arc_step,
+        line_step,
+    )
+
+
+@numba.njit(cache=True)
+def _sample_word(
+    x: float,
+    y: float,
+    th: float,
+    turns: np.ndarray,
+    lengths: np.ndarray,
+    radius: float,
+    arc_step: float,
+    line_step: float,
+) -> np.ndarray:  # pragma: no cover - compiled
+    """(K, 3) samples of a word: pieces turning ``turns`` (+1 left, -1 right, 0 straight), ``lengths`` m."""
+    counts = np.zeros(3, dtype=np.int64)
+    for k in range(3):
+        if lengths[k] > 0:
+            counts[k] = max(1, math.ceil(lengths[k] / (line_step if turns[k] == 0 else arc_step)))
+    out = np.empty((1 + counts.sum(), 3))
+    out[0, 0], out[0, 1], out[0, 2] = x, y, th
+    row = 1
+    for k in range(3):
+        n = counts[k]
+        for i in range(1, n + 1):
+            d = lengths[k] * i / n
+            if turns[k] == 0:
+                out[row, 0] = x + d * math.cos(th)
+                out[row, 1] = y + d * math.sin(th)
+                out[row, 2] = th
+            else:
+                sign = turns[k]
+                t = th + sign * d / radius
+                out[row, 0] = x + sign * radius * (math.sin(t) - math.sin(th))
+                out[row, 1] = y - sign * radius * (math.cos(t) - math.cos(th))
+                out[row, 2] = t
+            row += 1
+        if n:
+            x, y, th = out[row - 1, 0], out[row - 1, 1], out[row - 1, 2]
+    for i in range(out.shape[0]):
+        out[i, 2] = (out[i, 2] + math.pi) % _TAU - math.pi
     return out

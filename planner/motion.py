@@ -158,8 +158,17 @@ class MotionModel:
         return world
 
     def valid(self, poses: np.ndarray) -> bool:
-        """Whether every train pose of a sequence is valid (stops at the first invalid one)."""
-        return self.world.all_valid(poses)
+        """Whether every train pose of a sequence is valid (stops at the first invalid one).
+
+        Every ``_STRIDE``-th pose is checked first: a motion that fails usually
+        fails over a stretch, so most rejections cost a fraction of a full check.
+        Between samples is left to :meth:`verify`, on final paths: holding every
+        motion of the search to it refuses too much in narrow aisles.
+        """
+        poses = np.asarray(poses, dtype=float)
+        if len(poses) > 2 * _STRIDE and not self.world.valid(poses[::_STRIDE]).all():
+            return False
+        return bool(self.world.valid(poses).all())
 
     def motion(self, start: np.ndarray, target: np.ndarray) -> tuple[bool, np.ndarray]:
         """Roll out and check the Dubins motion from a full state to a tractor pose.
@@ -217,6 +226,10 @@ class MotionModel:
         step = np.hypot(*np.diff(poses[:, 0, :2], axis=0).T)
         s = np.concatenate([[0.0], np.cumsum(step)])
         return poses, s, np.array(index) * factor
+
+
+# Every how many samples the cheap first look at a motion checks.
+_STRIDE = 8
 
 
 @numba.njit(cache=True)

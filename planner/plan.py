@@ -273,61 +273,60 @@ def plan(
         )
         # The first search explores freely (the corridor may be too tight for the train);
         # the anytime restarts below follow the corridor.
-        found = search_fn(model, start_state, goal, replace(options, corridor_bias=0.0), poll, **extra)
+        found = search_fn(
+            model, start_state, goal, replace(options, corridor_bias=FIRST_CORRIDOR_BIAS), poll, **extra
+        )
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
     lane = GoalLane(model, goal)
     geometric = not options.planner.startswith("control-")
     t_opt = time.perf_counter()
-    candidates = [_candidate(model, lane, found, options, options.seed, options.optimize_time)]
+    # Every search's path gets a quick shortcut, enough to tell which way round it goes;
+    # the best FINALISTS of them get the rest of the shortcut budget.
+    quick = min(QUICK_ITERATIONS, options.optimize_iterations)
+    candidates = [_candidate(model, lane, found, options.seed, options, options.optimize_time, quick)]
     if progress is not None:
         progress(
             Progress("optimize", t_opt - t0, model.motions_checked, round(candidates[0].length, 3), bound)
         )
-    # Anytime: new trees from new seeds, each shortcut. A new tree often finds another way
-    # round the racks, which no shortcut of the first could. Counted, with fixed limits per
-    # search, so that the outcome never depends on how fast the machine is.
-    for restart in range(1, options.restarts + 1 if geometric else 1):
+    # Anytime: new trees from new seeds, by turns RRT along the heuristic's corridor and
+    # KPIECE exploring freely. A new tree often finds another way round the racks or
+    # another place to turn about, which no shortcut of the first could.
+    restart = 0
+    while geometric and restart < options.restarts + (EXTRA_RESTARTS if _disagree(candidates) else 0):
+        restart += 1
         best = min(c.length for c in candidates)
         if should_stop() or (bound > 0 and best <= (1 + EARLY_STOP) * bound):
             break
-        seed = _derived_seed(options.seed, restart)
-        limit = min(options.time_limit, RESTART_TIME_S)
-        try:
-            again = search_fn(
-                model, start_state, goal, replace(options, seed=seed, time_limit=limit), poll, **extra
-            )
-        except NoPathFound:
+        again = _restart(search_fn, model, start_state, goal, options, restart, poll, extra)
+        if again is None:
             continue
-        candidates.append(_candidate(model, lane, again, options, seed, options.optimize_time))
+        candidates.append(_candidate(model, lane, *again, options, options.optimize_time, quick))
         if progress is not None:
             best = min(c.length for c in candidates)
             progress(
                 Progress("optimize", time.perf_counter() - t0, model.motions_checked, round(best, 3), bound)
             )
+    candidates.sort(key=lambda c: c.length)
+    if geometric and options.optimize_iterations > quick:
+        candidates[:FINALISTS] = sorted(
+            (
+                _polished(model, lane, c, options, options.optimize_iterations - quick)
+                for c in candidates[:FINALISTS]
+            ),
+            key=lambda c: c.length,
+        )
     optimize_time = time.perf_counter() - t_opt
-    smooth = options.smooth_curvature and train.tractor.drive.max_curvature_rate is not None
-    chosen: tuple[Trajectory, Any] | None = None
-    fallback: tuple[Trajectory, Any] | None = None
-    # Shortest first; each is re-rolled and re-checked whole, and driven. A shortcut can
-    # leave a turn too tight for a steering-rate-limited drive, so a candidate's own first
-    # solution is tried after it.
-    for cand in sorted(candidates, key=lambda c: c.length):
-        for wps, end in (cand.short, cand.first):
-            poses, s, verified = _final(model, lane, wps, end, start_state, cand.found)
-            if not verified:
-                continue
-            if progress is not None:
-                elapsed = time.perf_counter() - t0
-                progress(Progress("drive", elapsed, model.motions_checked, round(float(s[-1]), 3), bound))
-            trajectory = drive(model, goal, poses, s, options.smooth_curvature)
-            if trajectory.continuous or not smooth:
-                chosen = (trajectory, cand.found)
-                break
-            fallback = fallback or (trajectory, cand.found)
-        if chosen is not None:
-            break
-    chosen = chosen or fallback
+    chosen = _chosen(model, lane, goal, candidates, start_state, options, progress, t0, bound)
+    # Rarely, every path grazes the map between its samples and fails the final check;
+    # one more search, with the plan's whole time limit, then finds another.
+    if chosen is None and geometric and not should_stop():
+        again = _restart(
+            search_fn, model, start_state, goal, options, restart + 1, poll, extra, options.time_limit
+        )
+        if again is not None:
+            cand = _candidate(model, lane, *again, options, options.optimize_time, quick)
+            chosen = _chosen(model, lane, goal, [cand], start_state, options, progress, t0, bound)
     if chosen is None:
         return _no_path(train, inputs, "the path failed its final whole-train check", t0, None, bound)
     trajectory, found = chosen
@@ -343,32 +342,146 @@ def plan(
 # Anytime search: each restart's search limit (s), and no more once a route is this close to the bound.
 RESTART_TIME_S = 1.0
 EARLY_STOP = 0.05
+FIRST_CORRIDOR_BIAS = 0.0
+# Candidates whose lengths differ by more than this factor are a sign that some ways round
+# (or places to turn about) are still unexplored: then up to EXTRA_RESTARTS more restarts.
+SPREAD = 1.15
+EXTRA_RESTARTS = 4
+
+
+def _disagree(candidates: list[_Candidate]) -> bool:
+    """Whether the candidates so far disagree: two at least, and their lengths more than SPREAD apart."""
+    lengths = [c.length for c in candidates]
+    return len(lengths) > 1 and max(lengths) > SPREAD * min(lengths)
+
+
+# Restarts take these planners by turns ("" is the plan's own), with this corridor bias
+# (None: the plan's own). KPIECE finds the short turn-abouts among pillars that RRT misses.
+RESTART_PLANNERS: tuple[tuple[str, float | None], ...] = (("kpiece", 0.0), ("", None))
+# Shortcut attempts every candidate gets, and how many of the shortest get the rest.
+QUICK_ITERATIONS = 30
+FINALISTS = 3
+
+
+def _restart(
+    search_fn: Callable[..., Any],
+    model: MotionModel,
+    start_state: np.ndarray,
+    goal: Goal,
+    options: PlanOptions,
+    k: int,
+    poll: Callable[[], bool],
+    extra: dict[str, Any],
+    time_limit: float = RESTART_TIME_S,
+) -> tuple[Any, int] | None:
+    """The ``k``-th restart's search result and seed, or ``None`` if it found nothing."""
+    seed = _derived_seed(options.seed, k)
+    name, bias = RESTART_PLANNERS[(k - 1) % len(RESTART_PLANNERS)]
+    if options.planner.startswith("control-"):
+        name, bias = "", None
+    opts = replace(
+        options,
+        seed=seed,
+        time_limit=min(options.time_limit, time_limit),
+        planner=name or options.planner,
+        corridor_bias=options.corridor_bias if bias is None else bias,
+    )
+    try:
+        found = search_fn(model, start_state, goal, opts, poll, **extra)
+    except NoPathFound:
+        return None
+    return found, seed
+
+
+def _chosen(
+    model: MotionModel,
+    lane: GoalLane,
+    goal: Goal,
+    candidates: list[_Candidate],
+    start_state: np.ndarray,
+    options: PlanOptions,
+    progress: Callable[[Progress], None] | None,
+    t0: float,
+    bound: float,
+) -> tuple[Trajectory, Any] | None:
+    """The shortest candidate that passes the final check, driven; ``None`` if none passes.
+
+    Each is re-rolled and re-checked whole, and driven. A shortcut can leave a
+    turn too tight for a steering-rate-limited drive, so a candidate's own
+    first solution is tried after it; a drive that is not curvature-continuous
+    is kept only if no candidate gives one.
+    """
+    smooth = options.smooth_curvature and model.train.tractor.drive.max_curvature_rate is not None
+    fallback: tuple[Trajectory, Any] | None = None
+    for cand in sorted(candidates, key=lambda c: c.length):
+        for wps, end in (cand.short, cand.first):
+            poses, s, verified = _final(model, lane, wps, end, start_state, cand.found)
+            if not verified:
+                continue
+            if progress is not None:
+                elapsed = time.perf_counter() - t0
+                progress(Progress("drive", elapsed, model.motions_checked, round(float(s[-1]), 3), bound))
+            trajectory = drive(model, goal, poses, s, options.smooth_curvature)
+            if trajectory.continuous or not smooth:
+                return trajectory, cand.found
+            fallback = fallback or (trajectory, cand.found)
+    return fallback
+
+
+def _polished(
+    model: MotionModel, lane: GoalLane, cand: _Candidate, options: PlanOptions, iterations: int
+) -> _Candidate:
+    """A candidate shortcut further, ``iterations`` more attempts, then its waypoints re-posed."""
+    waypoints, end = shortcut(
+        model,
+        lane,
+        list(cand.short[0]),
+        cand.short[1],
+        np.random.default_rng(_derived_seed(cand.seed, 0)),
+        iterations,
+        options.optimize_time,
+    )
+    return _Candidate(
+        _path_length(model, waypoints, end), (waypoints, end), cand.first, cand.found, cand.seed
+    )
 
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _Candidate:
-    """One search's path: shortcut and as found, with its tractor length (m)."""
+    """One search's path: shortcut and as found, with its tractor length (m) and seed."""
 
     length: float
     short: tuple[list[np.ndarray], np.ndarray | None]
     first: tuple[list[np.ndarray], np.ndarray | None]
     found: Any
+    seed: int
 
 
 def _candidate(
-    model: MotionModel, lane: GoalLane, found: Any, options: PlanOptions, seed: int, time_cap: float
+    model: MotionModel,
+    lane: GoalLane,
+    found: Any,
+    seed: int,
+    options: PlanOptions,
+    time_cap: float,
+    iterations: int,
 ) -> _Candidate:
     waypoints = list(found.waypoints)
     end = waypoints.pop() if found.straight_last else None
     first = (list(waypoints), end)
-    if not options.planner.startswith("control-") and options.optimize_iterations:
+    if not options.planner.startswith("control-") and iterations:
         waypoints, end = shortcut(
-            model, lane, waypoints, end, np.random.default_rng(seed), options.optimize_iterations, time_cap
+            model, lane, waypoints, end, np.random.default_rng(seed), iterations, time_cap, repose=False
         )
+    return _Candidate(_path_length(model, waypoints, end), (waypoints, end), first, found, seed)
+
+
+def _path_length(model: MotionModel, waypoints: list[np.ndarray], end: np.ndarray | None) -> float:
+    """Tractor length (m) of Dubins-joined waypoints and a straight leg to ``end``."""
     length = sum(model.length(a, b) for a, b in itertools.pairwise(waypoints))
     if end is not None:
         length += math.hypot(end[0] - waypoints[-1][0], end[1] - waypoints[-1][1])
-    return _Candidate(length, (waypoints, end), first, found)
+    return length
 
 
 def _cut_off(heuristics: HeuristicCache, grid_map: GridMap, radius: float, start: Start, goal: Goal) -> bool:

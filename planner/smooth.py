@@ -26,6 +26,7 @@ def shortcut(
     rng: np.random.Generator,
     iterations: int,
     time_cap: float,
+    repose: bool = True,
 ) -> tuple[list[np.ndarray], np.ndarray | None]:
     """Replace runs of waypoints by single Dubins curves where the whole train stays clear.
 
@@ -37,6 +38,7 @@ def shortcut(
         rng: Chooses the pairs to try (seeded: the same plan every time).
         iterations: Attempts.
         time_cap: Seconds at most.
+        repose: Then re-pose each waypoint along its neighbours' chord.
 
     Returns:
         The new waypoints and straight-leg end.
@@ -62,7 +64,7 @@ def shortcut(
         lengths = [model.length(a, b) for a, b in itertools.pairwise(w)]
     # Then each waypoint's own pose: an RRT waypoint keeps the random heading it was sampled
     # with, which bends the curves on both sides of it. Try it along its neighbours' chord.
-    for _ in range(_HEADING_PASSES):
+    for _ in range(_HEADING_PASSES if repose else 0):
         changed = False
         for k in range(1, len(w) - 1):
             if time.perf_counter() > deadline:

@@ -91,7 +91,10 @@ class OptionsIn(BaseModel):
         PlanOptions().restarts,
         ge=0,
         le=OPTION_RANGES["restarts"][1],
-        description="new searches after the first solution, along the corridor, for a shorter route",
+        description=(
+            "new searches after the first solution (KPIECE, and RRT along the corridor, by turns), "
+            "for a shorter route"
+        ),
     )
 
 

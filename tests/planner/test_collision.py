@@ -95,6 +95,33 @@ def test_prechecks_never_change_the_verdict(name):
     assert fast.stats.fcl < slow.stats.fcl / 3
 
 
+@pytest.mark.parametrize("hitch", ["off_axle", "on_axle", "three_point"])
+@pytest.mark.parametrize("name", ["nav2-depot", "demo-warehouse"])
+def test_one_pass_screen_gives_the_separate_checks_verdicts(name, hitch):
+    """``valid`` (one compiled pass, then FCL) against hitch limits, self-overlap and map hits apart."""
+    m = load_map(name)
+    train = make_train(hitch, n=4, link=0.7, max_hitch_angle=2.8)
+    rng = np.random.default_rng(5)
+    poses = np.concatenate([sample_poses(m, train, 1000, rng, near=True), sample_poses(m, train, 1000, rng)])
+    # Bend some chains hard: past the hitch limit, and folded onto themselves.
+    bend = rng.uniform(-np.pi, np.pi, (len(poses), train.n_vehicles - 1))
+    bent = chain_positions(poses[:, 0], poses[:, 0, 2:3] + bend, train)
+    poses = np.concatenate([poses, bent])
+    world = CollisionWorld(m, CACHE.get(m), train)
+    expected = ~(
+        world.hitch_violations(poses).any(axis=1)
+        | world.self_hits(poses).any(axis=1)
+        | world.map_hits(poses).any(axis=1)
+    )
+    np.testing.assert_array_equal(world.valid(poses), expected)
+    slow = CollisionWorld(m, CACHE.get(m), train, use_prechecks=False)
+    np.testing.assert_array_equal(slow.valid(poses), expected)
+    # All three kinds of failure occur in the sample.
+    assert world.hitch_violations(poses).any(axis=1).sum() > 50
+    assert (world.self_hits(poses).any(axis=1) & ~world.hitch_violations(poses).any(axis=1)).sum() > 5
+    assert 100 < expected.sum() < len(poses) - 100
+
+
 def test_clearance_margin_and_distance():
     m = load_map("demo-warehouse")
     train = make_train("on_axle", n=1)
