@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import fcl
 import numba
@@ -187,6 +188,28 @@ class CollisionWorld:
         self._manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
 
+    def _precheck_args(self) -> tuple[Any, ...]:
+        """The compiled pre-check's arguments after the poses: bodies, discs, fields, grid."""
+        g = self._geometry
+        along, radius = self._halves
+        step_l, step_w, ninth_r = self._ninths
+        return (
+            self._offsets,
+            self._circ,
+            self._inr,
+            along,
+            radius,
+            step_l,
+            step_w,
+            ninth_r,
+            g.free_distance,
+            g.hit_distance,
+            float(self.map.origin[0]),
+            float(self.map.origin[1]),
+            float(self.map.resolution),
+            self._half_diag,
+        )
+
     def map_hits(self, poses: np.ndarray) -> np.ndarray:
         """(M, N+1) bool: which bodies overlap the map (or leave it).
 
@@ -195,26 +218,7 @@ class CollisionWorld:
         """
         poses = np.asarray(poses, dtype=float)
         if self.use_prechecks:
-            g = self._geometry
-            along, radius = self._halves
-            step_l, step_w, ninth_r = self._ninths
-            state, centres = _classify(
-                poses,
-                self._offsets,
-                self._circ,
-                self._inr,
-                along,
-                radius,
-                step_l,
-                step_w,
-                ninth_r,
-                g.free_distance,
-                g.hit_distance,
-                float(self.map.origin[0]),
-                float(self.map.origin[1]),
-                float(self.map.resolution),
-                self._half_diag,
-            )
+            state, centres = _classify(poses, *self._precheck_args())
             hit = state == _HIT
             todo = state == _UNDECIDED
             self.stats.pre_free += int((state == _FREE).sum())
@@ -286,29 +290,8 @@ class CollisionWorld:
                 idx = np.flatnonzero(ok)
                 ok[idx] = ~self.map_hits(poses[idx]).any(axis=1)
             return ok
-        g = self._geometry
-        along, radius = self._halves
-        step_l, step_w, ninth_r = self._ninths
         ok, state, centres = _screen(
-            poses,
-            self._limits,
-            self._shape,
-            self._pairs,
-            self._pair_reach,
-            self._offsets,
-            self._circ,
-            self._inr,
-            along,
-            radius,
-            step_l,
-            step_w,
-            ninth_r,
-            g.free_distance,
-            g.hit_distance,
-            float(self.map.origin[0]),
-            float(self.map.origin[1]),
-            float(self.map.resolution),
-            self._half_diag,
+            poses, self._limits, self._shape, self._pairs, self._pair_reach, *self._precheck_args()
         )
         self.stats.bodies += int((state >= 0).sum())
         self.stats.pre_free += int((state == _FREE).sum())
