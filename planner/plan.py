@@ -292,13 +292,18 @@ def plan(
     # Anytime: new trees from new seeds, by turns RRT along the heuristic's corridor and
     # KPIECE exploring freely. A new tree often finds another way round the racks or
     # another place to turn about, which no shortcut of the first could.
+    # A short mission may need a turn-about that only a freely exploring KPIECE finds; on
+    # a long one KPIECE seldom reaches the goal within a restart's limit.
+    short = 0 < bound <= SHORT_MISSION_M
     restart = 0
-    while geometric and restart < options.restarts + (EXTRA_RESTARTS if _disagree(candidates) else 0):
+    while geometric and restart < options.restarts + (
+        EXTRA_RESTARTS if short and _disagree(candidates) else 0
+    ):
         restart += 1
         best = min(c.length for c in candidates)
         if should_stop() or (bound > 0 and best <= (1 + EARLY_STOP) * bound):
             break
-        again = _restart(search_fn, model, start_state, goal, options, restart, poll, extra)
+        again = _restart(search_fn, model, start_state, goal, options, restart, poll, extra, short=short)
         if again is None:
             continue
         candidates.append(_candidate(model, lane, *again, options, options.optimize_time, quick))
@@ -355,8 +360,10 @@ def _disagree(candidates: list[_Candidate]) -> bool:
     return len(lengths) > 1 and max(lengths) > SPREAD * min(lengths)
 
 
-# Restarts take these planners by turns ("" is the plan's own), with this corridor bias
-# (None: the plan's own). KPIECE finds the short turn-abouts among pillars that RRT misses.
+# Restarts of a mission whose lower bound is at most SHORT_MISSION_M (m) take these planners
+# by turns ("" is the plan's own), with this corridor bias (None: the plan's own). KPIECE finds
+# the short turn-abouts among pillars that RRT misses.
+SHORT_MISSION_M = 15.0
 RESTART_PLANNERS: tuple[tuple[str, float | None], ...] = (("kpiece", 0.0), ("", None))
 # Shortcut attempts every candidate gets, and how many of the shortest get the rest.
 QUICK_ITERATIONS = 30
@@ -373,10 +380,16 @@ def _restart(
     poll: Callable[[], bool],
     extra: dict[str, Any],
     time_limit: float = RESTART_TIME_S,
+    *,
+    short: bool = False,
 ) -> tuple[Any, int] | None:
-    """The ``k``-th restart's search result and seed, or ``None`` if it found nothing."""
+    """The ``k``-th restart's search result and seed, or ``None`` if it found nothing.
+
+    Restarts of a ``short`` mission take :data:`RESTART_PLANNERS` by turns; the
+    others are the plan's own planner along the corridor.
+    """
     seed = _derived_seed(options.seed, k)
-    name, bias = RESTART_PLANNERS[(k - 1) % len(RESTART_PLANNERS)]
+    name, bias = RESTART_PLANNERS[(k - 1) % len(RESTART_PLANNERS)] if short else ("", None)
     if options.planner.startswith("control-"):
         name, bias = "", None
     opts = replace(

@@ -132,12 +132,13 @@ class PlanOptions:
         collision_resolution: Largest move of any body point between checks (m).
         motion_range: Longest single tree extension (m of Dubins path).
         goal_bias: Probability of extending towards the goal.
-        restarts: New searches after the first solution (new seeds, new trees;
-            KPIECE exploring freely and RRT following the obstacle heuristic's
-            corridor, by turns), whose shortcut routes may be shorter; up to
-            four more while the candidates' lengths differ by over 15 %. The
-            shortest that passes every check wins (0: the first solution
-            only). A count, not a time budget, so that one seed gives one plan.
+        restarts: New searches after the first solution (new seeds, new trees,
+            following the obstacle heuristic's corridor; on a short mission
+            KPIECE exploring freely by turns, and up to four more while the
+            candidates' lengths differ by over 15 %), whose shortcut routes may
+            be shorter. The shortest that passes every check wins (0: the first
+            solution only). A count, not a time budget, so that one seed gives
+            one plan.
         corridor_bias: Probability of extending towards a point of the obstacle
             heuristic's corridor (the geodesic from the start to the goal, with
             its heading, a little scattered) instead of a uniform sample.
