@@ -192,6 +192,15 @@ class MotionModel:
             return False, poses
         return self.valid(poses), poses
 
+    def warm_up(self, state: np.ndarray) -> None:
+        """Build the compiled kernels a motion uses, so that the search's time limit is not spent on it.
+
+        The first process after an install compiles them; later ones load them
+        from numba's on-disk cache.
+        """
+        tractor = self.curve(state[:3], state[:3])
+        self.world.valid(self.roll(tractor, state[3:]))
+
     def state_of(self, pose: np.ndarray) -> np.ndarray:
         """(3+N,) state vector of a train pose (N+1, 3), headings wrapped."""
         return np.concatenate([pose[0], wrap_angle(pose[1:, 2])])

@@ -271,6 +271,7 @@ def plan(
         extra = (
             {} if options.planner.startswith("control-") else {"corridor": field.corridor(start.x, start.y)}
         )
+        model.warm_up(start_state)
         # The first search explores freely (the corridor may be too tight for the train);
         # the anytime restarts below follow the corridor.
         found = search_fn(
