@@ -274,9 +274,7 @@ def plan(
         model.warm_up(start_state)
         # The first search explores freely (the corridor may be too tight for the train);
         # the anytime restarts below follow the corridor.
-        found = search_fn(
-            model, start_state, goal, replace(options, corridor_bias=FIRST_CORRIDOR_BIAS), poll, **extra
-        )
+        found = search_fn(model, start_state, goal, replace(options, corridor_bias=0.0), poll, **extra)
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
     lane = GoalLane(model, goal)
@@ -290,11 +288,10 @@ def plan(
         progress(
             Progress("optimize", t_opt - t0, model.motions_checked, round(candidates[0].length, 3), bound)
         )
-    # Anytime: new trees from new seeds, by turns RRT along the heuristic's corridor and
-    # KPIECE exploring freely. A new tree often finds another way round the racks or
-    # another place to turn about, which no shortcut of the first could.
-    # A short mission may need a turn-about that only a freely exploring KPIECE finds; on
-    # a long one KPIECE seldom reaches the goal within a restart's limit.
+    # Anytime: new trees from new seeds, RRT along the heuristic's corridor. A new tree often
+    # finds another way round the racks, which no shortcut of the first could. A short
+    # mission may need a turn-about that only a freely exploring KPIECE finds, so there the
+    # two take turns; on a long one KPIECE seldom reaches the goal within a restart's limit.
     short = 0 < bound <= SHORT_MISSION_M
     restart = 0
     while geometric and restart < options.restarts + (
@@ -348,7 +345,6 @@ def plan(
 # Anytime search: each restart's search limit (s), and no more once a route is this close to the bound.
 RESTART_TIME_S = 1.0
 EARLY_STOP = 0.05
-FIRST_CORRIDOR_BIAS = 0.0
 # Candidates whose lengths differ by more than this factor are a sign that some ways round
 # (or places to turn about) are still unexplored: then up to EXTRA_RESTARTS more restarts.
 SPREAD = 1.15
@@ -391,8 +387,6 @@ def _restart(
     """
     seed = _derived_seed(options.seed, k)
     name, bias = RESTART_PLANNERS[(k - 1) % len(RESTART_PLANNERS)] if short else ("", None)
-    if options.planner.startswith("control-"):
-        name, bias = "", None
     opts = replace(
         options,
         seed=seed,
