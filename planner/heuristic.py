@@ -3,7 +3,7 @@
 The tractor's axle centre can never come closer to an obstacle than the
 tractor's inscribed radius about it, ``min(front, rear, width / 2)``, so the
 field is computed over the map eroded by that radius, on a grid of about
-``CELL_M``. It serves twice:
+``CELL_M``. It serves three times:
 
 * ``lower_bound_m``: no path of the tractor is shorter than the geodesic.
   Every approximation is taken on the safe side: a coarse cell counts as free
@@ -11,28 +11,39 @@ field is computed over the map eroded by that radius, on a grid of about
   octile grid distances are divided by their largest excess over Euclidean
   (``OCTILE_EXCESS``), a cell diagonal is taken off at each end, and so is the
   goal's position tolerance;
-* a corridor: the descent of the field from the start, the shortest way
-  round the obstacles, along which the search samples.
+* pruning: a motion whose tractor crosses a cell the field holds blocked or
+  cut off is refused before any rollout;
+* a corridor: the descent of a field from the start, the shortest way round
+  the obstacles, along which the search samples. That one comes from a
+  *guide* field (:func:`guide_field`): the map eroded by half the tractor's
+  width, with no allowance, so that it never leads through a crack no body
+  fits through, and with steps near obstacles costing more, so that it keeps
+  to the middle of an aisle as a swinging train must. It is no lower bound.
 
-Fields are cached per map, radius and goal cell (:class:`HeuristicCache`).
+Fields are cached per map, radius, kind and goal cell (:class:`HeuristicCache`).
 """
 
 from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Hashable
 from dataclasses import dataclass
 
 import numpy as np
 
 from trailerplan.maps.model import GridMap
 
-__all__ = ["CELL_M", "OCTILE_EXCESS", "Field", "HeuristicCache", "distance_field"]
+__all__ = ["CELL_M", "OCTILE_EXCESS", "Field", "HeuristicCache", "distance_field", "guide_field"]
 
 # Coarse cell of the field (m); a map's own cells are used if coarser.
 CELL_M = 0.2
 # Largest ratio of an 8-connected grid path's length to the straight line it stands for.
 OCTILE_EXCESS = math.sqrt(4 - 2 * math.sqrt(2))  # 1.0824, at 22.5 degrees
+# A guide field's step costs up to 1 + GUIDE_PENALTY times its length where it passes closer
+# than GUIDE_CLEARANCE_M (m) to an obstacle (quadratically less the farther off it passes).
+GUIDE_PENALTY = 4.0
+GUIDE_CLEARANCE_M = 1.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -142,21 +153,27 @@ class _Graph:
     cell: float
 
 
-def _graph(m: GridMap, radius: float) -> _Graph:
+def _clearance(m: GridMap) -> np.ndarray:
+    """(h, w) distance (m) of every map cell from the nearest blocked one."""
     from scipy import ndimage
+
+    return np.asarray(ndimage.distance_transform_edt(~m.blocked), dtype=float) * m.resolution
+
+
+def _graph(m: GridMap, radius: float, guide: bool = False, clear: np.ndarray | None = None) -> _Graph:
     from scipy.sparse import coo_matrix
 
     k = max(1, round(CELL_M / m.resolution))
     h, w = m.shape
     hh, ww = math.ceil(h / k), math.ceil(w / k)
     cell = m.resolution * k
-    # Distance of every fine cell from the nearest blocked one (m).
-    clear = ndimage.distance_transform_edt(~m.blocked) * m.resolution
+    clear = _clearance(m) if clear is None else clear
     padded = np.zeros((hh * k, ww * k))
     padded[:h, :w] = clear
-    # A coarse cell is free if its clearest fine cell may hold the axle, give or take half a coarse cell.
+    # A coarse cell is free if its clearest fine cell may hold the axle, give or take half a
+    # coarse cell; a guide gives nothing, so that no crack narrower than the disc leaks through.
     best = padded.reshape(hh, k, ww, k).max(axis=(1, 3))
-    free = best >= radius - cell * math.sqrt(2) / 2
+    free = best >= radius - (0.0 if guide else cell * math.sqrt(2) / 2)
     idx = -np.ones((hh, ww), dtype=np.int64)
     idx[free] = np.arange(int(free.sum()))
     rows, cols, weights = [], [], []
@@ -168,7 +185,11 @@ def _graph(m: GridMap, radius: float) -> _Graph:
         ok = (a >= 0) & (b >= 0)
         rows.append(a[ok])
         cols.append(b[ok])
-        weights.append(np.full(int(ok.sum()), cell * math.hypot(dr, dc)))
+        length = np.full(int(ok.sum()), cell * math.hypot(dr, dc))
+        if guide:
+            near = np.minimum(best[r0:r1, c0:c1][ok], best[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok])
+            length = length * (1.0 + GUIDE_PENALTY * np.clip(1.0 - near / GUIDE_CLEARANCE_M, 0.0, None) ** 2)
+        weights.append(length)
     n = int(free.sum())
     graph = coo_matrix(
         (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
@@ -188,6 +209,28 @@ def _field(g: _Graph, goal_xy: tuple[float, float]) -> Field:
     return Field(dist, g.origin, g.cell)
 
 
+def guide_field(m: GridMap, radius: float, goal_xy: tuple[float, float]) -> Field:
+    """A field to lead the search: no lower bound, but a way a body of half-width ``radius`` (m) can go.
+
+    Cells count as free only where the disc fits, and a step that passes
+    within :data:`GUIDE_CLEARANCE_M` of an obstacle costs more, so its
+    geodesic keeps to the middle of an aisle where there is room.
+
+    Examples:
+        >>> from trailerplan.maps.bundled import load_map
+        >>> m = load_map("nav2-warehouse")
+        >>> bound = distance_field(m, 0.2, (-13.0, 10.0)).corridor(-6.25, -10.75)
+        >>> guide = guide_field(m, 0.3, (-13.0, 10.0)).corridor(-6.25, -10.75)
+        >>> # The bound's geodesic slips through a 0.15 m crack at (-10.3, 17); the guide goes round.
+        >>> crack = lambda way: float(np.hypot(way[:, 0] + 10.3, way[:, 1] - 17.0).min())
+        >>> crack(bound) < 0.3 < 2.5 < crack(guide)
+        True
+        >>> 38 < len(bound) * 0.5 < 40 < 75 < len(guide) * 0.5  # corridor points every 0.5 m
+        True
+    """
+    return _field(_graph(m, radius, guide=True), goal_xy)
+
+
 def distance_field(m: GridMap, radius: float, goal_xy: tuple[float, float]) -> Field:
     """The geodesic distance field to ``goal_xy`` over ``m`` eroded by ``radius`` (m).
 
@@ -201,29 +244,36 @@ def distance_field(m: GridMap, radius: float, goal_xy: tuple[float, float]) -> F
 
 
 class HeuristicCache:
-    """Graphs by map content and radius, fields by goal cell too (least recently used go first).
+    """Graphs by map content, radius and kind, fields by goal cell too (least recently used go first).
 
-    The graph (an exact distance transform of the whole map) is the costly
-    part and does not depend on the goal; a field is one Dijkstra on it.
+    A map's exact distance transform is the costly part, shared by all its
+    graphs; a graph does not depend on the goal, and a field is one Dijkstra on it.
     """
 
     def __init__(self, capacity: int = 8):
         self.capacity = capacity
         self._graphs: OrderedDict[tuple, _Graph] = OrderedDict()
+        self._clear: OrderedDict[str, np.ndarray] = OrderedDict()
         self._fields: OrderedDict[tuple, Field] = OrderedDict()
 
     @staticmethod
-    def _keep(table: OrderedDict, key: tuple, value: object, capacity: int) -> None:
+    def _keep(table: OrderedDict, key: Hashable, value: object, capacity: int) -> None:
         table[key] = value
         while len(table) > capacity:
             table.popitem(last=False)
 
-    def get(self, m: GridMap, radius: float, goal_xy: tuple[float, float]) -> Field:
-        """The field, computed once per (map, radius, goal cell)."""
-        gkey = (m.content_hash, round(radius, 4))
+    def get(self, m: GridMap, radius: float, goal_xy: tuple[float, float], guide: bool = False) -> Field:
+        """The field (a :func:`guide_field` if ``guide``), once per (map, radius, kind, goal cell)."""
+        gkey = (m.content_hash, round(radius, 4), guide)
         graph = self._graphs.get(gkey)
         if graph is None:
-            graph = _graph(m, radius)
+            # Both kinds of field, and every radius, start from one distance transform of the map.
+            clear = self._clear.get(m.content_hash)
+            if clear is None:
+                clear = _clearance(m)
+                self._keep(self._clear, m.content_hash, clear, self.capacity)
+            self._clear.move_to_end(m.content_hash)
+            graph = _graph(m, radius, guide, clear)
             self._keep(self._graphs, gkey, graph, self.capacity)
         self._graphs.move_to_end(gkey)
         fkey = (

@@ -20,7 +20,7 @@ from trailerplan.kinematics.train import Train, train_to_mapping
 from trailerplan.maps.geometry import GeometryCache, build_geometry
 from trailerplan.maps.model import GridMap
 from trailerplan.planner.collision import CollisionWorld
-from trailerplan.planner.heuristic import HeuristicCache
+from trailerplan.planner.heuristic import Field, HeuristicCache
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.planner.search import GoalLane, search
@@ -236,8 +236,8 @@ def plan(
     start_state = _start_state(start, train)
     _check_start_goal(world, start_state, goal)
     inputs = _inputs(grid_map, train, start, goal, options)
-    # One cache for both fields below: the eroded graph is the costly part, built once.
-    heuristics = heuristics or HeuristicCache(1)
+    # One cache for the fields below: the map's distance transform is the costly part, built once.
+    heuristics = heuristics or HeuristicCache(2)
     field = heuristics.get(grid_map, _inscribed(train, options), (goal.x, goal.y))
     bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
     if math.isfinite(field.at(start.x, start.y)):
@@ -269,12 +269,15 @@ def plan(
                 return should_stop()
 
         extra = (
-            {} if options.planner.startswith("control-") else {"corridor": field.corridor(start.x, start.y)}
+            {}
+            if options.planner.startswith("control-")
+            else {"corridor": _corridor(heuristics, grid_map, train, options, start, goal, field)}
         )
         model.warm_up(start_state)
-        # The first search explores freely (the corridor may be too tight for the train);
-        # the anytime restarts below follow the corridor.
-        found = search_fn(model, start_state, goal, replace(options, corridor_bias=0.0), poll, **extra)
+        # The first search leans on the corridor less than the restarts below: the corridor
+        # may still be too tight for the train somewhere, and the search must not hang on it.
+        first = replace(options, corridor_bias=options.corridor_bias * FIRST_GUIDANCE)
+        found = search_fn(model, start_state, goal, first, poll, **extra)
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
     lane = GoalLane(model, goal)
@@ -342,6 +345,8 @@ def plan(
     return plan_
 
 
+# The first search's share of the corridor bias the restarts take.
+FIRST_GUIDANCE = 0.5
 # Anytime search: each restart's search limit (s), and no more once a route is this close to the bound.
 RESTART_TIME_S = 1.0
 EARLY_STOP = 0.05
@@ -412,27 +417,33 @@ def _chosen(
     t0: float,
     bound: float,
 ) -> tuple[Trajectory, Any] | None:
-    """The shortest candidate that passes the final check, driven; ``None`` if none passes.
+    """The shortest candidate path that passes the final check, driven; ``None`` if none passes.
 
-    Each is re-rolled and re-checked whole, and driven. A shortcut can leave a
-    turn too tight for a steering-rate-limited drive, so a candidate's own
-    first solution is tried after it; a drive that is not curvature-continuous
-    is kept only if no candidate gives one.
+    Each candidate offers two paths, its shortcut one and its own first
+    solution, tried shortest first whichever candidate they come from. Each is
+    re-rolled and re-checked whole, and driven. A shortcut can leave a turn too
+    tight for a steering-rate-limited drive, or graze the map between samples;
+    a drive that is not curvature-continuous is kept only if no path gives one.
     """
     smooth = options.smooth_curvature and model.train.tractor.drive.max_curvature_rate is not None
     fallback: tuple[Trajectory, Any] | None = None
-    for cand in sorted(candidates, key=lambda c: c.length):
-        for wps, end in (cand.short, cand.first):
-            poses, s, verified = _final(model, lane, wps, end, start_state, cand.found)
-            if not verified:
-                continue
-            if progress is not None:
-                elapsed = time.perf_counter() - t0
-                progress(Progress("drive", elapsed, model.motions_checked, round(float(s[-1]), 3), bound))
-            trajectory = drive(model, goal, poses, s, options.smooth_curvature)
-            if trajectory.continuous or not smooth:
-                return trajectory, cand.found
-            fallback = fallback or (trajectory, cand.found)
+    # Shortest first, a candidate's own first solution among the others' shortcut paths:
+    # when one shortcut path fails, the next shortest may be another candidate's.
+    paths = [(c.length, 0, i, c.short) for i, c in enumerate(candidates)]
+    paths += [(_path_length(model, *c.first), 1, i, c.first) for i, c in enumerate(candidates)]
+    paths.sort(key=lambda p: p[:3])
+    for _, _, i, (wps, end) in paths:
+        cand = candidates[i]
+        poses, s, verified = _final(model, lane, wps, end, start_state, cand.found)
+        if not verified:
+            continue
+        if progress is not None:
+            elapsed = time.perf_counter() - t0
+            progress(Progress("drive", elapsed, model.motions_checked, round(float(s[-1]), 3), bound))
+        trajectory = drive(model, goal, poses, s, options.smooth_curvature)
+        if trajectory.continuous or not smooth:
+            return trajectory, cand.found
+        fallback = fallback or (trajectory, cand.found)
     return fallback
 
 
@@ -504,6 +515,31 @@ def _cut_off(heuristics: HeuristicCache, grid_map: GridMap, radius: float, start
     gx, gy = np.meshgrid(goal.x + span, goal.y + span)
     near = np.hypot(gx - goal.x, gy - goal.y) <= reach
     return not any(math.isfinite(from_start.at(x, y)) for x, y in zip(gx[near], gy[near], strict=True))
+
+
+def _corridor(
+    heuristics: HeuristicCache,
+    grid_map: GridMap,
+    train: Train,
+    options: PlanOptions,
+    start: Start,
+    goal: Goal,
+    field: Field,
+) -> np.ndarray:
+    """The way round the obstacles the searches follow: (M, 3) ``[x, y, heading]``.
+
+    The bound's ``field`` lets the axle's disc through cracks a little narrower
+    than itself (its safe-side allowance), and its geodesic hugs the obstacles:
+    on ``nav2-warehouse`` it ran through a 0.15 m crack between a wall and a
+    rack, so the search was led to a place no body fits through. The guide is
+    a field over the map eroded by half the tractor's width with no allowance,
+    which keeps off obstacles where there is room (:func:`guide_field`). Where
+    it cuts the start or the goal off (a goal close by a wall), the bound's
+    field leads.
+    """
+    radius = max(_inscribed(train, options), train.tractor.body.width / 2 + options.clearance_m)
+    way = heuristics.get(grid_map, radius, (goal.x, goal.y), guide=True).corridor(start.x, start.y)
+    return way if len(way) else field.corridor(start.x, start.y)
 
 
 def _derived_seed(seed: int, k: int) -> int:

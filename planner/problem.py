@@ -140,8 +140,9 @@ class PlanOptions:
             solution only). A count, not a time budget, so that one seed gives
             one plan.
         corridor_bias: Probability of extending towards a point of the obstacle
-            heuristic's corridor (the geodesic from the start to the goal, with
-            its heading, a little scattered) instead of a uniform sample.
+            heuristic's corridor (the guide field's geodesic from the start to
+            the goal, with its heading, a little scattered) instead of a uniform
+            sample, in the restarts; the first search takes half of it.
         goal_shot_range: From new tree states within this Dubins distance (m) of the
             goal, try one direct curve to it (0 turns it off).
         smooth_curvature: Drive the path with continuous curvature within the

@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from tests.scenes import make_train
 from trailerplan.maps.layout import layout_from_geojson
-from trailerplan.planner.heuristic import distance_field
+from trailerplan.planner.heuristic import GUIDE_CLEARANCE_M, distance_field, guide_field
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 
@@ -94,6 +94,42 @@ def test_a_closed_gap_makes_the_bound_go_round():
     open_bound = distance_field(m, 0.2, (16.0, 6.0)).lower_bound(4.0, 6.0, (16.0, 6.0), 0.0)
     shut_bound = distance_field(m, 0.6, (16.0, 6.0)).lower_bound(4.0, 6.0, (16.0, 6.0), 0.0)
     assert open_bound < 12.5 < shut_bound <= _exact(rects, 0.6, (4.0, 6.0), (16.0, 6.0)) + 1e-9
+
+
+def _obstacles(rects) -> shapely.Geometry:
+    walls = shapely.difference(shapely.box(-5, -5, 25, 17), shapely.box(0, 0, 20, 12))
+    return shapely.union_all([shapely.box(*r) for r in rects] + [walls])
+
+
+def test_the_guide_never_leads_through_a_crack_no_body_fits_through():
+    # A wall with a 0.3 m crack: the bound's field may pass it (its safe-side allowance),
+    # a 0.6 m wide tractor cannot; the way round is over the wall's end, 2 m wide.
+    rects = [(9, 0, 10, 6), (9, 6.3, 10, 10)]
+    m = layout_from_geojson(_layout(rects))
+    walls = _obstacles(rects)
+    bound = distance_field(m, 0.2, (16.0, 6.0)).corridor(4.0, 6.0)
+    guide = guide_field(m, 0.3, (16.0, 6.0)).corridor(4.0, 6.0)
+    assert shapely.distance(walls, shapely.points(bound[:, :2])).min() < 0.3  # through the crack
+    assert shapely.distance(walls, shapely.points(guide[:, :2])).min() >= 0.3
+    assert guide[:, 1].max() > 10.0  # over the wall's end
+    assert np.hypot(*(guide[-1, :2] - (16.0, 6.0))) < 0.5
+
+
+def test_the_guide_keeps_to_the_middle_of_an_aisle():
+    # Round one block through 2 m aisles: the shortest way hugs the block, the guide keeps
+    # as far off as the aisle allows (its middle is 1 m off, GUIDE_CLEARANCE_M).
+    rects = [(6, 2, 14, 10)]
+    m = layout_from_geojson(_layout(rects))
+    block = shapely.box(*rects[0])
+    for field, near, far in (
+        (distance_field(m, 0.2, (17.0, 6.0)), 0.0, 0.4),
+        (guide_field(m, 0.3, (17.0, 6.0)), GUIDE_CLEARANCE_M - 0.25, GUIDE_CLEARANCE_M + 0.25),
+    ):
+        way = field.corridor(3.0, 6.0)
+        alongside = way[(way[:, 0] > 7) & (way[:, 0] < 13), :2]
+        off = shapely.distance(block, shapely.points(alongside))
+        assert len(alongside) > 8
+        assert near <= off.min() and off.max() <= far, (off.min(), off.max())
 
 
 def test_every_plan_is_at_least_its_lower_bound():

@@ -1,10 +1,12 @@
 """Plans on the real maps, checked by re-deriving them (tests/checks.py)."""
 
+import json
 import math
 import time
 
 import numpy as np
 import pytest
+import shapely
 
 from tests.checks import check_plan
 from tests.scenes import (
@@ -17,10 +19,15 @@ from tests.scenes import (
     make_train,
 )
 from trailerplan.errors import GoalInCollision, InvalidRequestError, StartInCollision
+from trailerplan.kinematics.train import train_from_mapping
 from trailerplan.maps.bundled import load_map
+from trailerplan.maps.geometry import build_geometry
 from trailerplan.maps.layout import layout_from_geojson
-from trailerplan.planner.plan import plan
+from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.motion import MotionModel
+from trailerplan.planner.plan import _Candidate, _chosen, _path_length, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
+from trailerplan.planner.search import GoalLane, SearchResult
 
 # demo-warehouse: from the dock area, left into the cross aisle between the rack blocks.
 DEMO = (Start(6.0, 4.0, 0.0), Goal(19.75, 19.5, math.pi / 2))
@@ -208,3 +215,36 @@ def test_bad_options_name_the_field():
         Goal(0, 0, 0, tolerance_xy=0)
     with pytest.raises(InvalidRequestError, match="start.x"):
         Start(float("nan"), 0, 0)
+
+
+def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
+    # Candidate A's shortcut runs through a wall and fails the final check; its own first
+    # solution swings far round. Candidate B's shortcut goes just round the wall: it wins.
+    feats = [("boundary", shapely.box(0, 0, 30, 20)), ("obstacle", shapely.box(10, 8, 10.3, 12))]
+    features = [
+        {"type": "Feature", "properties": {"role": r}, "geometry": shapely.geometry.mapping(g)}
+        for r, g in feats
+    ]
+    # Through JSON, as a client sends it: tuples become lists.
+    m = layout_from_geojson(json.loads(json.dumps({"type": "FeatureCollection", "features": features})))
+    train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
+    model = MotionModel(CollisionWorld(m, build_geometry(m), train, 0.0), 0.05)
+    goal = Goal(25.0, 10.0, 0.0)
+    lane = GoalLane(model, goal)
+    start = np.array([2.0, 10.0, 0.0])
+    end = np.array([25.0, 10.0, 0.0])
+
+    def cand(short, first, seed):
+        wps = [start, *(np.array(p) for p in short), end]
+        firsts = [start, *(np.array(p) for p in first), end]
+        found = SearchResult(tuple(firsts), False, 0.0, 0)
+        return _Candidate(_path_length(model, wps, None), (wps, None), (firsts, None), found, seed)
+
+    a = cand([], [(12.0, 18.5, 0.0)], 1)  # through the wall; first solution far north
+    b = cand([(10.0, 13.5, 0.0)], [(10.0, 13.5, 0.0)], 2)  # just over the wall's end
+    assert a.length < b.length < _path_length(model, *a.first)
+    options = PlanOptions(smooth_curvature=False)
+    trajectory, found = _chosen(model, lane, goal, [a, b], start, options, None, 0.0, 0.0)
+    assert found is b.found
+    assert trajectory.poses[:, 0, 1].max() < 15.0  # not the far swing north
+    assert trajectory.s[-1] == pytest.approx(b.length, rel=0.02)
