@@ -30,6 +30,7 @@ from collections import OrderedDict
 from collections.abc import Hashable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from trailerplan.maps.model import GridMap
@@ -79,14 +80,8 @@ class Field:
         Args:
             xy: (K, 2) points (m).
         """
-        xy = np.asarray(xy, dtype=float)
-        r = np.floor((xy[:, 1] - self.origin[1]) / self.cell).astype(np.int64)
-        c = np.floor((xy[:, 0] - self.origin[0]) / self.cell).astype(np.int64)
-        h, w = self.dist.shape
-        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        if not inside.all():
-            return False
-        return bool(np.isfinite(self.dist[r, c]).all())
+        xy = np.ascontiguousarray(xy, dtype=float)
+        return bool(_all_open(self.dist, self.origin[0], self.origin[1], self.cell, xy))
 
     def lower_bound(self, x: float, y: float, goal_xy: tuple[float, float], tolerance: float) -> float:
         """A length (m) no tractor path from ``(x, y)`` to within ``tolerance`` of the goal can undercut."""
@@ -141,6 +136,19 @@ class Field:
         )
         heading = np.arctan2(ahead[:, 1] - xy[:, 1], ahead[:, 0] - xy[:, 0])
         return np.column_stack([xy, heading])
+
+
+@numba.njit(cache=True)
+def _all_open(
+    dist: np.ndarray, x0: float, y0: float, cell: float, xy: np.ndarray
+) -> bool:  # pragma: no cover - compiled
+    h, w = dist.shape
+    for k in range(xy.shape[0]):
+        r = math.floor((xy[k, 1] - y0) / cell)
+        c = math.floor((xy[k, 0] - x0) / cell)
+        if r < 0 or r >= h or c < 0 or c >= w or not math.isfinite(dist[r, c]):
+            return False
+    return True
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -199,6 +199,8 @@ class MotionModel:
         from numba's on-disk cache.
         """
         tractor = self.curve(state[:3], state[:3])
+        if self.field is not None:
+            self.field.all_open(tractor[:, :2])
         self.world.valid(self.roll(tractor, state[3:]))
 
     def state_of(self, pose: np.ndarray) -> np.ndarray:

@@ -82,10 +82,12 @@ def test_distribution_installs_one_top_level_name(tmp_path):
 
 
 def test_doctests_pass(tmp_path):
+    # Every module of the installed package, by its one import name.
     code = (
-        "import doctest, sys, trailerplan, trailerplan.errors, trailerplan._parse, trailerplan.planner.plan\n"
+        "import doctest, importlib, pkgutil, trailerplan\n"
+        "names = [m.name for m in pkgutil.walk_packages(trailerplan.__path__, 'trailerplan.')]\n"
         "total = 0\n"
-        "for mod in (trailerplan, trailerplan.errors, trailerplan._parse, trailerplan.planner.plan):\n"
+        "for mod in [trailerplan, *map(importlib.import_module, names)]:\n"
         "    r = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)\n"
         "    total += r.attempted\n"
         "    assert r.failed == 0, (mod.__name__, r)\n"
@@ -93,7 +95,7 @@ def test_doctests_pass(tmp_path):
     )
     proc = py(code, tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert int(proc.stdout.split()[-1]) >= 12  # the examples really ran
+    assert int(proc.stdout.split()[-1]) >= 60  # the examples really ran
 
 
 def test_python_api_plans_a_bundled_mission(tmp_path):
