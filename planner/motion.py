@@ -70,6 +70,7 @@ class MotionModel:
         bodies = self.train.bodies
         self._extents = tuple(np.array([getattr(b, k) for b in bodies]) for k in ("front", "rear", "width"))
         self._grown_worlds: dict[int, CollisionWorld] = {}
+        self._strict: MotionModel | None = None
         # The goal's obstacle heuristic, if set: motions whose tractor crosses its blocked
         # cells are refused before any rollout (planner.plan sets it).
         self.field: Field | None = None
@@ -148,6 +149,31 @@ class MotionModel:
             if not self.verify(piece):
                 return False
         return True
+
+    def strict(self) -> MotionModel:
+        """The model with every body grown by :data:`VERIFY_SLACK_M` (2 mm) against the map.
+
+        :meth:`verify` grows every body by that slack plus half a body-point
+        move, whatever its refinement, so a sample closer to the map than the
+        slack always fails the final check: a motion this model refuses could
+        never have passed it. The shortcutting uses it, since a shortcut pulls
+        a path tight against the obstacles. Holding shortcuts to the margin of
+        the final check's first, unrefined look instead (half the resolution,
+        2.7 cm) was measured: the depot's tight turn-abouts lost their
+        shortcuts (best-of-K p90 1.125 against 1.073). Built once, with its
+        own motion count.
+        """
+        if self._strict is None:
+            self._strict = MotionModel(self._grown(0.0), self.resolution)
+            self._strict.field = self.field
+            self._strict._strict = self._strict
+        return self._strict
+
+    @property
+    def all_motions(self) -> int:
+        """Motions checked by this model and its :meth:`strict` twin."""
+        twin = self._strict
+        return self.motions_checked + (twin.motions_checked if twin is not None and twin is not self else 0)
 
     def _grown(self, margin: float) -> CollisionWorld:
         """The world with bodies grown by ``margin`` plus the slack, rounded up to 0.1 mm (cached)."""

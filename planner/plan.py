@@ -265,7 +265,7 @@ def plan(
             report = progress
 
             def poll() -> bool:
-                report(Progress("search", time.perf_counter() - t0, model.motions_checked, None, bound))
+                report(Progress("search", time.perf_counter() - t0, model.all_motions, None, bound))
                 return should_stop()
 
         extra = (
@@ -288,9 +288,7 @@ def plan(
     quick = min(QUICK_ITERATIONS, options.optimize_iterations)
     candidates = [_candidate(model, lane, found, options.seed, options, options.optimize_time, quick)]
     if progress is not None:
-        progress(
-            Progress("optimize", t_opt - t0, model.motions_checked, round(candidates[0].length, 3), bound)
-        )
+        progress(Progress("optimize", t_opt - t0, model.all_motions, round(candidates[0].length, 3), bound))
     # Anytime: new trees from new seeds, RRT along the heuristic's corridor. A new tree often
     # finds another way round the racks, which no shortcut of the first could. A short
     # mission may need a turn-about that only a freely exploring KPIECE finds, so there the
@@ -310,9 +308,7 @@ def plan(
         candidates.append(_candidate(model, lane, *again, options, options.optimize_time, quick))
         if progress is not None:
             best = min(c.length for c in candidates)
-            progress(
-                Progress("optimize", time.perf_counter() - t0, model.motions_checked, round(best, 3), bound)
-            )
+            progress(Progress("optimize", time.perf_counter() - t0, model.all_motions, round(best, 3), bound))
     candidates.sort(key=lambda c: c.length)
     if geometric and options.optimize_iterations > quick:
         candidates[:FINALISTS] = sorted(
@@ -336,7 +332,7 @@ def plan(
     if chosen is None:
         return _no_path(train, inputs, "the path failed its final whole-train check", t0, None, bound)
     trajectory, found = chosen
-    plan_ = _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, model.motions_checked)
+    plan_ = _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, model.all_motions)
     plan_.metrics["lower_bound_m"] = bound
     plan_.metrics["candidates"] = len(candidates)
     plan_.metrics["restarts"] = options.restarts
@@ -353,7 +349,7 @@ EARLY_STOP = 0.05
 # Candidates whose lengths differ by more than this factor are a sign that some ways round
 # (or places to turn about) are still unexplored: then up to EXTRA_RESTARTS more restarts.
 SPREAD = 1.15
-EXTRA_RESTARTS = 4
+EXTRA_RESTARTS = 8
 
 
 def _disagree(candidates: list[_Candidate]) -> bool:
@@ -439,7 +435,7 @@ def _chosen(
             continue
         if progress is not None:
             elapsed = time.perf_counter() - t0
-            progress(Progress("drive", elapsed, model.motions_checked, round(float(s[-1]), 3), bound))
+            progress(Progress("drive", elapsed, model.all_motions, round(float(s[-1]), 3), bound))
         trajectory = drive(model, goal, poses, s, options.smooth_curvature)
         if trajectory.continuous or not smooth:
             return trajectory, cand.found
@@ -451,9 +447,10 @@ def _polished(
     model: MotionModel, lane: GoalLane, cand: _Candidate, options: PlanOptions, iterations: int
 ) -> _Candidate:
     """A candidate shortcut further, ``iterations`` more attempts, then its waypoints re-posed."""
+    strict = model.strict()
     waypoints, end = shortcut(
-        model,
-        lane,
+        strict,
+        GoalLane(strict, lane.goal),
         list(cand.short[0]),
         cand.short[1],
         np.random.default_rng(_derived_seed(cand.seed, 0)),
@@ -489,8 +486,16 @@ def _candidate(
     end = waypoints.pop() if found.straight_last else None
     first = (list(waypoints), end)
     if not options.planner.startswith("control-") and iterations:
+        strict = model.strict()
         waypoints, end = shortcut(
-            model, lane, waypoints, end, np.random.default_rng(seed), iterations, time_cap, repose=False
+            strict,
+            GoalLane(strict, lane.goal),
+            waypoints,
+            end,
+            np.random.default_rng(seed),
+            iterations,
+            time_cap,
+            repose=False,
         )
     return _Candidate(_path_length(model, waypoints, end), (waypoints, end), first, found, seed)
 

@@ -134,7 +134,7 @@ class PlanOptions:
         goal_bias: Probability of extending towards the goal.
         restarts: New searches after the first solution (new seeds, new trees,
             following the obstacle heuristic's corridor; on a short mission
-            KPIECE exploring freely by turns, and up to four more while the
+            KPIECE exploring freely by turns, and up to eight more while the
             candidates' lengths differ by over 15 %), whose shortcut routes may
             be shorter. The shortest that passes every check wins (0: the first
             solution only). A count, not a time budget, so that one seed gives

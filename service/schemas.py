@@ -92,8 +92,8 @@ class OptionsIn(BaseModel):
         ge=0,
         le=OPTION_RANGES["restarts"][1],
         description=(
-            "new searches after the first solution (KPIECE, and RRT along the corridor, by turns), "
-            "for a shorter route"
+            "new searches after the first solution, RRT along the obstacle heuristic's corridor "
+            "(by turns with KPIECE on short missions), for a shorter route"
         ),
     )
 
