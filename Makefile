@@ -12,6 +12,8 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	# Compile the planner's numba kernels into their on-disk cache now, not on the first plan.
+	$(BIN)/python -c 'from trailerplan.planner.plan import warm_up; warm_up()'
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -27,7 +27,7 @@ from trailerplan.planner.search import GoalLane, search
 from trailerplan.planner.smooth import shortcut
 from trailerplan.planner.trajectory import Trajectory, drive, goal_reached
 
-__all__ = ["Plan", "Progress", "plan"]
+__all__ = ["Plan", "Progress", "plan", "warm_up"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -343,6 +343,49 @@ def plan(
 
 # The first search's share of the corridor bias the restarts take.
 FIRST_GUIDANCE = 0.5
+
+
+def warm_up() -> float:
+    """Plan one small mission so that every compiled kernel a plan uses is built; returns seconds taken.
+
+    numba compiles the kernels on first use in the first process after an
+    install (about 9 s; the search's own clock starts after the kernels it
+    needs, but the shortcut, the final check and the drive pay on the first
+    plan), then loads them from its on-disk cache (well under a second). A
+    planning worker calls this at start, so no request pays either.
+
+    >>> 0 < warm_up() < 60
+    True
+    """
+    from trailerplan.kinematics.train import train_from_mapping
+    from trailerplan.maps.layout import layout_from_geojson
+
+    t0 = time.perf_counter()
+    hall = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"role": role},
+                "geometry": {"type": "Polygon", "coordinates": [ring]},
+            }
+            for role, ring in (
+                ("boundary", [[0, 0], [14, 0], [14, 8], [0, 8], [0, 0]]),
+                ("obstacle", [[6, 3], [7, 3], [7, 5], [6, 5], [6, 3]]),
+            )
+        ],
+    }
+    body = {"front": 0.3, "rear": 0.35, "width": 0.6}
+    train = train_from_mapping(
+        {
+            "tractor": {"kind": "car", "min_turning_radius": 1.2, "front": 0.6, "rear": 0.2, "width": 0.6},
+            "trailers": [{"hitch": "off_axle", "hitch_offset": 0.5, "link_length": 0.5, **body}],
+        }
+    )
+    plan(layout_from_geojson(hall), train, Start(2.0, 4.0, 0.0), Goal(11.5, 4.0, 0.0), PlanOptions(seed=1))
+    return time.perf_counter() - t0
+
+
 # Anytime search: each restart's search limit (s), and no more once a route is this close to the bound.
 RESTART_TIME_S = 1.0
 EARLY_STOP = 0.05

@@ -59,10 +59,18 @@ def guard_worker(memory_mb: int | None, parent: int) -> None:
 
 
 def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
+    from trailerplan.planner.plan import warm_up
     from trailerplan.service.jobs import init_worker
 
     guard_worker(memory_mb, parent)
     init_worker(limits)
+    # Build the compiled kernels now, so that no request pays for them (about 9 s after
+    # an install, then a fraction of a second from numba's cache). A worker whose
+    # warm-up fails still serves: the kernels are built on first use instead.
+    try:
+        log.info("worker %d warmed up in %.2f s", os.getpid(), warm_up())
+    except Exception:  # pragma: no cover - the warm-up plan is a fixed, tiny one
+        log.exception("worker %d: warm-up failed", os.getpid())
 
 
 class PlanningPool:
