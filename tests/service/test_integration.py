@@ -142,7 +142,7 @@ def test_a_batch_over_http_gives_the_cli_plans(server, tmp_path):
     r = httpx.post(server.url + "/batches", json=_http_fleet(), headers={"Idempotency-Key": "fleet-1"})
     assert r.status_code == 202
     batch = _poll(server.url + r.headers["location"], {"done", "failed"}, timeout=120)
-    assert batch["status"] == "done" and batch["done"] == 3
+    assert batch["status"] == "done" and batch["done"] == 3, batch
     summary = batch["summary"]
     cli = subprocess.run(
         [
