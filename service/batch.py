@@ -20,6 +20,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -286,8 +287,13 @@ def input_hash(job: dict[str, Any], map_hash: str) -> str:
 
 
 def atomic_write(path: Path, text: str) -> None:
-    """Write a file so that a reader sees the old text or the new, never part of it."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    """Write a file so that a reader sees the old text or the new, never part of it.
+
+    Each write has its own temporary file: the server writes a batch's summary
+    from several threads at once (one per mission that finishes), and a name
+    shared by them let one thread's rename take another's file away.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
 

@@ -291,3 +291,33 @@ def test_conflicts_are_in_time_and_resolve_delays_the_least(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resolved"] is True
     assert {r["id"]: r["delay_s"] for r in summary["missions"]}["westbound"] == delay
+
+
+def test_writes_of_one_file_from_many_threads_at_once_all_land(tmp_path):
+    # The server writes a batch's summary from one thread per finishing mission; with one
+    # temporary name per process, a thread's rename took another's file away (a failed batch).
+    import threading
+
+    from trailerplan.service.batch import atomic_write
+
+    target = tmp_path / "summary.json"
+    texts = [f'{{"writer": {i}}}' * 200 for i in range(8)]
+    errors: list[BaseException] = []
+    start = threading.Barrier(len(texts))
+
+    def writer(text: str) -> None:
+        start.wait()
+        try:
+            for _ in range(300):
+                atomic_write(target, text)
+        except BaseException as exc:  # any failure is the finding
+            errors.append(exc)
+
+    threads = [threading.Thread(target=writer, args=(t,)) for t in texts]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert target.read_text() in texts  # one writer's whole text, never a mix
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]  # no temporary left behind
