@@ -70,3 +70,28 @@ WALLED_GOAL = (22.0, 10.0, 0.0)
 # with its last trailer at the west wall, and has no room behind to have driven in straight.
 # A search for it runs its whole time limit.
 HOPELESS_GOAL = {"x": 3.5, "y": 10.0, "yaw": 0.0, "straight_train": True}
+
+
+def tractor_in_hall(hall: tuple[float, float, float, float], *obstacles: tuple[float, float, float, float]):
+    """A trailer-less benchmark tractor's motion model on a layout hall with box obstacles.
+
+    Layouts keep their exact polygons, so an obstacle's faces lie exactly where
+    its box says. Built through JSON, as a client sends it.
+    """
+    import json
+
+    import shapely
+
+    from trailerplan.maps.geometry import build_geometry
+    from trailerplan.maps.layout import layout_from_geojson
+    from trailerplan.planner.collision import CollisionWorld
+    from trailerplan.planner.motion import MotionModel
+
+    parts = [("boundary", hall), *(("obstacle", b) for b in obstacles)]
+    features = [
+        {"type": "Feature", "properties": {"role": r}, "geometry": shapely.geometry.mapping(shapely.box(*b))}
+        for r, b in parts
+    ]
+    m = layout_from_geojson(json.loads(json.dumps({"type": "FeatureCollection", "features": features})))
+    train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
+    return MotionModel(CollisionWorld(m, build_geometry(m), train, 0.0), 0.05)

@@ -1,29 +1,15 @@
 """The motion model's strict twin against the final check between samples."""
 
-import json
-
 import numpy as np
 import pytest
-import shapely
 
-from tests.scenes import TRACTOR
-from trailerplan.kinematics.train import train_from_mapping
-from trailerplan.maps.geometry import build_geometry
-from trailerplan.maps.layout import layout_from_geojson
-from trailerplan.planner.collision import CollisionWorld
+from tests.scenes import TRACTOR, tractor_in_hall
 from trailerplan.planner.motion import VERIFY_SLACK_M, MotionModel
 
 
 def _hall_with_wall() -> MotionModel:
-    # A wall whose lower face is the line y = 5 exactly (a layout keeps its exact polygons).
-    feats = [("boundary", shapely.box(0, 0, 20, 10)), ("obstacle", shapely.box(2, 5, 18, 6))]
-    features = [
-        {"type": "Feature", "properties": {"role": r}, "geometry": shapely.geometry.mapping(g)}
-        for r, g in feats
-    ]
-    m = layout_from_geojson(json.loads(json.dumps({"type": "FeatureCollection", "features": features})))
-    train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
-    return MotionModel(CollisionWorld(m, build_geometry(m), train, 0.0), 0.05)
+    # A wall whose lower face is the line y = 5 exactly.
+    return tractor_in_hall((0, 0, 20, 10), (2, 5, 18, 6))
 
 
 @pytest.mark.parametrize("gap_mm", [0.5, 1.0, 1.5, 1.9, 2.2, 3.0, 4.5, 6.0])

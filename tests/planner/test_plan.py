@@ -1,12 +1,10 @@
 """Plans on the real maps, checked by re-deriving them (tests/checks.py)."""
 
-import json
 import math
 import time
 
 import numpy as np
 import pytest
-import shapely
 
 from tests.checks import check_plan
 from tests.scenes import (
@@ -17,14 +15,12 @@ from tests.scenes import (
     WALLED_START,
     benchmark_train,
     make_train,
+    tractor_in_hall,
 )
 from trailerplan.errors import GoalInCollision, InvalidRequestError, StartInCollision
 from trailerplan.kinematics.train import train_from_mapping
 from trailerplan.maps.bundled import load_map
-from trailerplan.maps.geometry import build_geometry
 from trailerplan.maps.layout import layout_from_geojson
-from trailerplan.planner.collision import CollisionWorld
-from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.plan import _Candidate, _chosen, _path_length, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.planner.search import GoalLane, SearchResult
@@ -101,7 +97,6 @@ def test_differential_tractor_turns_in_place(geometry_cache, truths):
 
 
 def test_tractor_alone_plans(geometry_cache, truths):
-    from trailerplan.kinematics.train import train_from_mapping
 
     train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
     start, goal = DEMO
@@ -220,15 +215,7 @@ def test_bad_options_name_the_field():
 def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
     # Candidate A's shortcut runs through a wall and fails the final check; its own first
     # solution swings far round. Candidate B's shortcut goes just round the wall: it wins.
-    feats = [("boundary", shapely.box(0, 0, 30, 20)), ("obstacle", shapely.box(10, 8, 10.3, 12))]
-    features = [
-        {"type": "Feature", "properties": {"role": r}, "geometry": shapely.geometry.mapping(g)}
-        for r, g in feats
-    ]
-    # Through JSON, as a client sends it: tuples become lists.
-    m = layout_from_geojson(json.loads(json.dumps({"type": "FeatureCollection", "features": features})))
-    train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
-    model = MotionModel(CollisionWorld(m, build_geometry(m), train, 0.0), 0.05)
+    model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
     goal = Goal(25.0, 10.0, 0.0)
     lane = GoalLane(model, goal)
     start = np.array([2.0, 10.0, 0.0])
