@@ -123,8 +123,9 @@ def shortest_dubins(a: np.ndarray, b: np.ndarray, radius: float) -> tuple[str, t
     >>> shortest_dubins(np.zeros(3), np.array([4.0, 0.0, 0.0]), 1.0)
     ('LSL', (0.0, 4.0, 0.0))
     """
-    words = dubins_words(a, b, radius)
-    return min(words, key=lambda w: sum(w[1]))
+    words = _words(float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]), radius)
+    k = _shortest(words)
+    return _WORDS[k], (float(words[k, 0]), float(words[k, 1]), float(words[k, 2]))
 
 
 def sample_dubins(

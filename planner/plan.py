@@ -281,12 +281,14 @@ def plan(
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
     lane = GoalLane(model, goal)
+    # Shortcuts keep off the map by what the final check grows bodies by (MotionModel.strict).
+    tight = GoalLane(model.strict(), goal)
     geometric = not options.planner.startswith("control-")
     t_opt = time.perf_counter()
     # Every search's path gets a quick shortcut, enough to tell which way round it goes;
     # the best FINALISTS of them get the rest of the shortcut budget.
     quick = min(QUICK_ITERATIONS, options.optimize_iterations)
-    candidates = [_candidate(model, lane, found, options.seed, options, options.optimize_time, quick)]
+    candidates = [_candidate(tight, found, options.seed, options, options.optimize_time, quick)]
     if progress is not None:
         progress(Progress("optimize", t_opt - t0, model.all_motions, round(candidates[0].length, 3), bound))
     # Anytime: new trees from new seeds, RRT along the heuristic's corridor. A new tree often
@@ -305,7 +307,7 @@ def plan(
         again = _restart(search_fn, model, start_state, goal, options, restart, poll, extra, short=short)
         if again is None:
             continue
-        candidates.append(_candidate(model, lane, *again, options, options.optimize_time, quick))
+        candidates.append(_candidate(tight, *again, options, options.optimize_time, quick))
         if progress is not None:
             best = min(c.length for c in candidates)
             progress(Progress("optimize", time.perf_counter() - t0, model.all_motions, round(best, 3), bound))
@@ -313,7 +315,7 @@ def plan(
     if geometric and options.optimize_iterations > quick:
         candidates[:FINALISTS] = sorted(
             (
-                _polished(model, lane, c, options, options.optimize_iterations - quick)
+                _polished(tight, c, options, options.optimize_iterations - quick)
                 for c in candidates[:FINALISTS]
             ),
             key=lambda c: c.length,
@@ -327,7 +329,7 @@ def plan(
             search_fn, model, start_state, goal, options, restart + 1, poll, extra, options.time_limit
         )
         if again is not None:
-            cand = _candidate(model, lane, *again, options, options.optimize_time, quick)
+            cand = _candidate(tight, *again, options, options.optimize_time, quick)
             chosen = _chosen(model, lane, goal, [cand], start_state, options, progress, t0, bound)
     if chosen is None:
         return _no_path(train, inputs, "the path failed its final whole-train check", t0, None, bound)
@@ -486,14 +488,11 @@ def _chosen(
     return fallback
 
 
-def _polished(
-    model: MotionModel, lane: GoalLane, cand: _Candidate, options: PlanOptions, iterations: int
-) -> _Candidate:
-    """A candidate shortcut further, ``iterations`` more attempts, then its waypoints re-posed."""
-    strict = model.strict()
+def _polished(tight: GoalLane, cand: _Candidate, options: PlanOptions, iterations: int) -> _Candidate:
+    """A candidate shortcut further on the ``tight`` lane's model, then its waypoints re-posed."""
     waypoints, end = shortcut(
-        strict,
-        GoalLane(strict, lane.goal),
+        tight.model,
+        tight,
         list(cand.short[0]),
         cand.short[1],
         np.random.default_rng(_derived_seed(cand.seed, 0)),
@@ -501,7 +500,7 @@ def _polished(
         options.optimize_time,
     )
     return _Candidate(
-        _path_length(model, waypoints, end), (waypoints, end), cand.first, cand.found, cand.seed
+        _path_length(tight.model, waypoints, end), (waypoints, end), cand.first, cand.found, cand.seed
     )
 
 
@@ -517,22 +516,21 @@ class _Candidate:
 
 
 def _candidate(
-    model: MotionModel,
-    lane: GoalLane,
+    tight: GoalLane,
     found: Any,
     seed: int,
     options: PlanOptions,
     time_cap: float,
     iterations: int,
 ) -> _Candidate:
+    """A search's result as a candidate, quickly shortcut on the ``tight`` lane's model."""
     waypoints = list(found.waypoints)
     end = waypoints.pop() if found.straight_last else None
     first = (list(waypoints), end)
     if not options.planner.startswith("control-") and iterations:
-        strict = model.strict()
         waypoints, end = shortcut(
-            strict,
-            GoalLane(strict, lane.goal),
+            tight.model,
+            tight,
             waypoints,
             end,
             np.random.default_rng(seed),
@@ -540,7 +538,7 @@ def _candidate(
             time_cap,
             repose=False,
         )
-    return _Candidate(_path_length(model, waypoints, end), (waypoints, end), first, found, seed)
+    return _Candidate(_path_length(tight.model, waypoints, end), (waypoints, end), first, found, seed)
 
 
 def _path_length(model: MotionModel, waypoints: list[np.ndarray], end: np.ndarray | None) -> float:
