@@ -20,7 +20,7 @@ run: $(STAMP)
 	$(BIN)/trailerplan serve --host 127.0.0.1 --port 8000
 
 test: $(STAMP)
-	$(BIN)/ruff check trailerplan/__init__.py trailerplan/errors.py kinematics maps planner service tests bench docs
+	$(BIN)/ruff check trailerplan/__init__.py trailerplan/errors.py trailerplan/_parse.py trailerplan/cli.py kinematics maps planner fleet vda5050 render service tests bench docs
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 

@@ -56,7 +56,7 @@ def main() -> None:
     """Take both screenshots."""
     from playwright.sync_api import sync_playwright
 
-    from trailerplan.service.batch import load_fleet, run_batch
+    from trailerplan.fleet.batch import load_fleet, run_batch
 
     exe = os.environ.get("TRAILERPLAN_CHROMIUM") or shutil.which("chromium")
     if exe is None:
@@ -66,7 +66,7 @@ def main() -> None:
     cmd = [
         sys.executable,
         "-m",
-        "trailerplan.service.cli",
+        "trailerplan.cli",
         "serve",
         "--port",
         str(port),

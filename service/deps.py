@@ -18,13 +18,13 @@ from fastapi.concurrency import run_in_threadpool
 
 from trailerplan.errors import InvalidRequestError, InvalidTrainError
 from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
+from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
-from trailerplan.service import maprefs
+from trailerplan.maps.summary import map_summary
 from trailerplan.service.errors import Conflict, QueueFull, Unauthorized
 from trailerplan.service.pool import ClusterPool, PlanningPool
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
-from trailerplan.service.serialize import map_summary
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store
 from trailerplan.service.tasks import TaskRegistry

@@ -23,9 +23,9 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from trailerplan.errors import InvalidInputError, error_info, http_status
-from trailerplan.service.dispatch import BrokerUnreachable
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
+from trailerplan.vda5050.mqtt import BrokerUnreachable
 
 __all__ = [
     "Conflict",

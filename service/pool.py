@@ -59,8 +59,8 @@ def guard_worker(memory_mb: int | None, parent: int) -> None:
 
 
 def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
+    from trailerplan.fleet.jobs import init_worker
     from trailerplan.planner.plan import warm_up
-    from trailerplan.service.jobs import init_worker
 
     guard_worker(memory_mb, parent)
     init_worker(limits)

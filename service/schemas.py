@@ -11,6 +11,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from trailerplan.errors import InvalidRequestError
+from trailerplan.maps import refs as maprefs
 from trailerplan.planner.problem import (
     DEFAULT_GOAL_TOLERANCE_XY,
     DEFAULT_GOAL_TOLERANCE_YAW,
@@ -23,7 +24,6 @@ from trailerplan.planner.problem import (
     PlanOptions,
     Start,
 )
-from trailerplan.service import maprefs
 
 __all__ = [
     "ERROR_RESPONSES",

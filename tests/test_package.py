@@ -265,7 +265,7 @@ def test_batch_exit_codes_no_path_reason_and_vda5050_export(tmp_path):
     assert walled["reason"].startswith("the goal is out of reach")
     assert walled["metrics"]["stop_cause"] == "unreachable" and walled["metrics"]["motions_checked"] == 0
     # --vda5050 wrote the solved mission's order, and the batch's plan record exports like a plan.
-    schema = json.loads((REPO / "service" / "vda5050_schemas" / "2.1.0" / "order.schema.json").read_text())
+    schema = json.loads((REPO / "vda5050" / "schemas" / "2.1.0" / "order.schema.json").read_text())
     jsonschema.validate(json.loads((out / "orders" / "ok.json").read_text()), schema)
     assert not (out / "orders" / "walled.json").exists()
     proc = cli(

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Body, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
-from trailerplan.service.batch import (
+from trailerplan.fleet.batch import (
     Fleet,
     FleetError,
     atomic_write,
@@ -20,10 +20,10 @@ from trailerplan.service.batch import (
     result_record,
     write_outputs,
 )
+from trailerplan.fleet.jobs import run_plan_job
+from trailerplan.maps.refs import load_map_ref
 from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, QueueFull, request_id
-from trailerplan.service.jobs import run_plan_job
-from trailerplan.service.maprefs import load_map_ref
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.routes.plans import GeoJSONResponse
 from trailerplan.service.schemas import BatchOut, FeatureCollectionOut

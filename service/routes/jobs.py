@@ -13,8 +13,8 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, StreamingResponse
 
 from trailerplan.errors import InvalidInputError, error_info
+from trailerplan.fleet.jobs import run_plan_job
 from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
-from trailerplan.service.jobs import run_plan_job
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.schemas import JobOut, PlanRequest
 from trailerplan.service.tasks import FINAL, PlanTask

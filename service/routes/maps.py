@@ -11,12 +11,12 @@ from fastapi.responses import JSONResponse
 
 from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.train import MAX_NAME
+from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED
-from trailerplan.service import maprefs
 from trailerplan.service.deps import RuntimeDep, require_api_key
 from trailerplan.service.errors import ReadOnly, input_error_body, request_id
-from trailerplan.service.jobs import geojson_upload_job, map_image_job, ros_upload_job
 from trailerplan.service.schemas import MapListOut, MapOut
+from trailerplan.service.work import geojson_upload_job, map_image_job, ros_upload_job
 
 router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[Depends(require_api_key)])
 

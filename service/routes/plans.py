@@ -11,10 +11,10 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from trailerplan.service import maprefs
+from trailerplan.fleet.jobs import run_plan_job
+from trailerplan.maps import refs as maprefs
 from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, error_body, input_error_body, request_id
-from trailerplan.service.jobs import render_plan_job, run_plan_job
 from trailerplan.service.schemas import (
     DispatchIn,
     DispatchOut,
@@ -26,6 +26,7 @@ from trailerplan.service.schemas import (
     PlanRequest,
     PlanSummaryOut,
 )
+from trailerplan.service.work import render_plan_job
 
 MAX_PAGE = 200
 
@@ -119,7 +120,7 @@ def get_footprints(plan_id: str, rt: RuntimeDep) -> Any:
 @router.get("/plans/{plan_id}/vda5050", response_model=OrderOut, summary="The plan as a VDA 5050 order")
 def get_vda5050(plan_id: str, rt: RuntimeDep, version: Literal["2.1.0", "3.0.0"] = "2.1.0") -> Any:
     """The order the CLI's ``export vda5050`` writes, for a solved plan."""
-    from trailerplan.service.vda5050 import order_from_plan
+    from trailerplan.vda5050.orders import order_from_plan
 
     return order_from_plan(rt.store.plan(plan_id), version)
 
@@ -149,8 +150,8 @@ async def dispatch(plan_id: str, target: DispatchIn, rt: RuntimeDep) -> Dispatch
 
     ``headerId`` counts up per vehicle (kept in SQLite); ``timestamp`` is ISO 8601 UTC.
     """
-    from trailerplan.service.dispatch import order_topic, parse_broker, publish
-    from trailerplan.service.vda5050 import order_from_plan
+    from trailerplan.vda5050.mqtt import order_topic, parse_broker, publish
+    from trailerplan.vda5050.orders import order_from_plan
 
     url = rt.settings.mqtt_url
     if url is None:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
+from trailerplan.render import STATIC
+
 __all__ = ["CSP", "STATIC", "router"]
 
-STATIC = Path(__file__).resolve().parent.parent / "static"
 # The page may talk to its own origin only; Leaflet positions tiles with inline styles.
 CSP = (
     "default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; "

@@ -10,7 +10,7 @@ from tests.scenes import make_train
 from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.analysis import steady_state
 from trailerplan.kinematics.path import Arc, Line
-from trailerplan.service.simulate import simulate
+from trailerplan.planner.simulate import simulate
 
 DIFF = {"kind": "differential", "front": 0.4, "rear": 0.4, "width": 0.5}
 

@@ -54,7 +54,7 @@ class Server:
             [
                 sys.executable,
                 "-m",
-                "trailerplan.service.cli",
+                "trailerplan.cli",
                 "serve",
                 "--port",
                 str(self.port),

@@ -18,7 +18,7 @@ from tests.service.server import Server
 from trailerplan.maps.bundled import bundled_dir
 from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
-from trailerplan.service.vda5050 import load_schema
+from trailerplan.vda5050.orders import load_schema
 
 TRAIN = {
     "name": "tugger3",

@@ -24,7 +24,7 @@ from tests.service.server import Server, free_port
 from tests.service.test_viewer import DEMO
 from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
-from trailerplan.service.vda5050 import load_schema
+from trailerplan.vda5050.orders import load_schema
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 # Unreachable within the limit: the goal inside the walled-off back of the demo layout is
@@ -148,7 +148,7 @@ def test_a_batch_over_http_gives_the_cli_plans(server, tmp_path):
         [
             sys.executable,
             "-m",
-            "trailerplan.service.cli",
+            "trailerplan.cli",
             "batch",
             str(EXAMPLES / "fleet.yaml"),
             "--out",

@@ -357,7 +357,7 @@ def test_viewer_fits_a_tablet_screen(server, browser, stored_plan):
 
 
 def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_path, page):
-    from trailerplan.service.batch import load_fleet, run_batch
+    from trailerplan.fleet.batch import load_fleet, run_batch
 
     fleet = Path(__file__).resolve().parents[2] / "examples" / "fleet.yaml"
     summary = run_batch(load_fleet(fleet), tmp_path / "out", workers=2)

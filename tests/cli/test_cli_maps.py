@@ -5,7 +5,7 @@ import sys
 
 def run(*args):
     return subprocess.run(
-        [sys.executable, "-m", "trailerplan.service.cli", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "trailerplan.cli", *args], capture_output=True, text=True, timeout=120
     )
 
 

@@ -19,7 +19,7 @@ from trailerplan.maps.bundled import load_map
 from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
-from trailerplan.service.vda5050 import FIT_TOLERANCE, load_schema, order_from_plan
+from trailerplan.vda5050.orders import FIT_TOLERANCE, load_schema, order_from_plan
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -154,7 +154,7 @@ def test_cli_export_and_errors(tmp_path, plan_doc):
     p = tmp_path / "plan.json"
     p.write_text(json.dumps(doc))
     out = tmp_path / "order.json"
-    run = [sys.executable, "-m", "trailerplan.service.cli", "export", "vda5050"]
+    run = [sys.executable, "-m", "trailerplan.cli", "export", "vda5050"]
     proc = subprocess.run(
         [*run, str(p), "--version", "3.0.0", "--order-id", "x", "--out", str(out)],
         capture_output=True,
@@ -173,7 +173,7 @@ def test_cli_export_and_errors(tmp_path, plan_doc):
 
 @pytest.mark.parametrize("version", ["2.1.0", "3.0.0"])
 def test_factsheet_validates_and_carries_the_envelopes(tmp_path, version):
-    from trailerplan.service.vda5050 import load_factsheet_schema
+    from trailerplan.vda5050.orders import load_factsheet_schema
 
     out = tmp_path / "fs.json"
     train = str(EXAMPLES / "tugger3.yaml")
@@ -181,7 +181,7 @@ def test_factsheet_validates_and_carries_the_envelopes(tmp_path, version):
         [
             sys.executable,
             "-m",
-            "trailerplan.service.cli",
+            "trailerplan.cli",
             "export",
             "factsheet",
             train,
@@ -211,7 +211,7 @@ def test_factsheet_validates_and_carries_the_envelopes(tmp_path, version):
     phys = sheet["physicalParameters"]
     assert phys.get("speedMax", phys.get("maximumSpeed")) == 1.2
     bad = subprocess.run(
-        [sys.executable, "-m", "trailerplan.service.cli", "export", "factsheet", train, "--speed-max", "-1"],
+        [sys.executable, "-m", "trailerplan.cli", "export", "factsheet", train, "--speed-max", "-1"],
         capture_output=True,
         text=True,
         timeout=60,

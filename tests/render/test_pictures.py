@@ -19,8 +19,8 @@ from tests.scenes import WALLED_GOAL, WALLED_ROOM, WALLED_START, make_train
 from trailerplan import load_map, plan
 from trailerplan.maps.classes import CLASS_NAMES, KEEPOUT, OBSTACLE, UNKNOWN, cell_classes
 from trailerplan.maps.layout import layout_from_geojson
-from trailerplan.service import plot
-from trailerplan.service.mapimage import MAP_COLOURS, map_png
+from trailerplan.render.mapimage import MAP_COLOURS, map_png
+from trailerplan.render import plot
 
 STATIC = Path(plot.__file__).resolve().parent / "static"
 
@@ -67,7 +67,7 @@ def test_unknown_cells_of_a_scan_are_their_own_class():
 
 
 def test_big_maps_are_shrunk_without_losing_walls():
-    from trailerplan.service.mapimage import MAX_IMAGE_SIDE, _shrink
+    from trailerplan.render.mapimage import MAX_IMAGE_SIDE, _shrink
 
     classes = np.zeros((10, 9), dtype=np.uint8)
     classes[3, 4] = OBSTACLE  # one wall cell

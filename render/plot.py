@@ -79,7 +79,7 @@ def _draw_map(ax: Any, grid_map: Any) -> list[Any]:
     from matplotlib.patches import Patch
 
     from trailerplan.maps.classes import CLASS_NAMES, cell_classes
-    from trailerplan.service.mapimage import MAP_COLOURS
+    from trailerplan.render.mapimage import MAP_COLOURS
 
     classes = cell_classes(grid_map)
     colours = ["#{:02x}{:02x}{:02x}".format(*rgb) for rgb in MAP_COLOURS]

@@ -16,9 +16,9 @@ import pytest
 import yaml
 
 from tests.checks import check_plan
+from trailerplan.fleet.batch import FleetError, load_fleet, run_batch
 from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
-from trailerplan.service.batch import FleetError, load_fleet, run_batch
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -100,7 +100,7 @@ def test_killed_batch_loses_no_finished_plan(tmp_path):
         [
             sys.executable,
             "-m",
-            "trailerplan.service.cli",
+            "trailerplan.cli",
             "batch",
             str(path),
             "--out",
@@ -125,7 +125,7 @@ def test_killed_batch_loses_no_finished_plan(tmp_path):
         [
             sys.executable,
             "-m",
-            "trailerplan.service.cli",
+            "trailerplan.cli",
             "batch",
             str(path),
             "--out",
@@ -181,7 +181,7 @@ def test_fleet_errors_are_each_reported(tmp_path):
     ]:
         assert needle in text
     proc = subprocess.run(
-        [sys.executable, "-m", "trailerplan.service.cli", "batch", str(path), "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "trailerplan.cli", "batch", str(path), "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
         timeout=120,
@@ -268,7 +268,7 @@ def test_conflicts_are_in_time_and_resolve_delays_the_least(tmp_path):
         [
             sys.executable,
             "-m",
-            "trailerplan.service.cli",
+            "trailerplan.cli",
             "batch",
             str(fleet_file(tmp_path, HEAD_ON)),
             "--out",
@@ -298,7 +298,7 @@ def test_writes_of_one_file_from_many_threads_at_once_all_land(tmp_path):
     # temporary name per process, a thread's rename took another's file away (a failed batch).
     import threading
 
-    from trailerplan.service.batch import atomic_write
+    from trailerplan.fleet.batch import atomic_write
 
     target = tmp_path / "summary.json"
     texts = [f'{{"writer": {i}}}' * 200 for i in range(8)]

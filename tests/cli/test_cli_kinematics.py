@@ -13,7 +13,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 def run(*args, check_code=None):
     proc = subprocess.run(
-        [sys.executable, "-m", "trailerplan.service.cli", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "trailerplan.cli", *args], capture_output=True, text=True, timeout=120
     )
     if check_code is not None:
         assert proc.returncode == check_code, proc.stderr

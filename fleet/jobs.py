@@ -1,45 +1,33 @@
-"""What a worker process runs: planning, map uploads, pictures.
+"""What a worker process runs to plan: the one function the HTTP pool, the batch runner and Dask share.
 
 The HTTP service's pool, the batch runner's local pool and a Dask cluster all
-run these same functions; maps arrive as typed references
-(:mod:`trailerplan.service.maprefs`). Input errors come back as plain data,
+run :func:`run_plan_job`; maps arrive as typed references
+(:mod:`trailerplan.maps.refs`). Input errors come back as plain data,
 ``{"error": ...}``, so the server maps them without unpickling exception types.
 """
 
 from __future__ import annotations
 
-import base64
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from trailerplan.errors import InvalidInputError, error_info
 from trailerplan.kinematics.train import train_from_mapping
-from trailerplan.maps.geometry import GeometryCache, build_geometry
-from trailerplan.maps.layout import layout_from_bytes
+from trailerplan.maps.geometry import GeometryCache
 from trailerplan.maps.model import MapLimits
-from trailerplan.maps.ros import ros_map_from_bytes
+from trailerplan.maps.refs import load_map_ref, ref_to_dict
 from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.heuristic import HeuristicCache
 from trailerplan.planner.plan import Progress, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
-from trailerplan.service.maprefs import MapRef, load_map_ref, ref_to_dict
-from trailerplan.service.serialize import map_summary
 
 __all__ = [
     "WorkerState",
-    "geojson_upload_job",
     "init_worker",
-    "map_image_job",
-    "render_plan_job",
-    "ros_upload_job",
     "run_plan_job",
+    "worker_state",
 ]
-
-# Longest file name kept from a multipart upload; anything odd is replaced.
-_MAX_FILENAME = 100
-
 
 class WorkerState:
     """Per-process state of a planning worker: its map geometry cache and limits.
@@ -65,55 +53,12 @@ def _error(exc: InvalidInputError) -> dict[str, Any]:
     return {"error": error_info(exc)}
 
 
-def _state() -> WorkerState:
+def worker_state() -> WorkerState:
+    """The worker state of this process (default limits in a worker that ran no initializer)."""
     if WorkerState.current is None:  # a Dask worker, which ran no initializer
         init_worker(MapLimits())
     assert WorkerState.current is not None
     return WorkerState.current
-
-
-def geojson_upload_job(body: bytes) -> dict[str, Any]:
-    """Parse and validate an uploaded GeoJSON layout (in a worker).
-
-    Returns:
-        ``{"ok": (summary, files)}`` or ``{"error": {...}}``.
-    """
-    try:
-        m = layout_from_bytes(body, _state().limits, name=None, source="upload", field="body")
-        summary = map_summary(m, build_geometry(m))
-        # It parsed as UTF-8 JSON, so the text decodes; stored as sent.
-        return {"ok": (summary, {"layout.geojson": body.decode("utf-8")})}
-    except InvalidInputError as exc:
-        return _error(exc)
-
-
-def _image_name(given: str | None, data: bytes) -> str:
-    name = Path(str(given or "")).name
-    ok = 0 < len(name) <= _MAX_FILENAME and name.isprintable() and name not in (".", "..")
-    ok = ok and all(c.isalnum() or c in "-_." for c in name)
-    if ok:
-        return name
-    return "map.png" if data[:8] == b"\x89PNG\r\n\x1a\n" else "map.pgm"
-
-
-def ros_upload_job(
-    yaml_bytes: bytes, image_bytes: bytes, image_name: str | None, name: str
-) -> dict[str, Any]:
-    """Decode and validate an uploaded map_server YAML and image (in a worker).
-
-    Returns:
-        ``{"ok": (summary, files)}`` or ``{"error": {...}}``; messages name
-        ``yaml`` or ``image``, never a temporary path.
-    """
-    try:
-        # The upload's image is the map's image, whatever file name the YAML gives.
-        m = ros_map_from_bytes(yaml_bytes, lambda _: image_bytes, _state().limits, name=name, source="yaml")
-        summary = {**map_summary(m, build_geometry(m)), "source": "upload"}
-        image = _image_name(image_name, image_bytes)
-        files = {"map.yaml": yaml_bytes.decode("utf-8"), image: base64.b64encode(image_bytes).decode()}
-        return {"ok": (summary, files)}
-    except InvalidInputError as exc:
-        return _error(exc)
 
 
 def run_plan_job(job: dict[str, Any], cancel: Any = None, progress: Any = None) -> dict[str, Any]:
@@ -131,7 +76,7 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None, progress: Any = None) 
         server maps them without unpickling exception types), or
         ``{"cancelled": True}`` if cancelled before it began.
     """
-    state = _state()
+    state = worker_state()
     report = _reporter(progress)
     report(Progress("loading", 0.0, 0))
     if cancel is not None and cancel.is_set():
@@ -190,22 +135,3 @@ def _reporter(box: Any) -> Callable[[Progress], None]:
         )
 
     return report
-
-
-def render_plan_job(ref: MapRef, doc: dict[str, Any]) -> bytes:
-    """Draw a plan document on its map as PNG bytes (in a worker)."""
-    import io
-
-    from trailerplan.planner.document import plan_from_dict
-    from trailerplan.service.plot import render_plan
-
-    buf = io.BytesIO()
-    render_plan(load_map_ref(ref, _state().limits), plan_from_dict(doc), buf)
-    return buf.getvalue()
-
-
-def map_image_job(ref: MapRef) -> bytes:
-    """The map's cells as a PNG (in a worker): see :func:`trailerplan.service.mapimage.map_png`."""
-    from trailerplan.service.mapimage import map_png
-
-    return map_png(load_map_ref(ref, _state().limits))

@@ -8,7 +8,7 @@ swept footprints overlap), ``summary.csv``, ``footprints.geojson`` and
 ``report.html`` (a self-contained page: every corridor on the map, the
 conflicts, and each mission to inspect and animate).
 Missions run through the same worker function as the HTTP service
-(:func:`trailerplan.service.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
+(:func:`trailerplan.fleet.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
 """
 
 from __future__ import annotations
@@ -30,13 +30,13 @@ from typing import Any
 
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidInputError, InvalidRequestError, suggest
+from trailerplan.fleet.jobs import init_worker, run_plan_job
 from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
+from trailerplan.maps.refs import BundledMap, MapFile, MapRef, load_map_ref
 from trailerplan.planner.document import COORDINATE_SYSTEM, union_feature
 from trailerplan.planner.problem import Goal, PlanOptions, Start
-from trailerplan.service.jobs import init_worker, run_plan_job
-from trailerplan.service.maprefs import BundledMap, MapFile, MapRef, load_map_ref
 
 __all__ = [
     "Fleet",
@@ -421,7 +421,7 @@ def write_outputs(
         return summary
     grid_map = load_map_ref(fleet.jobs[0][1]["map"], MapLimits()) if fleet.jobs else None
     if grid_map is not None:
-        from trailerplan.service.report import batch_report
+        from trailerplan.render.report import batch_report
 
         atomic_write(out / "report.html", batch_report(grid_map, summary, records, overlaps))
     if png and grid_map is not None:
@@ -432,7 +432,7 @@ def write_outputs(
 
 
 def _orders(records: list[dict[str, Any]], orders_dir: Path, version: str) -> None:
-    from trailerplan.service.vda5050 import order_from_plan
+    from trailerplan.vda5050.orders import order_from_plan
 
     orders_dir.mkdir(parents=True, exist_ok=True)
     for rec in records:
@@ -470,8 +470,8 @@ def mission_conflicts(records: list[dict[str, Any]]) -> list[tuple[str, str, Any
 
 def _schedule(fleet: Fleet, records: list[dict[str, Any]], margin: float, resolve: bool) -> dict[str, Any]:
     """Departures, conflicts in time and (with ``resolve``) the delays that remove them."""
-    from trailerplan.service.schedule import occupancy, time_conflicts
-    from trailerplan.service.schedule import resolve as least_delays
+    from trailerplan.fleet.schedule import occupancy, time_conflicts
+    from trailerplan.fleet.schedule import resolve as least_delays
 
     wanted = [fleet.departure(k) for k in range(len(records))]
     occupied = [
@@ -606,7 +606,7 @@ def _pictures(
     out: Path,
 ) -> None:
     from trailerplan.planner.document import plan_from_dict
-    from trailerplan.service.plot import render_corridors, render_plan
+    from trailerplan.render.plot import render_corridors, render_plan
 
     plans = []
     for (ident, _job), rec in zip(fleet.jobs, records, strict=True):

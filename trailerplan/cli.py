@@ -153,7 +153,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from trailerplan.kinematics.train import load_train
-    from trailerplan.service.simulate import load_reference, simulate
+    from trailerplan.planner.simulate import load_reference, simulate
 
     check_output_file(args.out, "--out")
     check_output_file(args.png, "--png")
@@ -161,7 +161,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     reference = load_reference(args.reference)
     result = simulate(train, reference)
     if args.png:
-        from trailerplan.service.plot import render_simulation
+        from trailerplan.render.plot import render_simulation
 
         render_simulation(result.poses, train, args.png)
     _write_json(result.to_dict(), args.out)
@@ -170,7 +170,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_maps_list(args: argparse.Namespace) -> int:
     from trailerplan.maps.bundled import BUNDLED, load_map
-    from trailerplan.service.serialize import map_summary
+    from trailerplan.maps.summary import map_summary
 
     _write_json({"maps": [map_summary(load_map(b.name)) for b in BUNDLED]}, None)
     return 0
@@ -179,7 +179,7 @@ def _cmd_maps_list(args: argparse.Namespace) -> int:
 def _cmd_maps_info(args: argparse.Namespace) -> int:
     from trailerplan.maps.bundled import load_map
     from trailerplan.maps.geometry import build_geometry
-    from trailerplan.service.serialize import map_summary
+    from trailerplan.maps.summary import map_summary
 
     m = load_map(args.map)
     _write_json(map_summary(m, build_geometry(m)), None)
@@ -188,7 +188,7 @@ def _cmd_maps_info(args: argparse.Namespace) -> int:
 
 def _cmd_maps_render(args: argparse.Namespace) -> int:
     from trailerplan.maps.bundled import load_map
-    from trailerplan.service.plot import render_map
+    from trailerplan.render.plot import render_map
 
     check_output_file(args.out, "--out")
     m = load_map(args.map)
@@ -245,7 +245,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             raise InvalidRequestError(exc.problem, field="--start-trailers") from None
         raise
     if args.png:
-        from trailerplan.service.plot import render_plan
+        from trailerplan.render.plot import render_plan
 
         render_plan(grid_map, result, args.png)
     doc = plan_to_dict(result)
@@ -293,7 +293,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from trailerplan.service.batch import MAX_TIME_MARGIN_S, FleetError, load_fleet, print_progress, run_batch
+    from trailerplan.fleet.batch import MAX_TIME_MARGIN_S, FleetError, load_fleet, print_progress, run_batch
 
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise InvalidRequestError(f"must lie in 1..256, got {args.workers}", field="--workers")
@@ -335,7 +335,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 def _cmd_export_vda5050(args: argparse.Namespace) -> int:
     from trailerplan.planner.document import read_plan_file
-    from trailerplan.service.vda5050 import order_from_plan
+    from trailerplan.vda5050.orders import order_from_plan
 
     check_output_file(args.out, "--out")
     path = Path(args.plan)
@@ -350,7 +350,7 @@ def _cmd_export_vda5050(args: argparse.Namespace) -> int:
 
 def _cmd_export_factsheet(args: argparse.Namespace) -> int:
     from trailerplan.kinematics.train import load_train
-    from trailerplan.service.vda5050 import factsheet
+    from trailerplan.vda5050.orders import factsheet
 
     check_output_file(args.out, "--out")
     for name in ("speed_max", "acceleration_max", "deceleration_max", "height_max", "max_load_mass"):

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from trailerplan.maps.model import GridMap
-from trailerplan.service.routes.web import STATIC
+from trailerplan.render import STATIC
 
 __all__ = ["MAX_REPORT_SAMPLES", "batch_report"]
 
@@ -78,12 +78,12 @@ def batch_report(
 ) -> str:
     """The report page's HTML for a batch's summary, mission records and overlaps.
 
-    ``overlaps`` are :func:`trailerplan.service.batch.mission_conflicts`' pairs.
+    ``overlaps`` are :func:`trailerplan.fleet.batch.mission_conflicts`' pairs.
     """
     import shapely.geometry
 
     from trailerplan.planner.document import geojson_polygon
-    from trailerplan.service.mapimage import map_png
+    from trailerplan.render.mapimage import map_png
 
     missions = []
     for row, rec in zip(summary["missions"], records, strict=True):

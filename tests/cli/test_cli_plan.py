@@ -18,7 +18,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 def run(*args):
     return subprocess.run(
-        [sys.executable, "-m", "trailerplan.service.cli", *args], capture_output=True, text=True, timeout=180
+        [sys.executable, "-m", "trailerplan.cli", *args], capture_output=True, text=True, timeout=180
     )
 
 

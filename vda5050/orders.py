@@ -36,8 +36,8 @@ def load_schema(version: str) -> dict[str, Any]:
     import json
 
     text = (
-        resources.files("trailerplan.service")
-        .joinpath(f"vda5050_schemas/{version}/order.schema.json")
+        resources.files("trailerplan.vda5050")
+        .joinpath(f"schemas/{version}/order.schema.json")
         .read_text()
     )
     schema: dict[str, Any] = json.loads(text)
@@ -189,8 +189,8 @@ def load_factsheet_schema(version: str) -> dict[str, Any]:
     import json
 
     text = (
-        resources.files("trailerplan.service")
-        .joinpath(f"vda5050_schemas/{version}/factsheet.schema.json")
+        resources.files("trailerplan.vda5050")
+        .joinpath(f"schemas/{version}/factsheet.schema.json")
         .read_text()
     )
     schema: dict[str, Any] = json.loads(text)
