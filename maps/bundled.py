@@ -15,7 +15,7 @@ __all__ = ["BUNDLED", "BundledMap", "bundled_dir", "load_map", "route_graph_path
 
 @dataclass(frozen=True, slots=True)
 class BundledMap:
-    """A map shipped in ``maps/bundled/<name>/``."""
+    """A map shipped in ``maps/data/<name>/``."""
 
     name: str
     file: str
@@ -43,7 +43,7 @@ BUNDLED: tuple[BundledMap, ...] = (
 
 def bundled_dir() -> Path:
     """Folder holding the bundled maps."""
-    return Path(__file__).resolve().parent / "bundled"
+    return Path(__file__).resolve().parent / "data"
 
 
 def _find(name: str) -> BundledMap | None:

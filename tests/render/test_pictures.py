@@ -19,8 +19,8 @@ from tests.scenes import WALLED_GOAL, WALLED_ROOM, WALLED_START, make_train
 from trailerplan import load_map, plan
 from trailerplan.maps.classes import CLASS_NAMES, KEEPOUT, OBSTACLE, UNKNOWN, cell_classes
 from trailerplan.maps.layout import layout_from_geojson
-from trailerplan.render.mapimage import MAP_COLOURS, map_png
 from trailerplan.render import plot
+from trailerplan.render.mapimage import MAP_COLOURS, map_png
 
 STATIC = Path(plot.__file__).resolve().parent / "static"
 
@@ -55,7 +55,7 @@ def test_unknown_cells_of_a_scan_are_their_own_class():
     classes = cell_classes(m)
     assert m.unknown is not None
     # Unknown is exactly the scan's cells between map_server's two thresholds.
-    folder = Path(__file__).resolve().parents[2] / "maps" / "bundled" / "nav2-warehouse"
+    folder = Path(__file__).resolve().parents[2] / "maps" / "data" / "nav2-warehouse"
     meta = yaml.safe_load((folder / "warehouse.yaml").read_text())
     with Image.open(folder / meta["image"]) as im:
         grey = np.asarray(im.convert("L"))[::-1]
