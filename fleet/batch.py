@@ -14,7 +14,6 @@ Missions run through the same worker function as the HTTP service
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -22,7 +21,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,21 +29,25 @@ from typing import Any
 
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidInputError, InvalidRequestError, suggest
-from trailerplan.fleet.jobs import init_worker, run_plan_job
-from trailerplan.kinematics.train import load_train, train_from_mapping, train_to_mapping
+from trailerplan.fleet.jobs import JobOutcome, PlanJob, init_worker, run_plan_job
+from trailerplan.kinematics.train import Train, load_train, train_from_mapping
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.refs import BundledMap, MapFile, MapRef, load_map_ref
 from trailerplan.planner.document import COORDINATE_SYSTEM, union_feature
-from trailerplan.planner.problem import Goal, PlanOptions, Start
+from trailerplan.planner.problem import SETTINGS, Goal, Start, split_settings
 
 __all__ = [
+    "BatchOptions",
     "Fleet",
     "FleetError",
+    "Mission",
+    "MissionRunner",
     "atomic_write",
+    "dask_runner",
     "fleet_from_doc",
-    "input_hash",
     "load_fleet",
+    "local_runner",
     "mission_conflicts",
     "result_record",
     "run_batch",
@@ -53,18 +56,8 @@ __all__ = [
 
 _MISSION_KEYS = {"id", "train", "start", "goal", "options", "depart_at", "priority"}
 DEFAULT_TIME_MARGIN_S = 5.0
-_OPTION_KEYS = {
-    "time_limit",
-    "seed",
-    "clearance_m",
-    "planner",
-    "straight_train",
-    "tolerance_xy",
-    "tolerance_yaw",
-    "smooth_curvature",
-    "restarts",
-}
-_GOAL_OPTIONS = {"straight_train", "tolerance_xy", "tolerance_yaw"}
+# Settable per mission and in ``defaults``: the one table every front end reads.
+_OPTION_KEYS = {s.name for s in SETTINGS}
 
 
 class FleetError(InvalidRequestError):
@@ -76,19 +69,45 @@ class FleetError(InvalidRequestError):
 
 
 @dataclass(frozen=True, slots=True)
+class Mission:
+    """One mission of a fleet: its job, when it may leave, and who gives way."""
+
+    id: str
+    job: PlanJob
+    depart_at: float = 0.0
+    priority: int = 0
+
+
+@dataclass(frozen=True, slots=True)
 class Fleet:
-    """A validated fleet file: one job per mission (inputs for :func:`run_plan_job`)."""
+    """A validated fleet file: its missions, each with its job for :func:`run_plan_job`."""
 
     source: str
     map_name: str
-    jobs: tuple[tuple[str, dict[str, Any]], ...]
-    departures: tuple[float, ...] = ()
-    priorities: tuple[int, ...] = ()
+    missions: tuple[Mission, ...]
     time_margin_s: float = DEFAULT_TIME_MARGIN_S
 
-    def departure(self, k: int) -> float:
-        """Mission ``k``'s ``depart_at`` (s), 0 if none was given."""
-        return self.departures[k] if self.departures else 0.0
+    @property
+    def jobs(self) -> tuple[tuple[str, PlanJob], ...]:
+        """``(mission id, job)`` in fleet order."""
+        return tuple((m.id, m.job) for m in self.missions)
+
+
+@dataclass(frozen=True, slots=True)
+class BatchOptions:
+    """What a batch writes beyond the plans and the summary.
+
+    Attributes:
+        png: A picture per mission and one of all corridors.
+        vda5050: Also write every solved mission's order in this VDA 5050 version.
+        resolve: Delay later missions (by priority) by the least that removes every conflict.
+        time_margin: Safety margin (s) between two trains on one floor (``None``: the fleet's).
+    """
+
+    png: bool = False
+    vda5050: str | None = None
+    resolve: bool = False
+    time_margin: float | None = None
 
 
 _FLEET_KEYS = {"map", "trains", "missions", "defaults", "time_margin_s"}
@@ -169,7 +188,7 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
             map_ref = MapFile(str(map_path))
         except InvalidInputError as exc:
             problems.append(f"map: {exc}")
-    trains: dict[str, dict[str, Any]] = {}
+    trains: dict[str, Train] = {}
     raw_trains = doc.get("trains")
     if not isinstance(raw_trains, dict) or not raw_trains:
         problems.append("trains: must map names to train files or inline specs")
@@ -184,7 +203,7 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
                 if isinstance(spec, str) and folder is not None
                 else train_from_mapping(spec, source=f"trains.{name}")
             )
-            trains[str(name)] = train_to_mapping(train)
+            trains[str(name)] = train
         except InvalidInputError as exc:
             problems.append(f"trains.{name}: {exc}")
     defaults = doc.get("defaults") or {}
@@ -201,9 +220,7 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
     margin = _seconds(
         doc.get("time_margin_s", DEFAULT_TIME_MARGIN_S), "time_margin_s", MAX_TIME_MARGIN_S, problems
     )
-    jobs: list[tuple[str, dict[str, Any]]] = []
-    departures: list[float] = []
-    priorities: list[int] = []
+    built: list[Mission] = []
     seen: set[str] = set()
     for i, m in enumerate(missions):
         where = f"missions[{i}]"
@@ -236,7 +253,6 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
         if set(opts) - _OPTION_KEYS:
             problems.extend(_unknown_keys(opts, _OPTION_KEYS, f"{where}.options"))
             continue
-        goal_kw = {k: opts.pop(k) for k in list(opts) if k in _GOAL_OPTIONS}
         depart = _seconds(m.get("depart_at", 0.0), f"{where}.depart_at", MAX_DEPART_S, problems)
         priority = m.get("priority", i)
         if isinstance(priority, bool) or not isinstance(priority, int) or not -(10**6) <= priority <= 10**6:
@@ -244,32 +260,24 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
                 f"{where}.priority: must be an integer in ±1000000 (lower goes first), got {priority!r}"
             )
             continue
-        if start is None or goal is None or depart is None:
+        if start is None or goal is None or depart is None or map_ref is None:
             continue
         try:
-            PlanOptions(**opts)
-            Start(start[0], start[1], start[2])
-            Goal(goal[0], goal[1], goal[2], **goal_kw)
+            goal_kw, options = split_settings(opts, field=f"{where}.options")
+            job = PlanJob(
+                map_ref,
+                trains[m["train"]],
+                Start(start[0], start[1], start[2]),
+                Goal(goal[0], goal[1], goal[2], **goal_kw),
+                options,
+            )
         except (InvalidInputError, TypeError) as exc:
             problems.append(f"{where}: {exc}")
             continue
-        jobs.append(
-            (
-                ident,
-                {
-                    "map": map_ref,
-                    "train": trains[m["train"]],
-                    "start": {"x": start[0], "y": start[1], "yaw": start[2]},
-                    "goal": {"x": goal[0], "y": goal[1], "yaw": goal[2], **goal_kw},
-                    "options": opts,
-                },
-            )
-        )
-        departures.append(depart)
-        priorities.append(priority)
+        built.append(Mission(ident, job, depart, priority))
     if problems or margin is None:
         raise FleetError(src, problems)
-    return Fleet(src, map_name, tuple(jobs), tuple(departures), tuple(priorities), margin)
+    return Fleet(src, map_name, tuple(built), margin)
 
 
 def _seconds(value: Any, where: str, most: float, problems: list[str]) -> float | None:
@@ -279,11 +287,9 @@ def _seconds(value: Any, where: str, most: float, problems: list[str]) -> float 
     return float(value)
 
 
-def input_hash(job: dict[str, Any], map_hash: str) -> str:
-    """SHA-256 of a job's inputs, with the map's content hash standing in for its reference."""
-    content = map_hash
-    canonical = json.dumps({**job, "map": content}, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(canonical.encode()).hexdigest()
+# A runner plans ``(mission id, job)`` pairs and yields each outcome as it finishes, in any
+# order: the local process pool, a Dask cluster, or (in the server) the server's own pool.
+MissionRunner = Callable[[Sequence[tuple[str, PlanJob]]], Iterator[tuple[str, JobOutcome]]]
 
 
 def atomic_write(path: Path, text: str) -> None:
@@ -298,67 +304,97 @@ def atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def result_record(ident: str, digest: str, result: dict[str, Any]) -> dict[str, Any]:
+def result_record(ident: str, digest: str, outcome: JobOutcome) -> dict[str, Any]:
     """A mission's record for ``plans/<id>.json``: its plan, or its error, with its input hash."""
-    if "ok" in result:
-        return {"id": ident, "input_hash": digest, "plan": result["ok"]}
-    return {"id": ident, "input_hash": digest, "error": result["error"]}
+    if outcome.document is not None:
+        return {"id": ident, "input_hash": digest, "plan": outcome.document}
+    assert outcome.error is not None  # invalid or failed: a cancelled mission has no record
+    return {"id": ident, "input_hash": digest, "error": outcome.error.as_dict()}
 
 
-def _local(jobs: list[tuple[str, dict]], workers: int) -> Iterator[tuple[str, dict]]:
-    with ProcessPoolExecutor(workers, initializer=init_worker, initargs=(MapLimits(),)) as pool:
-        pending = {pool.submit(run_plan_job, job): ident for ident, job in jobs}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    yield pending.pop(fut), fut.result()
-        finally:
-            for fut in pending:
-                fut.cancel()
+def _solved(record: dict[str, Any]) -> bool:
+    return "plan" in record and record["plan"]["status"] == "solved"
 
 
-def _dask(jobs: list[tuple[str, dict]], address: str) -> Iterator[tuple[str, dict]]:
-    from distributed import Client, as_completed
+def local_runner(workers: int) -> MissionRunner:
+    """Plan on a pool of ``workers`` local processes."""
 
-    with Client(address, timeout="20s") as client:
-        futures = {
-            client.submit(run_plan_job, job, key=f"trailerplan-{ident}-{i}", pure=False): ident
-            for i, (ident, job) in enumerate(jobs)
-        }
-        for fut in as_completed(list(futures)):
-            yield futures[fut], fut.result()
+    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
+        with ProcessPoolExecutor(workers, initializer=init_worker, initargs=(MapLimits(),)) as pool:
+            pending = {pool.submit(run_plan_job, job): ident for ident, job in jobs}
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        yield pending.pop(fut), fut.result()
+            finally:
+                for fut in pending:
+                    fut.cancel()
+
+    return run
+
+
+def dask_runner(address: str) -> MissionRunner:
+    """Plan on the Dask cluster whose scheduler is at ``address``."""
+
+    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
+        from distributed import Client, as_completed
+
+        with Client(address, timeout="20s") as client:
+            futures = {
+                client.submit(run_plan_job, job, key=f"trailerplan-{ident}-{i}", pure=False): ident
+                for i, (ident, job) in enumerate(jobs)
+            }
+            for fut in as_completed(list(futures)):
+                yield futures[fut], fut.result()
+
+    return run
 
 
 def run_batch(
     fleet: Fleet,
     out: Path,
+    runner: MissionRunner | None = None,
+    *,
     workers: int | None = None,
     cluster: str | None = None,
-    png: bool = False,
+    options: BatchOptions = BatchOptions(),
     progress: Callable[[str], None] = lambda line: None,
-    vda5050: str | None = None,
-    resolve: bool = False,
-    time_margin: float | None = None,
+    partial: bool = False,
 ) -> dict[str, Any]:
     """Plan every mission not already planned with the same inputs; write the outputs.
 
-    With ``vda5050`` (a version), every solved mission's order is written to
+    The one batch loop, for ``trailerplan batch`` and ``POST /batches`` alike.
+
+    Args:
+        fleet: The validated fleet.
+        out: The output folder (resumable: a mission whose inputs are unchanged is kept).
+        runner: Where missions are planned; default a Dask cluster at ``cluster`` if
+            given, else ``workers`` local processes (one per core).
+        workers: Local worker processes for the default runner.
+        cluster: Dask scheduler address for the default runner.
+        options: What else to write (pictures, orders) and how to schedule.
+        progress: Called with a progress line after every mission.
+        partial: Rewrite the summary after every mission, so that it can be shown as it grows.
+
+    With ``options.vda5050`` (a version), every solved mission's order is written to
     ``out/orders/<id>.json`` too. Conflicts are in time (:mod:`.schedule`),
-    with ``time_margin`` seconds of safety (default: the fleet's
-    ``time_margin_s``); with ``resolve``, later missions (by priority) are
+    with ``options.time_margin`` seconds of safety (default: the fleet's
+    ``time_margin_s``); with ``options.resolve``, later missions (by priority) are
     delayed by the least that removes every conflict.
 
     Returns:
         The summary written to ``out/summary.json``.
     """
+    if runner is None:
+        runner = dask_runner(cluster) if cluster else local_runner(workers or os.cpu_count() or 1)
     plans_dir = out / "plans"
     plans_dir.mkdir(parents=True, exist_ok=True)
     for stale in plans_dir.glob(".*.tmp"):
         stale.unlink()  # left by a process killed mid-write: never a finished plan
     # A fleet has one map: read it once, not once per mission.
-    map_hash = load_map_ref(fleet.jobs[0][1]["map"], MapLimits()).content_hash if fleet.jobs else ""
-    digests = {ident: input_hash(job, map_hash) for ident, job in fleet.jobs}
+    map_hash = load_map_ref(fleet.missions[0].job.map, MapLimits()).content_hash if fleet.missions else ""
+    digests = {m.id: m.job.input_hash(map_hash) for m in fleet.missions}
     todo = []
     for ident, job in fleet.jobs:
         f = plans_dir / f"{ident}.json"
@@ -369,14 +405,15 @@ def run_batch(
             except (json.JSONDecodeError, OSError):
                 pass
         todo.append((ident, job))
-    reused = len(fleet.jobs) - len(todo)
+    reused = len(fleet.missions) - len(todo)
     t0 = time.monotonic()
     solved = failed = 0
-    runner = _dask(todo, cluster) if cluster else _local(todo, workers or os.cpu_count() or 1)
-    for done, (ident, result) in enumerate(runner, start=1):
-        record = result_record(ident, digests[ident], result)
+    for done, (ident, outcome) in enumerate(runner(todo), start=1):
+        if outcome.status == "cancelled":
+            continue  # nothing planned: no record, the mission stays pending
+        record = result_record(ident, digests[ident], outcome)
         atomic_write(plans_dir / f"{ident}.json", json.dumps(record))
-        ok = "plan" in record and record["plan"]["status"] == "solved"
+        ok = _solved(record)
         solved += ok
         failed += not ok
         rate = done / max(1e-9, time.monotonic() - t0)
@@ -385,9 +422,9 @@ def run_batch(
             f"[{done}/{len(todo)}] solved {solved} failed {failed} "
             f"{rate:.2f}/s ETA {eta:.0f}s (kept {reused})"
         )
-    return write_outputs(
-        fleet, out, reused, png=png, vda5050=vda5050, resolve=resolve, time_margin=time_margin
-    )
+        if partial:
+            write_outputs(fleet, out, reused, final=False)
+    return write_outputs(fleet, out, reused, options=options)
 
 
 def write_outputs(
@@ -396,10 +433,7 @@ def write_outputs(
     reused: int = 0,
     *,
     final: bool = True,
-    png: bool = False,
-    vda5050: str | None = None,
-    resolve: bool = False,
-    time_margin: float | None = None,
+    options: BatchOptions = BatchOptions(),
 ) -> dict[str, Any]:
     """Write the summary, CSV and footprints (and, when ``final``, the report, pictures and orders).
 
@@ -412,22 +446,23 @@ def write_outputs(
         f = plans_dir / f"{ident}.json"
         records.append(json.loads(f.read_text()) if f.exists() else {"id": ident, "pending": True})
     overlaps = mission_conflicts(records)
-    margin = fleet.time_margin_s if time_margin is None else time_margin
-    summary = _summarise(fleet, records, reused, overlaps, _schedule(fleet, records, margin, resolve))
+    margin = fleet.time_margin_s if options.time_margin is None else options.time_margin
+    schedule = _schedule(fleet, records, margin, options.resolve)
+    summary = _summarise(fleet, records, reused, overlaps, schedule)
     atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     atomic_write(out / "summary.csv", _csv(summary["missions"]))
     atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
     if not final:
         return summary
-    grid_map = load_map_ref(fleet.jobs[0][1]["map"], MapLimits()) if fleet.jobs else None
+    grid_map = load_map_ref(fleet.missions[0].job.map, MapLimits()) if fleet.missions else None
     if grid_map is not None:
         from trailerplan.render.report import batch_report
 
         atomic_write(out / "report.html", batch_report(grid_map, summary, records, overlaps))
-    if png and grid_map is not None:
+    if options.png and grid_map is not None:
         _pictures(grid_map, fleet, records, overlaps, out)
-    if vda5050:
-        _orders(records, out / "orders", vda5050)
+    if options.vda5050:
+        _orders(records, out / "orders", options.vda5050)
     return summary
 
 
@@ -436,7 +471,7 @@ def _orders(records: list[dict[str, Any]], orders_dir: Path, version: str) -> No
 
     orders_dir.mkdir(parents=True, exist_ok=True)
     for rec in records:
-        if "plan" in rec and rec["plan"]["status"] == "solved":
+        if _solved(rec):
             order = order_from_plan(rec["plan"], version, order_id=rec["id"])
             atomic_write(orders_dir / f"{rec['id']}.json", json.dumps(order))
 
@@ -473,15 +508,15 @@ def _schedule(fleet: Fleet, records: list[dict[str, Any]], margin: float, resolv
     from trailerplan.fleet.schedule import occupancy, time_conflicts
     from trailerplan.fleet.schedule import resolve as least_delays
 
-    wanted = [fleet.departure(k) for k in range(len(records))]
+    wanted = [m.depart_at for m in fleet.missions]
     occupied = [
         (k, occupancy(rec["id"], rec["plan"]))
         for k, rec in enumerate(records)
-        if "plan" in rec and rec["plan"]["status"] == "solved" and rec["plan"].get("t")
+        if _solved(rec) and rec["plan"].get("t")
     ]
     departures = list(wanted)
     if resolve and occupied:
-        priority = [fleet.priorities[k] if fleet.priorities else k for k, _ in occupied]
+        priority = [fleet.missions[k].priority for k, _ in occupied]
         order = sorted(range(len(occupied)), key=lambda i: (priority[i], occupied[i][0]))
         moved = least_delays([(occ, wanted[k]) for k, occ in occupied], order, margin)
         for (k, _), d in zip(occupied, moved, strict=True):

@@ -1,33 +1,128 @@
 """What a worker process runs to plan: the one function the HTTP pool, the batch runner and Dask share.
 
-The HTTP service's pool, the batch runner's local pool and a Dask cluster all
-run :func:`run_plan_job`; maps arrive as typed references
-(:mod:`trailerplan.maps.refs`). Input errors come back as plain data,
-``{"error": ...}``, so the server maps them without unpickling exception types.
+A :class:`PlanJob` (domain values, validated once at the edge) goes to a
+worker; a :class:`JobOutcome` comes back. Both are frozen and pickle, so the
+local pool, the server's pool and a Dask cluster carry them alike. Maps travel
+as typed references (:mod:`trailerplan.maps.refs`), so that a job stays small
+and a worker's caches can key on it. Input errors come back as data
+(:class:`~trailerplan.errors.ErrorInfo`), so the server maps them without
+unpickling exception types.
+
+>>> from trailerplan.kinematics.train import train_from_mapping
+>>> from trailerplan.maps.refs import BundledMap
+>>> from trailerplan.planner.problem import Goal, PlanOptions, Start
+>>> train = train_from_mapping({"tractor": {"kind": "car", "min_turning_radius": 1.2,
+...                                         "front": 0.6, "rear": 0.2, "width": 0.6}})
+>>> job = PlanJob(BundledMap("demo-warehouse"), train, Start(6, 4, 0), Goal(12, 4, 0),
+...               PlanOptions(seed=3, time_limit=5))
+>>> outcome = run_plan_job(job)
+>>> outcome.status, outcome.document["metrics"]["length_m"] > 5.9
+('solved', True)
+>>> run_plan_job(PlanJob(BundledMap("demo-warehouse"), train, Start(0.1, 0.1, 0), Goal(12, 4, 0),
+...                      PlanOptions())).error.type
+'StartInCollision'
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from collections.abc import Callable
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
 
-from trailerplan.errors import InvalidInputError, error_info
-from trailerplan.kinematics.train import train_from_mapping
+from trailerplan.errors import ErrorInfo, InvalidInputError, error_info
+from trailerplan.kinematics.train import Train, train_to_mapping
 from trailerplan.maps.geometry import GeometryCache
 from trailerplan.maps.model import MapLimits
-from trailerplan.maps.refs import load_map_ref, ref_to_dict
+from trailerplan.maps.refs import MapRef, load_map_ref, ref_to_dict
 from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.heuristic import HeuristicCache
 from trailerplan.planner.plan import Progress, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 __all__ = [
+    "JobOutcome",
+    "PlanDocument",
+    "PlanJob",
     "WorkerState",
     "init_worker",
     "run_plan_job",
     "worker_state",
 ]
+
+# A plan's JSON document (docs: ``trailerplan plan --out``): what is stored and served.
+PlanDocument = dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class PlanJob:
+    """One planning request, validated: the map by reference and the domain values."""
+
+    map: MapRef
+    train: Train
+    start: Start
+    goal: Goal
+    options: PlanOptions
+
+    def input_hash(self, map_hash: str) -> str:
+        """SHA-256 of the job's inputs, the map's content hash standing in for its reference.
+
+        A batch keeps a mission's plan while this is unchanged.
+        """
+        canonical = {
+            "map": map_hash,
+            "train": train_to_mapping(self.train),
+            "start": asdict(self.start),
+            "goal": asdict(self.goal),
+            "options": asdict(self.options),
+        }
+        text = json.dumps(canonical, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True, slots=True)
+class JobOutcome:
+    """How a job ended.
+
+    Attributes:
+        status: ``solved`` or ``no_path`` (both with ``document``), ``invalid`` (an input
+            error, with ``error``), ``cancelled`` (before or during the search; nothing
+            to store), or ``failed`` (the worker died; with ``error``).
+        document: The plan document, for ``solved`` and ``no_path``.
+        error: What was wrong, for ``invalid`` and ``failed``.
+    """
+
+    status: Literal["solved", "no_path", "invalid", "cancelled", "failed"]
+    document: PlanDocument | None = None
+    error: ErrorInfo | None = None
+
+    @classmethod
+    def planned(cls, document: PlanDocument) -> JobOutcome:
+        """A plan, solved or not."""
+        return cls(document["status"], document=document)
+
+    @classmethod
+    def invalid(cls, exc: InvalidInputError) -> JobOutcome:
+        """An input error."""
+        return cls("invalid", error=error_info(exc))
+
+    @classmethod
+    def worker_died(cls, message: str) -> JobOutcome:
+        """The worker running the job died."""
+        return cls("failed", error=ErrorInfo("WorkerDied", message, None, message, None))
+
+    @property
+    def has_plan(self) -> bool:
+        """Whether there is a plan document (``solved`` or ``no_path``)."""
+        return self.document is not None
+
+    @property
+    def solved(self) -> bool:
+        """Whether the job found a path."""
+        return self.status == "solved"
+
 
 class WorkerState:
     """Per-process state of a planning worker: its map geometry cache and limits.
@@ -49,10 +144,6 @@ def init_worker(limits: MapLimits) -> None:
     WorkerState.current = WorkerState(limits)
 
 
-def _error(exc: InvalidInputError) -> dict[str, Any]:
-    return {"error": error_info(exc)}
-
-
 def worker_state() -> WorkerState:
     """The worker state of this process (default limits in a worker that ran no initializer)."""
     if WorkerState.current is None:  # a Dask worker, which ran no initializer
@@ -61,32 +152,26 @@ def worker_state() -> WorkerState:
     return WorkerState.current
 
 
-def run_plan_job(job: dict[str, Any], cancel: Any = None, progress: Any = None) -> dict[str, Any]:
-    """Plan one request in a worker process.
+def run_plan_job(job: PlanJob, cancel: Any = None, progress: Any = None) -> JobOutcome:
+    """Plan one job in a worker process.
 
     Args:
-        job: ``map`` (a reference for :func:`load_map_ref`), ``train`` (spec
-            mapping), ``start``, ``goal``, ``options`` (keyword dicts).
+        job: The validated request.
         cancel: An event-like object (``is_set()``) that cancels the search.
         progress: A mapping (a manager's dict) the worker keeps up to date:
             ``stage``, ``elapsed_s``, ``motions_tried``, ``best_length_m``.
 
     Returns:
-        ``{"ok": plan_doc}``, ``{"error": {...}}`` for input errors (so the
-        server maps them without unpickling exception types), or
-        ``{"cancelled": True}`` if cancelled before it began.
+        The plan (``solved`` or ``no_path``, with its document), ``invalid`` with the
+        input error, or ``cancelled`` if cancelled before it began.
     """
     state = worker_state()
     report = _reporter(progress)
     report(Progress("loading", 0.0, 0))
     if cancel is not None and cancel.is_set():
-        return {"cancelled": True}  # while it waited for a worker: nothing to plan
+        return JobOutcome("cancelled")  # while it waited for a worker: nothing to plan
     try:
-        grid_map = load_map_ref(job["map"], state.limits)  # a maprefs.MapRef
-        train = train_from_mapping(job["train"], source="train")
-        start = Start(**job["start"])
-        goal = Goal(**job["goal"])
-        options = PlanOptions(**job["options"])
+        grid_map = load_map_ref(job.map, state.limits)
         last = {"t": 0.0, "stop": False}
 
         def should_stop() -> bool:
@@ -99,20 +184,20 @@ def run_plan_job(job: dict[str, Any], cancel: Any = None, progress: Any = None) 
 
         result = plan(
             grid_map,
-            train,
-            start,
-            goal,
-            options,
+            job.train,
+            job.start,
+            job.goal,
+            job.options,
             cache=state.cache,
             should_stop=should_stop,
             progress=report,
             heuristics=state.heuristics,
         )
         doc = plan_to_dict(result)
-        doc["inputs"]["map"]["ref"] = ref_to_dict(job["map"])
-        return {"ok": doc}
+        doc["inputs"]["map"]["ref"] = ref_to_dict(job.map)
+        return JobOutcome.planned(doc)
     except InvalidInputError as exc:
-        return _error(exc)
+        return JobOutcome.invalid(exc)
 
 
 def _reporter(box: Any) -> Callable[[Progress], None]:

@@ -10,12 +10,7 @@ import numpy as np
 
 from trailerplan.kinematics.train import Train
 
-__all__ = ["body_centres", "body_corners", "body_half_extents", "hitch_points"]
-
-
-def body_half_extents(train: Train) -> np.ndarray:
-    """(N+1, 2) half length and half width of every body, metres."""
-    return np.array([[b.length / 2, b.width / 2] for b in train.bodies])
+__all__ = ["body_centres", "body_corners", "hitch_points"]
 
 
 def _centre_offsets(train: Train) -> np.ndarray:

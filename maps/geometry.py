@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -137,6 +136,3 @@ class GeometryCache:
         return len(self._items)
 
 
-def cell_half_diagonal(res: float) -> float:
-    """Half the diagonal of a cell (m)."""
-    return res * math.sqrt(2) / 2

@@ -22,7 +22,14 @@ import shapely
 
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidMapError
-from trailerplan.maps.model import DEFAULT_LIMITS, MAX_COORDINATE, GridMap, MapLimits, as_finite
+from trailerplan.maps.model import (
+    DEFAULT_LIMITS,
+    MAX_COORDINATE,
+    GridMap,
+    MapLimits,
+    as_finite,
+    cell_half_diagonal,
+)
 
 __all__ = ["LAYOUT_MARGIN", "layout_from_bytes", "layout_from_geojson", "load_layout", "rasterize"]
 
@@ -263,10 +270,10 @@ def rasterize(
         return empty, empty.copy()
     shapely.prepare(geom)
     X, Y = np.meshgrid(xs, ys)
-    centre_in = shapely.contains_xy(geom, X, Y) | shapely.intersects_xy(geom, X, Y)
+    centre_in = shapely.intersects_xy(geom, X, Y)  # inside or on the boundary
     edge = shapely.boundary(geom)
     near = np.zeros(shape, dtype=bool)
-    half_diag = res * math.sqrt(2) / 2 * (1 + 1e-9)
+    half_diag = cell_half_diagonal(res) * (1 + 1e-9)
     # Only cells whose box meets the boundary's buffered outline need the distance test.
     band = shapely.buffer(edge, half_diag, quad_segs=2)
     shapely.prepare(band)

@@ -13,6 +13,7 @@ the same array; a GeoJSON layout keeps its exact polygons in ``obstacles``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,7 @@ __all__ = [
     "GridMap",
     "MapLimits",
     "as_finite",
+    "cell_half_diagonal",
 ]
 
 # Ranges every map obeys: coordinates within a kilometre-scale plant, cells of 1 mm to 10 m.
@@ -139,3 +141,12 @@ class GridMap:
         out = np.ones(rc.shape[:-1], dtype=bool)
         out[inside] = self.blocked[rc[..., 0][inside], rc[..., 1][inside]]
         return out
+
+
+def cell_half_diagonal(res: float) -> float:
+    """Half the diagonal of a square cell of side ``res`` (m): how far a cell's centre is from its corners.
+
+    >>> round(cell_half_diagonal(0.05), 5)
+    0.03536
+    """
+    return res * math.sqrt(2) / 2

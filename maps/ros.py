@@ -22,7 +22,7 @@ from trailerplan.maps.model import (
     as_finite,
 )
 
-__all__ = ["load_ros_map", "occupancy_from_image", "ros_map_from_bytes", "unknown_from_image"]
+__all__ = ["load_ros_map", "occupancy_from_image", "ros_map_from_bytes"]
 
 _KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
 
@@ -67,33 +67,16 @@ def occupancy_from_image(
     return _classify(pixels, negate, occupied_thresh, free_thresh, alpha)[0]
 
 
-def unknown_from_image(
-    pixels: np.ndarray,
-    *,
-    negate: bool,
-    occupied_thresh: float,
-    free_thresh: float,
-    alpha: np.ndarray | None = None,
-) -> np.ndarray:
-    """Unknown cells of a map_server image: neither free nor occupied, or transparent.
-
-    They block like occupied cells (:func:`occupancy_from_image`); this layer
-    only lets pictures tell them apart.
-
-    Returns:
-        (H, W) bool, True = unknown, rows flipped so row 0 is the lower edge.
-    """
-    return _classify(pixels, negate, occupied_thresh, free_thresh, alpha)[1]
-
-
 def _classify(
     pixels: np.ndarray, negate: bool, occupied_thresh: float, free_thresh: float, alpha: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(blocked, unknown)`` of a map_server image, both flipped so row 0 is the lower edge."""
-    p = pixels.astype(float) / 255.0
+    # The thresholds applied to the 256 grey levels once, then looked up per pixel: the same
+    # comparisons as on every pixel's occupancy, without a float copy of the image.
+    p = np.arange(256, dtype=float) / 255.0
     occupancy = p if negate else 1.0 - p
-    free = occupancy < free_thresh
-    unknown = (occupancy >= free_thresh) & (occupancy <= occupied_thresh)
+    free = (occupancy < free_thresh)[pixels]
+    unknown = ((occupancy >= free_thresh) & (occupancy <= occupied_thresh))[pixels]
     if alpha is not None:
         free &= alpha > 0
         unknown |= alpha == 0

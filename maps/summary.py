@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from trailerplan.maps.geometry import MapGeometry
-from trailerplan.maps.model import GridMap
+if TYPE_CHECKING:
+    from trailerplan.maps.geometry import MapGeometry
+    from trailerplan.maps.model import GridMap
 
 __all__ = ["map_summary"]
 

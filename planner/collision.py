@@ -29,7 +29,7 @@ from trailerplan.kinematics.geometry import body_centres, body_corners
 from trailerplan.kinematics.rollout import wrap_angle
 from trailerplan.kinematics.train import Train
 from trailerplan.maps.geometry import MapGeometry
-from trailerplan.maps.model import GridMap
+from trailerplan.maps.model import GridMap, cell_half_diagonal
 
 __all__ = ["CheckStats", "CollisionWorld"]
 
@@ -101,7 +101,7 @@ class CollisionWorld:
         self._manager.setup()
         self._obstacle_objects = objects  # FCL keeps raw pointers: hold the Python objects
         self._size_bodies(float(clearance))
-        self._half_diag = grid_map.resolution * math.sqrt(2) / 2
+        self._half_diag = cell_half_diagonal(grid_map.resolution)
         self._offsets = np.array([b.centre_offset for b in train.bodies])
         n = train.n_vehicles
         self._pairs = np.array([(i, j) for i in range(n) for j in range(i + 2, n)], dtype=int).reshape(-1, 2)

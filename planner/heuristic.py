@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from trailerplan.maps.model import GridMap
+from trailerplan.maps.model import GridMap, cell_half_diagonal
 
 __all__ = ["CELL_M", "OCTILE_EXCESS", "Field", "HeuristicCache", "distance_field", "guide_field"]
 
@@ -181,7 +181,7 @@ def _graph(m: GridMap, radius: float, guide: bool = False, clear: np.ndarray | N
     # A coarse cell is free if its clearest fine cell may hold the axle, give or take half a
     # coarse cell; a guide gives nothing, so that no crack narrower than the disc leaks through.
     best = padded.reshape(hh, k, ww, k).max(axis=(1, 3))
-    free = best >= radius - (0.0 if guide else cell * math.sqrt(2) / 2)
+    free = best >= radius - (0.0 if guide else cell_half_diagonal(cell))
     idx = -np.ones((hh, ww), dtype=np.int64)
     idx[free] = np.arange(int(free.sum()))
     rows, cols, weights = [], [], []

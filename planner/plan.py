@@ -252,12 +252,12 @@ def plan(
             NoPathFound("out of reach", cause="unreachable", motions=0),
             bound,
         )
-    if options.planner.startswith("control-"):
+    if options.geometric:
+        search_fn: Callable[..., Any] = search
+    else:
         from trailerplan.planner.baseline import control_search
 
-        search_fn: Callable[..., Any] = control_search
-    else:
-        search_fn = search
+        search_fn = control_search
     try:
         if progress is None:
             poll = should_stop
@@ -269,9 +269,9 @@ def plan(
                 return should_stop()
 
         extra = (
-            {}
-            if options.planner.startswith("control-")
-            else {"corridor": _corridor(heuristics, grid_map, train, options, start, goal, field)}
+            {"corridor": _corridor(heuristics, grid_map, train, options, start, goal, field)}
+            if options.geometric
+            else {}
         )
         model.warm_up(start_state)
         # The first search leans on the corridor less than the restarts below: the corridor
@@ -280,57 +280,23 @@ def plan(
         found = search_fn(model, start_state, goal, first, poll, **extra)
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
-    lane = GoalLane(model, goal)
-    # Shortcuts keep off the map by what the final check grows bodies by (MotionModel.strict).
-    tight = GoalLane(model.strict(), goal)
-    geometric = not options.planner.startswith("control-")
-    t_opt = time.perf_counter()
-    # Every search's path gets a quick shortcut, enough to tell which way round it goes;
-    # the best FINALISTS of them get the rest of the shortcut budget.
-    quick = min(QUICK_ITERATIONS, options.optimize_iterations)
-    candidates = [_candidate(tight, found, options.seed, options, options.optimize_time, quick)]
-    if progress is not None:
-        progress(Progress("optimize", t_opt - t0, model.all_motions, round(candidates[0].length, 3), bound))
-    # Anytime: new trees from new seeds, RRT along the heuristic's corridor. A new tree often
-    # finds another way round the racks, which no shortcut of the first could. A short
-    # mission may need a turn-about that only a freely exploring KPIECE finds, so there the
-    # two take turns; on a long one KPIECE seldom reaches the goal within a restart's limit.
-    short = 0 < bound <= SHORT_MISSION_M
-    restart = 0
-    while geometric and restart < options.restarts + (
-        EXTRA_RESTARTS if short and _disagree(candidates) else 0
-    ):
-        restart += 1
-        best = min(c.length for c in candidates)
-        if should_stop() or (bound > 0 and best <= (1 + EARLY_STOP) * bound):
-            break
-        again = _restart(search_fn, model, start_state, goal, options, restart, poll, extra, short=short)
-        if again is None:
-            continue
-        candidates.append(_candidate(tight, *again, options, options.optimize_time, quick))
-        if progress is not None:
-            best = min(c.length for c in candidates)
-            progress(Progress("optimize", time.perf_counter() - t0, model.all_motions, round(best, 3), bound))
-    candidates.sort(key=lambda c: c.length)
-    if geometric and options.optimize_iterations > quick:
-        candidates[:FINALISTS] = sorted(
-            (
-                _polished(tight, c, options, options.optimize_iterations - quick)
-                for c in candidates[:FINALISTS]
-            ),
-            key=lambda c: c.length,
-        )
-    optimize_time = time.perf_counter() - t_opt
-    chosen = _chosen(model, lane, goal, candidates, start_state, options, progress, t0, bound)
-    # Rarely, every path grazes the map between its samples and fails the final check;
-    # one more search, with the plan's whole time limit, then finds another.
-    if chosen is None and geometric and not should_stop():
-        again = _restart(
-            search_fn, model, start_state, goal, options, restart + 1, poll, extra, options.time_limit
-        )
-        if again is not None:
-            cand = _candidate(tight, *again, options, options.optimize_time, quick)
-            chosen = _chosen(model, lane, goal, [cand], start_state, options, progress, t0, bound)
+    anytime = _Anytime(
+        model=model,
+        lane=GoalLane(model, goal),
+        # Shortcuts keep off the map by what the final check grows bodies by (MotionModel.strict).
+        tight=GoalLane(model.strict(), goal),
+        goal=goal,
+        start_state=start_state,
+        options=options,
+        search_fn=search_fn,
+        extra=extra,
+        poll=poll,
+        should_stop=should_stop,
+        progress=progress,
+        t0=t0,
+        bound=bound,
+    )
+    chosen, candidates, optimize_time = anytime.run(found)
     if chosen is None:
         return _no_path(train, inputs, "the path failed its final whole-train check", t0, None, bound)
     trajectory, found = chosen
@@ -413,97 +379,6 @@ QUICK_ITERATIONS = 30
 FINALISTS = 3
 
 
-def _restart(
-    search_fn: Callable[..., Any],
-    model: MotionModel,
-    start_state: np.ndarray,
-    goal: Goal,
-    options: PlanOptions,
-    k: int,
-    poll: Callable[[], bool],
-    extra: dict[str, Any],
-    time_limit: float = RESTART_TIME_S,
-    *,
-    short: bool = False,
-) -> tuple[Any, int] | None:
-    """The ``k``-th restart's search result and seed, or ``None`` if it found nothing.
-
-    Restarts of a ``short`` mission take :data:`RESTART_PLANNERS` by turns; the
-    others are the plan's own planner along the corridor.
-    """
-    seed = _derived_seed(options.seed, k)
-    name, bias = RESTART_PLANNERS[(k - 1) % len(RESTART_PLANNERS)] if short else ("", None)
-    opts = replace(
-        options,
-        seed=seed,
-        time_limit=min(options.time_limit, time_limit),
-        planner=name or options.planner,
-        corridor_bias=options.corridor_bias if bias is None else bias,
-    )
-    try:
-        found = search_fn(model, start_state, goal, opts, poll, **extra)
-    except NoPathFound:
-        return None
-    return found, seed
-
-
-def _chosen(
-    model: MotionModel,
-    lane: GoalLane,
-    goal: Goal,
-    candidates: list[_Candidate],
-    start_state: np.ndarray,
-    options: PlanOptions,
-    progress: Callable[[Progress], None] | None,
-    t0: float,
-    bound: float,
-) -> tuple[Trajectory, Any] | None:
-    """The shortest candidate path that passes the final check, driven; ``None`` if none passes.
-
-    Each candidate offers two paths, its shortcut one and its own first
-    solution, tried shortest first whichever candidate they come from. Each is
-    re-rolled and re-checked whole, and driven. A shortcut can leave a turn too
-    tight for a steering-rate-limited drive, or graze the map between samples;
-    a drive that is not curvature-continuous is kept only if no path gives one.
-    """
-    smooth = options.smooth_curvature and model.train.tractor.drive.max_curvature_rate is not None
-    fallback: tuple[Trajectory, Any] | None = None
-    # Shortest first, a candidate's own first solution among the others' shortcut paths:
-    # when one shortcut path fails, the next shortest may be another candidate's.
-    paths = [(c.length, 0, i, c.short) for i, c in enumerate(candidates)]
-    paths += [(_path_length(model, *c.first), 1, i, c.first) for i, c in enumerate(candidates)]
-    paths.sort(key=lambda p: p[:3])
-    for _, _, i, (wps, end) in paths:
-        cand = candidates[i]
-        poses, s, verified = _final(model, lane, wps, end, start_state, cand.found)
-        if not verified:
-            continue
-        if progress is not None:
-            elapsed = time.perf_counter() - t0
-            progress(Progress("drive", elapsed, model.all_motions, round(float(s[-1]), 3), bound))
-        trajectory = drive(model, goal, poses, s, options.smooth_curvature)
-        if trajectory.continuous or not smooth:
-            return trajectory, cand.found
-        fallback = fallback or (trajectory, cand.found)
-    return fallback
-
-
-def _polished(tight: GoalLane, cand: _Candidate, options: PlanOptions, iterations: int) -> _Candidate:
-    """A candidate shortcut further on the ``tight`` lane's model, then its waypoints re-posed."""
-    waypoints, end = shortcut(
-        tight.model,
-        tight,
-        list(cand.short[0]),
-        cand.short[1],
-        np.random.default_rng(_derived_seed(cand.seed, 0)),
-        iterations,
-        options.optimize_time,
-    )
-    return _Candidate(
-        _path_length(tight.model, waypoints, end), (waypoints, end), cand.first, cand.found, cand.seed
-    )
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class _Candidate:
     """One search's path: shortcut and as found, with its tractor length (m) and seed."""
@@ -515,30 +390,161 @@ class _Candidate:
     seed: int
 
 
-def _candidate(
-    tight: GoalLane,
-    found: Any,
-    seed: int,
-    options: PlanOptions,
-    time_cap: float,
-    iterations: int,
-) -> _Candidate:
-    """A search's result as a candidate, quickly shortcut on the ``tight`` lane's model."""
-    waypoints = list(found.waypoints)
-    end = waypoints.pop() if found.straight_last else None
-    first = (list(waypoints), end)
-    if not options.planner.startswith("control-") and iterations:
+@dataclass(frozen=True, slots=True)
+class _Anytime:
+    """The anytime search after its first solution: restarts, shortcuts, the final check and the drive.
+
+    One plan's fixed parts, named, so that each step takes only what varies.
+    """
+
+    model: MotionModel
+    lane: GoalLane
+    tight: GoalLane  # the lane on the strict model, which shortcuts use
+    goal: Goal
+    start_state: np.ndarray
+    options: PlanOptions
+    search_fn: Callable[..., Any]
+    extra: dict[str, Any]
+    poll: Callable[[], bool]
+    should_stop: Callable[[], bool]
+    progress: Callable[[Progress], None] | None
+    t0: float
+    bound: float
+
+    def run(self, found: Any) -> tuple[tuple[Trajectory, Any] | None, list[_Candidate], float]:
+        """``(chosen, candidates, optimize_time)`` from the first search's result ``found``."""
+        options, bound = self.options, self.bound
+        t_opt = time.perf_counter()
+        # Every search's path gets a quick shortcut, enough to tell which way round it goes;
+        # the best FINALISTS of them get the rest of the shortcut budget.
+        quick = min(QUICK_ITERATIONS, options.optimize_iterations)
+        candidates = [self.candidate(found, options.seed, quick)]
+        self._report("optimize", t_opt, round(candidates[0].length, 3))
+        # Anytime: new trees from new seeds, RRT along the heuristic's corridor. A new tree often
+        # finds another way round the racks, which no shortcut of the first could. A short
+        # mission may need a turn-about that only a freely exploring KPIECE finds, so there the
+        # two take turns; on a long one KPIECE seldom reaches the goal within a restart's limit.
+        short = 0 < bound <= SHORT_MISSION_M
+        restart = 0
+        while options.geometric and restart < options.restarts + (
+            EXTRA_RESTARTS if short and _disagree(candidates) else 0
+        ):
+            restart += 1
+            best = min(c.length for c in candidates)
+            if self.should_stop() or (bound > 0 and best <= (1 + EARLY_STOP) * bound):
+                break
+            again = self.restart(restart, short=short)
+            if again is None:
+                continue
+            candidates.append(self.candidate(*again, quick))
+            self._report("optimize", time.perf_counter(), round(min(c.length for c in candidates), 3))
+        candidates.sort(key=lambda c: c.length)
+        if options.geometric and options.optimize_iterations > quick:
+            candidates[:FINALISTS] = sorted(
+                (self.polished(c, options.optimize_iterations - quick) for c in candidates[:FINALISTS]),
+                key=lambda c: c.length,
+            )
+        optimize_time = time.perf_counter() - t_opt
+        chosen = self.chosen(candidates)
+        # Rarely, every path grazes the map between its samples and fails the final check;
+        # one more search, with the plan's whole time limit, then finds another.
+        if chosen is None and options.geometric and not self.should_stop():
+            again = self.restart(restart + 1, options.time_limit)
+            if again is not None:
+                chosen = self.chosen([self.candidate(*again, quick)])
+        return chosen, candidates, optimize_time
+
+    def _report(self, stage: str, now: float, best: float | None) -> None:
+        if self.progress is not None:
+            self.progress(Progress(stage, now - self.t0, self.model.all_motions, best, self.bound))
+
+    def restart(
+        self, k: int, time_limit: float = RESTART_TIME_S, *, short: bool = False
+    ) -> tuple[Any, int] | None:
+        """The ``k``-th restart's search result and seed, or ``None`` if it found nothing.
+
+        Restarts of a ``short`` mission take :data:`RESTART_PLANNERS` by turns; the
+        others are the plan's own planner along the corridor.
+        """
+        options = self.options
+        seed = _derived_seed(options.seed, k)
+        name, bias = RESTART_PLANNERS[(k - 1) % len(RESTART_PLANNERS)] if short else ("", None)
+        opts = replace(
+            options,
+            seed=seed,
+            time_limit=min(options.time_limit, time_limit),
+            planner=name or options.planner,
+            corridor_bias=options.corridor_bias if bias is None else bias,
+        )
+        try:
+            found = self.search_fn(self.model, self.start_state, self.goal, opts, self.poll, **self.extra)
+        except NoPathFound:
+            return None
+        return found, seed
+
+    def candidate(self, found: Any, seed: int, iterations: int) -> _Candidate:
+        """A search's result as a candidate, quickly shortcut on the tight lane's model."""
+        tight = self.tight
+        waypoints = list(found.waypoints)
+        end = waypoints.pop() if found.straight_last else None
+        first = (list(waypoints), end)
+        if self.options.geometric and iterations:
+            waypoints, end = shortcut(
+                tight.model,
+                tight,
+                waypoints,
+                end,
+                np.random.default_rng(seed),
+                iterations,
+                self.options.optimize_time,
+                repose=False,
+            )
+        return _Candidate(_path_length(tight.model, waypoints, end), (waypoints, end), first, found, seed)
+
+    def polished(self, cand: _Candidate, iterations: int) -> _Candidate:
+        """A candidate shortcut further on the tight lane's model, then its waypoints re-posed."""
+        tight = self.tight
         waypoints, end = shortcut(
             tight.model,
             tight,
-            waypoints,
-            end,
-            np.random.default_rng(seed),
+            list(cand.short[0]),
+            cand.short[1],
+            np.random.default_rng(_derived_seed(cand.seed, 0)),
             iterations,
-            time_cap,
-            repose=False,
+            self.options.optimize_time,
         )
-    return _Candidate(_path_length(tight.model, waypoints, end), (waypoints, end), first, found, seed)
+        return _Candidate(
+            _path_length(tight.model, waypoints, end), (waypoints, end), cand.first, cand.found, cand.seed
+        )
+
+    def chosen(self, candidates: list[_Candidate]) -> tuple[Trajectory, Any] | None:
+        """The shortest candidate path that passes the final check, driven; ``None`` if none passes.
+
+        Each candidate offers two paths, its shortcut one and its own first
+        solution, tried shortest first whichever candidate they come from. Each is
+        re-rolled and re-checked whole, and driven. A shortcut can leave a turn too
+        tight for a steering-rate-limited drive, or graze the map between samples;
+        a drive that is not curvature-continuous is kept only if no path gives one.
+        """
+        model, options = self.model, self.options
+        smooth = options.smooth_curvature and model.train.tractor.drive.max_curvature_rate is not None
+        fallback: tuple[Trajectory, Any] | None = None
+        # Shortest first, a candidate's own first solution among the others' shortcut paths:
+        # when one shortcut path fails, the next shortest may be another candidate's.
+        paths = [(c.length, 0, i, c.short) for i, c in enumerate(candidates)]
+        paths += [(_path_length(model, *c.first), 1, i, c.first) for i, c in enumerate(candidates)]
+        paths.sort(key=lambda p: p[:3])
+        for _, _, i, (wps, end) in paths:
+            cand = candidates[i]
+            poses, s, verified = _final(model, self.lane, wps, end, self.start_state, cand.found)
+            if not verified:
+                continue
+            self._report("drive", time.perf_counter(), round(float(s[-1]), 3))
+            trajectory = drive(model, self.goal, poses, s, options.smooth_curvature)
+            if trajectory.continuous or not smooth:
+                return trajectory, cand.found
+            fallback = fallback or (trajectory, cand.found)
+        return fallback
 
 
 def _path_length(model: MotionModel, waypoints: list[np.ndarray], end: np.ndarray | None) -> float:

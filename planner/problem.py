@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Literal
 
 from trailerplan.errors import InvalidRequestError, suggest
 
@@ -13,9 +14,12 @@ __all__ = [
     "DEFAULT_GOAL_TOLERANCE_YAW",
     "OPTION_RANGES",
     "PLANNERS",
+    "SETTINGS",
     "Goal",
     "PlanOptions",
+    "Setting",
     "Start",
+    "split_settings",
 ]
 
 DEFAULT_GOAL_TOLERANCE_XY = 0.3
@@ -164,6 +168,11 @@ class PlanOptions:
     goal_shot_range: float = 25.0
     smooth_curvature: bool = True
 
+    @property
+    def geometric(self) -> bool:
+        """Whether the planner searches Dubins curves (``rrt``, ``kpiece``), not random controls."""
+        return not self.planner.startswith("control-")
+
     def __post_init__(self) -> None:
         if not isinstance(self.smooth_curvature, bool):
             raise InvalidRequestError(
@@ -188,3 +197,92 @@ class PlanOptions:
                     )
             if v > high:
                 raise InvalidRequestError(f"must be at most {high:g}", field=where)
+
+
+@dataclass(frozen=True, slots=True)
+class Setting:
+    """One option a user can set: the same name in the Python API, fleet files and HTTP.
+
+    Attributes:
+        name: The key (a :class:`PlanOptions` or :class:`Goal` field of that name).
+        owner: ``options`` (a :class:`PlanOptions` field) or ``goal`` (a :class:`Goal` field).
+        help: One line for ``--help`` and the schema.
+        flag: The CLI's flag, or ``None`` where another flag carries it
+            (``--goal-tolerance XY,YAW`` sets both tolerances).
+        inverted: The flag is a switch that sets the option to ``False`` (``--dubins``).
+    """
+
+    name: str
+    owner: Literal["options", "goal"]
+    help: str
+    flag: str | None
+    inverted: bool = False
+
+    @property
+    def default(self) -> Any:
+        """The option's default: the owning value's field default."""
+        owner = PlanOptions if self.owner == "options" else Goal
+        return next(f.default for f in fields(owner) if f.name == self.name)
+
+
+# The one table of settable options, read by the CLI's flags, fleet files (``defaults``
+# and each mission's ``options``), the HTTP models (tests check them against it) and
+# the Python API. Ranges live in the domain values' checks, never here.
+SETTINGS: tuple[Setting, ...] = (
+    Setting("time_limit", "options", "search time limit (s)", "--time-limit"),
+    Setting("seed", "options", "the same seed gives the same plan", "--seed"),
+    Setting("clearance_m", "options", "safety margin around every body (m)", "--clearance"),
+    Setting("planner", "options", "search algorithm", "--planner"),
+    Setting(
+        "smooth_curvature",
+        "options",
+        "keep the planner's Dubins path (curvature jumps at joints), not a continuous-curvature drive",
+        "--dubins",
+        inverted=True,
+    ),
+    Setting(
+        "restarts", "options", "new searches after the first solution, for a shorter route", "--restarts"
+    ),
+    Setting("straight_train", "goal", "every hitch straight at the goal", "--straight-train"),
+    Setting("tolerance_xy", "goal", "goal position tolerance (m)", None),
+    Setting("tolerance_yaw", "goal", "goal heading tolerance (rad)", None),
+    Setting(
+        "straight_tolerance",
+        "goal",
+        "largest hitch angle that counts as straight at the goal (rad)",
+        "--straight-tolerance",
+    ),
+)
+_SETTING_NAMES = tuple(s.name for s in SETTINGS)
+_GOAL_SETTINGS = frozenset(s.name for s in SETTINGS if s.owner == "goal")
+
+
+def split_settings(
+    values: Mapping[str, Any], *, field: str = "options", every_option: bool = False
+) -> tuple[dict[str, Any], PlanOptions]:
+    """Settings by name into the goal's keywords and the :class:`PlanOptions` they make.
+
+    Args:
+        values: Settings by name (any of :data:`SETTINGS`).
+        field: Named in the error for an unknown key.
+        every_option: Also take every other :class:`PlanOptions` field (the Python API's
+            tuning knobs), not only the table's.
+
+    >>> goal_kw, opts = split_settings({"seed": 3, "straight_train": True})
+    >>> goal_kw, opts.seed
+    ({'straight_train': True}, 3)
+    >>> split_settings({"sed": 3})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+      ...
+    trailerplan.errors.InvalidRequestError: options: unknown option 'sed'; did you mean 'seed'? ...
+
+    Raises:
+        InvalidRequestError: an unknown key (with the closest), or a value out of range.
+    """
+    known = _SETTING_NAMES + (tuple(f.name for f in fields(PlanOptions)) if every_option else ())
+    for key in values:
+        if key not in known:
+            hint = suggest(key, sorted(set(known)))
+            raise InvalidRequestError(f"unknown option {key!r}{hint}", field=field)
+    goal_kw = {k: v for k, v in values.items() if k in _GOAL_SETTINGS}
+    return goal_kw, PlanOptions(**{k: v for k, v in values.items() if k not in _GOAL_SETTINGS})

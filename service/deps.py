@@ -17,7 +17,8 @@ from fastapi import Depends, Request
 from fastapi.concurrency import run_in_threadpool
 
 from trailerplan.errors import InvalidRequestError, InvalidTrainError
-from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
+from trailerplan.fleet.jobs import PlanJob
+from trailerplan.kinematics.train import Train, train_from_mapping
 from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
@@ -103,26 +104,26 @@ class Runtime:
         assert ref.geojson is not None  # MapRef holds exactly one of the three
         return maprefs.InlineLayout(ref.geojson)
 
-    def train_spec(self, raw: dict[str, Any]) -> dict[str, Any]:
+    def train(self, raw: dict[str, Any]) -> Train:
         """A request's train, validated (or a stored one, for ``{"id": ...}``).
 
         Raises:
             InvalidTrainError: naming the field.
             NotFound: an unknown stored id.
         """
+        spec = raw
         if set(raw) == {"id"}:
             if not isinstance(raw["id"], str):
                 raise InvalidRequestError("must be a string", field="train.id")
-            return self.store.train(raw["id"])
+            spec = self.store.train(raw["id"])
         try:
-            train = train_from_mapping(raw, max_trailers=self.settings.max_trailers)
+            return train_from_mapping(spec, max_trailers=self.settings.max_trailers)
         except InvalidTrainError as exc:
             # Named by its path in the request body, as every other field of a request is.
             field = f"train.{exc.field}" if exc.field else "train"
             raise InvalidTrainError(exc.problem, field=field) from None
-        return train_to_mapping(train)
 
-    def job_for(self, req: PlanRequest) -> dict[str, Any]:
+    def job_for(self, req: PlanRequest) -> PlanJob:
         """The worker job of a ``POST /plan`` or ``POST /jobs`` body, once there is room for it.
 
         Raises:
@@ -134,7 +135,7 @@ class Runtime:
         job = to_job(
             req,
             self.map_ref(req.map),
-            self.train_spec(req.train),
+            self.train(req.train),
             settings.default_time_limit,
             settings.max_time_limit,
         )

@@ -22,7 +22,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from trailerplan.errors import InvalidInputError, error_info, http_status
+from trailerplan.errors import ErrorInfo, InvalidInputError, error_info, http_status
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
 from trailerplan.vda5050.mqtt import BrokerUnreachable
@@ -84,11 +84,12 @@ def error_body(message: str, field: str | None, rid: str, **extra: Any) -> dict[
     return {"detail": detail}
 
 
-def input_error_body(exc: InvalidInputError | dict[str, Any], rid: str) -> dict[str, Any]:
-    """The body of a domain input error (an exception, or the dict a worker sent back)."""
-    info = exc if isinstance(exc, dict) else error_info(exc)
-    extra = {k: v for k, v in info.items() if k not in ("message", "field")}
-    return error_body(str(info.get("message", "")), info.get("field"), rid, **extra)
+def input_error_body(exc: InvalidInputError | ErrorInfo, rid: str) -> dict[str, Any]:
+    """The body of a domain input error (an exception, or the data a worker sent back)."""
+    info = exc if isinstance(exc, ErrorInfo) else error_info(exc)
+    return error_body(
+        info.message, info.field, rid, type=info.type, problem=info.problem, vehicle=info.vehicle
+    )
 
 
 def _loc(loc: tuple[Any, ...]) -> str | None:

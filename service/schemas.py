@@ -1,7 +1,7 @@
 """The HTTP edge: pydantic request/response models and their converters to domain values.
 
-Nothing below ``service`` sees pydantic; these models are converted to plain
-job dictionaries (and from there to the frozen domain values) here.
+Nothing below ``service`` sees pydantic; these models are converted to the
+frozen domain values (a :class:`~trailerplan.fleet.jobs.PlanJob`) here, once.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from trailerplan.errors import InvalidRequestError
+from trailerplan.fleet.jobs import PlanJob
+from trailerplan.kinematics.train import Train
 from trailerplan.maps import refs as maprefs
 from trailerplan.planner.problem import (
     DEFAULT_GOAL_TOLERANCE_XY,
@@ -406,11 +408,15 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 def to_job(
     req: PlanRequest,
     map_ref: maprefs.MapRef,
-    train_spec: dict[str, Any],
+    train: Train,
     default_time: float,
     max_time: float,
-) -> dict[str, Any]:
-    """The worker's job dictionary for a validated request (time limit resolved and capped)."""
+) -> PlanJob:
+    """The worker's job for a validated request (time limit resolved and capped).
+
+    The domain values check every range (yaw in radians, tolerances, options) here,
+    before any queueing; the worker receives them as they are.
+    """
     options = req.options.model_dump()
     given = options.pop("time_limit")
     # The server's default never exceeds its maximum; a limit the client asks for may not either.
@@ -419,18 +425,13 @@ def to_job(
         raise InvalidRequestError(
             f"must be at most {max_time:g} s (this server's maximum)", field="options.time_limit"
         )
-    options["time_limit"] = limit
     start = req.start.model_dump()
     if start["trailer_yaws"] is not None:
         start["trailer_yaws"] = tuple(start["trailer_yaws"])
-    # The domain values check every range (yaw in radians, tolerances, options) before any queueing.
-    Start(**start)
-    Goal(**req.goal.model_dump())
-    PlanOptions(**options)
-    return {
-        "map": map_ref,
-        "train": train_spec,
-        "start": start,
-        "goal": req.goal.model_dump(),
-        "options": options,
-    }
+    return PlanJob(
+        map_ref,
+        train,
+        Start(**start),
+        Goal(**req.goal.model_dump()),
+        PlanOptions(**options, time_limit=limit),
+    )

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from trailerplan.fleet.jobs import PlanJob
 from trailerplan.service.storage import NotFound
 
 __all__ = ["BatchTask", "PlanTask", "TaskRegistry"]
@@ -30,7 +31,7 @@ class PlanTask:
     """One async planning job (mutable: the server updates it as the work goes)."""
 
     id: str
-    job: dict[str, Any]
+    job: PlanJob
     cancel: Any
     progress: Any
     created: float = field(default_factory=time.time)

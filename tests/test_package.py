@@ -64,21 +64,43 @@ def test_one_import_name(tmp_path):
     assert Path(where).parent.name == "trailerplan"
 
 
-def test_distribution_installs_one_top_level_name(tmp_path):
-    # What the wheel would put into site-packages: every module the distribution records.
-    proc = py(
-        "import importlib.metadata as m, json; d = m.distribution('trailerplan'); "
-        "print(json.dumps(sorted({str(f).split('/')[0] for f in (d.files or [])})))",
-        tmp_path,
+def test_the_wheel_holds_one_top_level_name_and_every_data_file(tmp_path):
+    # A real wheel, built as `pip wheel .` builds it (an editable install records only its finder).
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(REPO)],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
-    assert proc.returncode == 0, proc.stderr
-    # ".." is the console script in bin/; dist-info and .pth are the installer's own.
-    skip = ("..", "__pycache__")
-    tops = {t for t in json.loads(proc.stdout) if not t.endswith((".dist-info", ".pth")) and t not in skip}
-    # An editable install records only its finder (for `trailerplan` alone); a wheel, trailerplan/.
-    finders = {t for t in tops if t.startswith("__editable___trailerplan_") and t.endswith("_finder.py")}
-    assert tops - finders <= {"trailerplan"}, tops
-    assert not {"service", "planner", "maps", "kinematics"} & tops
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    # Every folder is a package setuptools was told of: no "Package would be ignored" per file.
+    assert "would be ignored" not in proc.stderr
+    (wheel,) = tmp_path.glob("trailerplan-*.whl")
+    import zipfile
+
+    names = zipfile.ZipFile(wheel).namelist()
+    tops = {n.split("/")[0] for n in names}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"trailerplan"}, tops
+    for package in ("kinematics", "maps", "planner", "fleet", "vda5050", "render", "service"):
+        assert f"trailerplan/{package}/__init__.py" in names, package
+    wanted = [
+        "trailerplan/cli.py",
+        "trailerplan/maps/data/nav2-warehouse/warehouse.pgm",
+        "trailerplan/maps/data/demo-warehouse/layout.geojson",
+        "trailerplan/vda5050/schemas/2.1.0/order.schema.json",
+        "trailerplan/vda5050/schemas/3.0.0/factsheet.schema.json",
+        "trailerplan/vda5050/schemas/LICENSE.txt",
+        "trailerplan/render/static/index.html",
+        "trailerplan/render/static/vendor/leaflet/leaflet.js",
+        "trailerplan/render/static/vendor/leaflet/images/marker-icon.png",
+        "trailerplan/service/trains/tugger3.yaml",
+    ]
+    assert not [w for w in wanted if w not in names]
+    assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE") for n in names)
+    # The example trains are links to the bundled ones: one copy of each.
+    for link in (REPO / "examples").glob("*.yaml"):
+        if link.name != "fleet.yaml":
+            assert link.is_symlink() and link.resolve().parent == REPO / "service" / "trains", link
 
 
 def test_doctests_pass(tmp_path):

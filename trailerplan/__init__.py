@@ -33,10 +33,10 @@ trailerplan.errors.InvalidRequestError: goal.yaw: yaw is in radians ... (if that
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from trailerplan.errors import (
     GoalInCollision,
@@ -48,12 +48,13 @@ from trailerplan.errors import (
     PlanningError,
     PlanningTimeout,
     StartInCollision,
-    suggest,
 )
-from trailerplan.kinematics.train import Train
-from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
-from trailerplan.planner.plan import Plan
-from trailerplan.planner.problem import Goal, PlanOptions, Start
+
+if TYPE_CHECKING:
+    from trailerplan.kinematics.train import Train
+    from trailerplan.maps.model import GridMap, MapLimits
+    from trailerplan.planner.plan import Plan
+    from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 __version__ = "0.2.0"
 
@@ -80,13 +81,32 @@ __all__ = [
     "plan",
 ]
 
-_GOAL_KEYS = ("tolerance_xy", "tolerance_yaw", "straight_train", "straight_tolerance")
-_OPTION_KEYS = tuple(f.name for f in fields(PlanOptions))
+# The domain types, loaded on first use: `import trailerplan.kinematics` must not pay for
+# OMPL, FCL, numba and shapely, and the CLI's light commands start faster without them.
+_LAZY = {
+    "Goal": "trailerplan.planner.problem",
+    "GridMap": "trailerplan.maps.model",
+    "MapLimits": "trailerplan.maps.model",
+    "Plan": "trailerplan.planner.plan",
+    "PlanOptions": "trailerplan.planner.problem",
+    "Start": "trailerplan.planner.problem",
+    "Train": "trailerplan.kinematics.train",
+}
 
 
-def load_map(
-    source: str | Path | Mapping[str, Any] | GridMap, limits: MapLimits = DEFAULT_LIMITS
-) -> GridMap:
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value  # once loaded, an ordinary attribute
+        return value
+    raise AttributeError(f"module 'trailerplan' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+def load_map(source: str | Path | Mapping[str, Any] | GridMap, limits: MapLimits | None = None) -> GridMap:
     """A map from a bundled name, a map_server ``.yaml``, a ``.geojson`` layout, or a GeoJSON mapping.
 
     >>> load_map("nav2-depot").kind
@@ -103,6 +123,9 @@ def load_map(
     Raises:
         InvalidMapError: an unknown name, an unreadable or invalid file, or a map over ``limits``.
     """
+    from trailerplan.maps.model import DEFAULT_LIMITS, GridMap
+
+    limits = DEFAULT_LIMITS if limits is None else limits
     if isinstance(source, GridMap):
         return source
     if isinstance(source, Mapping):
@@ -123,8 +146,8 @@ def load_train(source: str | Path | Mapping[str, Any] | Train) -> Train:
     Raises:
         InvalidTrainError: naming the field and the problem.
     """
+    from trailerplan.kinematics.train import Train, train_from_mapping
     from trailerplan.kinematics.train import load_train as load
-    from trailerplan.kinematics.train import train_from_mapping
 
     if isinstance(source, Train):
         return source
@@ -134,6 +157,8 @@ def load_train(source: str | Path | Mapping[str, Any] | Train) -> Train:
 
 
 def _start(value: Start | Sequence[float] | Mapping[str, Any]) -> Start:
+    from trailerplan.planner.problem import Start
+
     if isinstance(value, Start):
         return value
     if isinstance(value, Mapping):
@@ -145,6 +170,8 @@ def _start(value: Start | Sequence[float] | Mapping[str, Any]) -> Start:
 
 
 def _goal(value: Goal | Sequence[float] | Mapping[str, Any], extra: dict[str, Any]) -> Goal:
+    from trailerplan.planner.problem import Goal
+
     if isinstance(value, Goal):
         if extra:
             raise InvalidRequestError(
@@ -195,12 +222,7 @@ def plan(
         StartInCollision, GoalInCollision: the pose is blocked (the message names what blocks it).
     """
     from trailerplan.planner.plan import plan as run
+    from trailerplan.planner.problem import split_settings
 
-    unknown = [k for k in options if k not in _OPTION_KEYS and k not in _GOAL_KEYS]
-    if unknown:
-        raise InvalidRequestError(
-            f"unknown option {unknown[0]!r}{suggest(unknown[0], _OPTION_KEYS + _GOAL_KEYS)}", field="options"
-        )
-    goal_kw = {k: v for k, v in options.items() if k in _GOAL_KEYS}
-    opts = PlanOptions(**{k: v for k, v in options.items() if k in _OPTION_KEYS})
+    goal_kw, opts = split_settings(options, field="options", every_option=True)
     return run(load_map(map), load_train(train), _start(start), _goal(goal, goal_kw), opts)

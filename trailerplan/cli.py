@@ -27,7 +27,7 @@ from trailerplan.planner.problem import (
     DEFAULT_GOAL_TOLERANCE_XY,
     DEFAULT_GOAL_TOLERANCE_YAW,
     PLANNERS,
-    PlanOptions,
+    SETTINGS,
 )
 
 __all__ = ["main", "parse_pose"]
@@ -202,42 +202,32 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from trailerplan.maps.bundled import load_map
     from trailerplan.planner.document import plan_to_dict
     from trailerplan.planner.plan import plan
-    from trailerplan.planner.problem import Goal, PlanOptions, Start
+    from trailerplan.planner.problem import Goal, Start, split_settings
 
     check_output_file(args.out, "--out")
     check_output_file(args.png, "--png")
     start = parse_pose(args.start, "--start")
     goal = parse_pose(args.goal, "--goal")
-    tol = parse_pose(args.goal_tolerance, "--goal-tolerance", n=2)
+    settings = _settings(args)
     trailer_yaws = None
     if args.start_trailers:
         trailer_yaws = parse_pose(args.start_trailers, "--start-trailers", n=None)
     train = load_train(args.train)
     grid_map = load_map(args.map)
-    options = PlanOptions(
-        time_limit=args.time_limit,
-        seed=args.seed,
-        clearance_m=args.clearance,
-        planner=args.planner,
-        smooth_curvature=not args.dubins,
-    )
+    try:
+        goal_kw, options = split_settings(settings)
+    except InvalidInputError as exc:
+        raise InvalidRequestError(exc.problem, field=_flag_for(exc.field)) from None
     try:
         start_v = Start(start[0], start[1], start[2], trailer_yaws)
     except InvalidInputError as exc:
         flag = "--start-trailers" if "trailer_yaws" in (exc.field or "") else "--start"
         raise InvalidRequestError(exc.problem, field=flag) from None
     try:
-        goal_v = Goal(
-            goal[0],
-            goal[1],
-            goal[2],
-            tolerance_xy=tol[0],
-            tolerance_yaw=tol[1],
-            straight_train=args.straight_train,
-        )
+        goal_v = Goal(goal[0], goal[1], goal[2], **goal_kw)
     except InvalidInputError as exc:
-        flag = "--goal" if exc.field in ("goal.x", "goal.y", "goal.yaw") else "--goal-tolerance"
-        raise InvalidRequestError(exc.problem, field=flag) from None
+        goal_flag = "--goal" if exc.field in ("goal.x", "goal.y", "goal.yaw") else _flag_for(exc.field)
+        raise InvalidRequestError(exc.problem, field=goal_flag) from None
     try:
         result = plan(grid_map, train, start_v, goal_v, options)
     except InvalidInputError as exc:
@@ -293,7 +283,14 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from trailerplan.fleet.batch import MAX_TIME_MARGIN_S, FleetError, load_fleet, print_progress, run_batch
+    from trailerplan.fleet.batch import (
+        MAX_TIME_MARGIN_S,
+        BatchOptions,
+        FleetError,
+        load_fleet,
+        print_progress,
+        run_batch,
+    )
 
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise InvalidRequestError(f"must lie in 1..256, got {args.workers}", field="--workers")
@@ -308,16 +305,12 @@ def _cmd_batch(args: argparse.Namespace) -> int:
             f"must lie in [0, {MAX_TIME_MARGIN_S:g}] s, got {args.time_margin}", field="--time-margin"
         )
     check_output_dir(args.out, "--out")
+    options = BatchOptions(
+        png=args.png, vda5050=args.vda5050, resolve=args.resolve, time_margin=args.time_margin
+    )
+    out = Path(args.out)
     summary = run_batch(
-        fleet,
-        Path(args.out),
-        workers=args.workers,
-        cluster=args.cluster,
-        png=args.png,
-        progress=print_progress,
-        vda5050=args.vda5050,
-        resolve=args.resolve,
-        time_margin=args.time_margin,
+        fleet, out, workers=args.workers, cluster=args.cluster, options=options, progress=print_progress
     )
     shown = {k: summary[k] for k in ("counts", "kept_from_earlier_run", "conflicts")}
     if args.resolve:
@@ -383,9 +376,44 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows every default in ``--help``, but not the noise of ``None`` and ``False``."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
-        if action.default in (None, False) or action.default is argparse.SUPPRESS:
+        # `is`, not `in`: 0.0 == False, and a margin of 0 m is a default worth showing.
+        switch = action.nargs == 0  # a store_true/store_false flag: its default says nothing
+        if switch or action.default is None or action.default is False or action.default is argparse.SUPPRESS:
             return action.help or ""
         return super()._get_help_string(action) or ""
+
+
+def _setting_flags(p: argparse.ArgumentParser) -> None:
+    """A flag for every settable option in the table (:data:`SETTINGS`) that has one."""
+    for s in SETTINGS:
+        if s.flag is None:
+            continue
+        dest = f"setting_{s.name}"
+        if isinstance(s.default, bool):
+            action = "store_false" if s.inverted else "store_true"
+            p.add_argument(s.flag, dest=dest, action=action, default=s.default, help=s.help)
+        elif s.name == "planner":
+            p.add_argument(s.flag, dest=dest, default=s.default, choices=PLANNERS, help=s.help)
+        else:
+            kind = int if isinstance(s.default, int) else float
+            metavar = "N" if kind is int else "X"
+            p.add_argument(s.flag, dest=dest, type=kind, default=s.default, metavar=metavar, help=s.help)
+
+
+def _settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings the flags gave, by option name (the two goal tolerances from ``--goal-tolerance``)."""
+    values = {s.name: getattr(args, f"setting_{s.name}") for s in SETTINGS if s.flag is not None}
+    tol = parse_pose(args.goal_tolerance, "--goal-tolerance", n=2)
+    return {**values, "tolerance_xy": tol[0], "tolerance_yaw": tol[1]}
+
+
+def _flag_for(field: str | None) -> str | None:
+    """The CLI flag behind a domain error's field (``options.seed`` -> ``--seed``)."""
+    name = (field or "").rpartition(".")[2]
+    for s in SETTINGS:
+        if s.name == name:
+            return s.flag or "--goal-tolerance"
+    return None
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -414,7 +442,6 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", help="draw the simulation to this PNG")
     p.set_defaults(func=_cmd_simulate)
 
-    defaults = PlanOptions()
     p = command("plan", "plan a path for a train on a map")
     p.add_argument("--map", required=True, help="a bundled map name or a .yaml/.geojson path")
     p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
@@ -428,18 +455,7 @@ def _build_parser() -> argparse.ArgumentParser:
         default=f"{DEFAULT_GOAL_TOLERANCE_XY},{DEFAULT_GOAL_TOLERANCE_YAW}",
         help="XY,YAW goal tolerance (m, rad)",
     )
-    p.add_argument("--straight-train", action="store_true", help="every hitch straight at the goal")
-    p.add_argument("--time-limit", type=float, default=defaults.time_limit, help="search time limit (s)")
-    p.add_argument("--seed", type=int, default=defaults.seed, help="the same seed gives the same plan")
-    p.add_argument(
-        "--clearance", type=float, default=defaults.clearance_m, help="safety margin around every body (m)"
-    )
-    p.add_argument(
-        "--dubins",
-        action="store_true",
-        help="keep the planner's Dubins path (curvature jumps at joints), not a continuous-curvature drive",
-    )
-    p.add_argument("--planner", default=defaults.planner, choices=PLANNERS, help="search algorithm")
+    _setting_flags(p)
     p.add_argument("--out", help="write the plan JSON here (stdout gets a summary)")
     p.add_argument("--png", help="draw the plan to this PNG")
     p.set_defaults(func=_cmd_plan)

@@ -37,9 +37,11 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterable
+from dataclasses import asdict, dataclass
 from typing import Any
 
 __all__ = [
+    "ErrorInfo",
     "GoalInCollision",
     "InvalidInputError",
     "InvalidMapError",
@@ -155,18 +157,36 @@ def http_status(exc: BaseException) -> int:
     return 500
 
 
-def error_info(exc: InvalidInputError) -> dict[str, Any]:
-    """An input error as plain data (``type``, ``message``, ``field``, ``problem``, ``vehicle``).
+@dataclass(frozen=True, slots=True)
+class ErrorInfo:
+    """An input error as data: what workers send back instead of the exception.
 
-    Workers send this back instead of the exception, and the service builds its answer from it.
+    Attributes:
+        type: The error's class name (``GoalInCollision``, ...).
+        message: The whole message, with source and field.
+        field: The dotted field at fault, if any.
+        problem: The message without source and field.
+        vehicle: The vehicle at fault (0 the tractor), if any.
     """
-    return {
-        "type": type(exc).__name__,
-        "message": str(exc),
-        "field": exc.field,
-        "problem": exc.problem,
-        "vehicle": getattr(exc, "vehicle", None),
-    }
+
+    type: str
+    message: str
+    field: str | None
+    problem: str
+    vehicle: int | None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields as JSON-ready data (a batch's record, an answer's ``detail``)."""
+        return asdict(self)
+
+
+def error_info(exc: InvalidInputError) -> ErrorInfo:
+    """An input error as data; the service builds its answer from it.
+
+    >>> error_info(InvalidRequestError("must be positive", field="options.seed")).field
+    'options.seed'
+    """
+    return ErrorInfo(type(exc).__name__, str(exc), exc.field, exc.problem, getattr(exc, "vehicle", None))
 
 
 def closest(value: object, choices: Iterable[str]) -> str | None:

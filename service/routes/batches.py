@@ -4,24 +4,18 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from typing import Any
 
 from fastapi import APIRouter, Body, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
-from trailerplan.fleet.batch import (
-    Fleet,
-    FleetError,
-    atomic_write,
-    fleet_from_doc,
-    input_hash,
-    result_record,
-    write_outputs,
-)
-from trailerplan.fleet.jobs import run_plan_job
-from trailerplan.maps.refs import load_map_ref
+from trailerplan.fleet.batch import Fleet, FleetError, MissionRunner, fleet_from_doc, run_batch
+from trailerplan.fleet.jobs import JobOutcome, PlanJob, run_plan_job
 from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, QueueFull, request_id
 from trailerplan.service.pool import WorkerDied
@@ -44,44 +38,54 @@ _FLEET_EXAMPLE = {
 }
 
 
+def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event) -> MissionRunner:
+    """Missions on the server's own pool, as many at once as it has workers (run from a thread)."""
+
+    async def one(job: PlanJob) -> JobOutcome:
+        try:
+            outcome: JobOutcome = await rt.pool.run(run_plan_job, job)
+        except WorkerDied as exc:
+            outcome = JobOutcome.worker_died(str(exc))
+        return outcome
+
+    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
+        waiting = list(jobs)
+        running: dict[Future[JobOutcome], str] = {}
+        while waiting or running:
+            while waiting and len(running) < rt.settings.workers and not stop.is_set():
+                ident, job = waiting.pop(0)
+                running[asyncio.run_coroutine_threadsafe(one(job), loop)] = ident
+            if not running:
+                return  # stopped: the rest stay pending
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield running.pop(fut), fut.result()
+
+    return run
+
+
 async def _run(rt: Any, task: BatchTask, fleet: Fleet) -> None:
-    """Plan every mission in the pool (as many at once as there are workers), updating the summary."""
+    """Plan every mission in the pool with the batch runner the CLI uses, the summary growing."""
     task.status = "running"
-    plans_dir = task.folder / "plans"
-    plans_dir.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+    runner = _pool_runner(rt, asyncio.get_running_loop(), stop)
+
+    def progress(_line: str) -> None:
+        task.done += 1
+
     try:
-        map_hash = await rt.pool.run(_map_hash, fleet.jobs[0][1]["map"])
-        slots = asyncio.Semaphore(rt.settings.workers)
-
-        async def one(ident: str, job: dict[str, Any]) -> None:
-            async with slots:
-                try:
-                    result = await rt.pool.run(run_plan_job, job)
-                except WorkerDied as exc:
-                    result = {"error": {"type": "WorkerDied", "message": str(exc), "field": None}}
-            if "cancelled" in result:
-                return
-            record = result_record(ident, input_hash(job, map_hash), result)
-            await run_in_threadpool(atomic_write, plans_dir / f"{ident}.json", json.dumps(record))
-            task.done += 1
-            await run_in_threadpool(write_outputs, fleet, task.folder, 0, final=False)
-
-        await asyncio.gather(*(one(i, j) for i, j in fleet.jobs))
-        await run_in_threadpool(write_outputs, fleet, task.folder, 0)
+        await run_in_threadpool(
+            run_batch, fleet, task.folder, runner, progress=progress, partial=True
+        )
         task.status = "done"
     except asyncio.CancelledError:
+        stop.set()  # the thread ends once the missions on the workers are back
         task.status = "cancelled"
         raise
     except Exception as exc:  # recorded on the batch; the server goes on
         task.status, task.error = "failed", f"{type(exc).__name__}: {exc}"
     finally:
         task.finished = time.time()
-
-
-def _map_hash(ref: Any) -> str:
-    from trailerplan.maps.model import MapLimits
-
-    return load_map_ref(ref, MapLimits()).content_hash
 
 
 @router.post(
@@ -119,7 +123,7 @@ async def post_batch(
             ]
             raise Answered(JSONResponse({"detail": items}, status_code=422)) from None
         ident = rt.tasks.new_id()
-        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.jobs))
+        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.missions))
         rt.tasks.add_batch(task)
         task.task = asyncio.ensure_future(_run(rt, task, fleet))
         return 202, {"batch_id": ident}

@@ -13,7 +13,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, StreamingResponse
 
 from trailerplan.errors import InvalidInputError, error_info
-from trailerplan.fleet.jobs import run_plan_job
+from trailerplan.fleet.jobs import JobOutcome, run_plan_job
 from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.schemas import JobOut, PlanRequest
@@ -29,19 +29,21 @@ async def _run(rt: Any, task: PlanTask) -> None:
     """Plan a job in the pool and record how it ended."""
     rt.in_flight += 1
     try:
-        result = await rt.pool.run(run_plan_job, task.job, task.cancel, task.progress)
-        if "cancelled" in result or task.cancel.is_set():
+        outcome: JobOutcome = await rt.pool.run(run_plan_job, task.job, task.cancel, task.progress)
+        if outcome.status == "cancelled" or task.cancel.is_set():
             task.status = "cancelled"
-        elif "error" in result:
-            task.status, task.error = "error", result["error"]
+        elif outcome.document is not None:
+            task.plan_id = await rt.store_plan(outcome.document)
+            task.status = outcome.status
         else:
-            doc = result["ok"]
-            task.plan_id = await rt.store_plan(doc)
-            task.status = doc["status"]
+            assert outcome.error is not None  # invalid or failed
+            task.status, task.error = "error", outcome.error.as_dict()
     except (WorkerDied, InvalidInputError) as exc:
         task.status = "error"
         task.error = (
-            error_info(exc) if isinstance(exc, InvalidInputError) else {"message": str(exc), "field": None}
+            error_info(exc).as_dict()
+            if isinstance(exc, InvalidInputError)
+            else {"message": str(exc), "field": None}
         )
     finally:
         rt.in_flight -= 1

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from trailerplan.fleet.jobs import run_plan_job
+from trailerplan.fleet.jobs import JobOutcome, run_plan_job
 from trailerplan.maps import refs as maprefs
 from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, error_body, input_error_body, request_id
@@ -59,16 +59,17 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
                     break
                 if await request.is_disconnected():
                     cancel.set()  # frees the worker within ~50 ms
-            result = task.result()
+            outcome: JobOutcome = task.result()
         finally:
             rt.in_flight -= 1
         rid = request_id(request)
-        if "cancelled" in result or cancel.is_set():
+        if outcome.status == "cancelled" or cancel.is_set():
             # The client is gone: nothing to answer and nothing worth storing.
             raise Answered(JSONResponse(error_body("cancelled by the client", None, rid), 499))
-        if "error" in result:
-            raise Answered(JSONResponse(input_error_body(result["error"], rid), status_code=422))
-        doc = result["ok"]
+        if outcome.error is not None:
+            raise Answered(JSONResponse(input_error_body(outcome.error, rid), status_code=422))
+        doc = outcome.document
+        assert doc is not None  # solved or no_path: a plan document
         request.state.planning_time_s = doc["metrics"].get("planning_time_s")
         return 200, {"plan_id": await rt.store_plan(doc)}
 

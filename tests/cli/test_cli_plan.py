@@ -81,7 +81,7 @@ def test_plan_no_path_exits_1(tmp_path):
         (["--start", "a,b,c"], "--start: expected numbers"),
         (["--start", "10,-18,0"], "start: not a valid train pose"),
         (["--goal-tolerance", "0,0.2"], "--goal-tolerance: must be positive"),
-        (["--time-limit", "-2"], "options.time_limit: must be positive"),
+        (["--time-limit", "-2"], "--time-limit: must be positive"),
         (["--map", "nowhere.yaml"], "nowhere.yaml: cannot read file"),
     ],
 )

@@ -21,7 +21,7 @@ from trailerplan.errors import GoalInCollision, InvalidRequestError, StartInColl
 from trailerplan.kinematics.train import train_from_mapping
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.layout import layout_from_geojson
-from trailerplan.planner.plan import _Candidate, _chosen, _path_length, plan
+from trailerplan.planner.plan import _Anytime, _Candidate, _path_length, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.planner.search import GoalLane, SearchResult
 
@@ -231,7 +231,24 @@ def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
     b = cand([(10.0, 13.5, 0.0)], [(10.0, 13.5, 0.0)], 2)  # just over the wall's end
     assert a.length < b.length < _path_length(model, *a.first)
     options = PlanOptions(smooth_curvature=False)
-    trajectory, found = _chosen(model, lane, goal, [a, b], start, options, None, 0.0, 0.0)
+    anytime = _Anytime(
+        model=model,
+        lane=lane,
+        tight=lane,
+        goal=goal,
+        start_state=start,
+        options=options,
+        search_fn=lambda *a, **k: None,
+        extra={},
+        poll=lambda: False,
+        should_stop=lambda: False,
+        progress=None,
+        t0=0.0,
+        bound=0.0,
+    )
+    chosen = anytime.chosen([a, b])
+    assert chosen is not None
+    trajectory, found = chosen
     assert found is b.found
     assert trajectory.poses[:, 0, 1].max() < 15.0  # not the far swing north
     assert trajectory.s[-1] == pytest.approx(b.length, rel=0.02)
