@@ -34,12 +34,10 @@ from typing import Any, Literal
 
 from trailerplan.errors import ErrorInfo, InvalidInputError, error_info
 from trailerplan.kinematics.train import Train, train_to_mapping
-from trailerplan.maps.geometry import GeometryCache
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.refs import MapRef, load_map_ref, ref_to_dict
 from trailerplan.planner.document import plan_to_dict
-from trailerplan.planner.heuristic import HeuristicCache
-from trailerplan.planner.plan import Progress, plan
+from trailerplan.planner.plan import PlanCaches, Progress, plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 __all__ = [
@@ -125,7 +123,7 @@ class JobOutcome:
 
 
 class WorkerState:
-    """Per-process state of a planning worker: its map geometry cache and limits.
+    """Per-process state of a planning worker: its limits and its plan caches.
 
     One instance lives in each worker process (set by :func:`init_worker`); the
     server process itself holds none.
@@ -135,8 +133,8 @@ class WorkerState:
 
     def __init__(self, limits: MapLimits):
         self.limits = limits
-        self.cache = GeometryCache(capacity=6)
-        self.heuristics = HeuristicCache(capacity=6)
+        # Geometry, heuristic graphs and collision worlds, kept between this worker's plans.
+        self.caches = PlanCaches()
 
 
 def init_worker(limits: MapLimits) -> None:
@@ -188,10 +186,9 @@ def run_plan_job(job: PlanJob, cancel: Any = None, progress: Any = None) -> JobO
             job.start,
             job.goal,
             job.options,
-            cache=state.cache,
             should_stop=should_stop,
             progress=report,
-            heuristics=state.heuristics,
+            caches=state.caches,
         )
         doc = plan_to_dict(result)
         doc["inputs"]["map"]["ref"] = ref_to_dict(job.map)

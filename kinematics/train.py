@@ -33,6 +33,7 @@ __all__ = [
     "Tractor",
     "Trailer",
     "Train",
+    "as_train",
     "load_train",
     "train_from_mapping",
     "train_to_mapping",
@@ -464,3 +465,19 @@ def load_train(path: str | Path) -> Train:
     fmt: Literal["json", "yaml"] = "json" if path.suffix.lower() == ".json" else "yaml"
     spec = parse_text(raw, fmt, InvalidTrainError, source=str(path), label="YAML/JSON")
     return train_from_mapping(spec, source=str(path))
+
+
+def as_train(source: str | Path | Mapping[str, Any] | Train) -> Train:
+    """A train from a :class:`Train`, a YAML/JSON spec file, or a spec mapping.
+
+    >>> as_train({"tractor": {"kind": "differential", "front": 0.5, "rear": 0.5, "width": 0.6}}).n_vehicles
+    1
+
+    Raises:
+        InvalidTrainError: naming the field and the problem.
+    """
+    if isinstance(source, Train):
+        return source
+    if isinstance(source, Mapping):
+        return train_from_mapping(source, source="train")
+    return load_train(source)

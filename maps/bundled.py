@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from trailerplan.errors import InvalidMapError, suggest
-from trailerplan.maps.layout import load_layout
+from trailerplan.maps.layout import layout_from_geojson, load_layout
 from trailerplan.maps.model import DEFAULT_LIMITS, GridMap, MapLimits
 from trailerplan.maps.ros import load_ros_map
 
-__all__ = ["BUNDLED", "BundledMap", "bundled_dir", "load_map", "route_graph_path"]
+__all__ = ["BUNDLED", "BundledMap", "as_map", "bundled_dir", "load_map", "route_graph_path"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,3 +93,19 @@ def _rename_source(m: GridMap, source: str) -> GridMap:
     from dataclasses import replace
 
     return replace(m, source=source)
+
+
+def as_map(source: str | Path | Mapping[str, Any] | GridMap, limits: MapLimits = DEFAULT_LIMITS) -> GridMap:
+    """A map from a :class:`GridMap`, a bundled name, a map file, or a GeoJSON layout mapping.
+
+    The one reading of "a map" that the Python API, the :class:`~trailerplan.planner.planner.Planner`
+    and the CLI share.
+
+    Raises:
+        InvalidMapError: an unknown name, an unreadable or invalid file, or a map over ``limits``.
+    """
+    if isinstance(source, GridMap):
+        return source
+    if isinstance(source, Mapping):
+        return layout_from_geojson(dict(source), limits)
+    return load_map(source, limits)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Callable
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -27,7 +29,69 @@ from trailerplan.planner.search import GoalLane, search
 from trailerplan.planner.smooth import shortcut
 from trailerplan.planner.trajectory import Trajectory, drive, goal_reached
 
-__all__ = ["Plan", "Progress", "plan", "warm_up"]
+__all__ = ["STAGES", "Plan", "PlanCaches", "Progress", "WorldCache", "plan", "warm_up"]
+
+# The stages of a plan, as metrics["timings_s"] reports them (s): building or fetching the
+# collision world and checking the poses; the obstacle heuristic and the corridor; the first
+# search; the restarts' searches; every shortcut; the final whole-train check of the chosen
+# paths; the continuous-curvature drive; and the answer's footprints, corridor and figures.
+STAGES = ("setup", "heuristic", "search", "restarts", "shortcut", "verify", "drive", "assemble")
+
+
+class _Clock:
+    """Seconds spent per stage (:data:`STAGES`), summed over every entry into each."""
+
+    def __init__(self) -> None:
+        self.spent = dict.fromkeys(STAGES, 0.0)
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.spent[name] += time.perf_counter() - t
+
+    def report(self) -> dict[str, float]:
+        return {k: round(v, 4) for k, v in self.spent.items()}
+
+
+class WorldCache:
+    """Collision worlds by map content, train and clearance (least recently used go first).
+
+    A world's FCL tree of the map's obstacles is built once per map and train, not per plan.
+    """
+
+    def __init__(self, capacity: int = 4):
+        self.capacity = capacity
+        self._items: OrderedDict[tuple[str, Train, float], CollisionWorld] = OrderedDict()
+
+    def get(self, grid_map: GridMap, geometry: Any, train: Train, clearance: float) -> CollisionWorld:
+        """The world for ``grid_map``, ``train`` and ``clearance``, built on first use."""
+        key = (grid_map.content_hash, train, float(clearance))
+        world = self._items.get(key)
+        if world is None:
+            world = CollisionWorld(grid_map, geometry, train, clearance)
+            self._items[key] = world
+            while len(self._items) > self.capacity:
+                self._items.popitem(last=False)
+        self._items.move_to_end(key)
+        return world
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PlanCaches:
+    """Everything a plan can reuse from the last on the same map and train: all bounded LRUs.
+
+    Map geometry (the distance transform) and collision worlds by content hash, heuristic
+    graphs and fields by map, radius and goal cell. One set lives with whoever plans
+    repeatedly (a :class:`~trailerplan.planner.planner.Planner`, a worker process), never
+    at module level.
+    """
+
+    geometry: GeometryCache = field(default_factory=lambda: GeometryCache(capacity=6))
+    heuristics: HeuristicCache = field(default_factory=lambda: HeuristicCache(capacity=6))
+    worlds: WorldCache = field(default_factory=WorldCache)
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,6 +279,7 @@ def plan(
     should_stop: Callable[[], bool] = lambda: False,
     progress: Callable[[Progress], None] | None = None,
     heuristics: HeuristicCache | None = None,
+    caches: PlanCaches | None = None,
 ) -> Plan:
     """Plan a path the whole train can drive from ``start`` to ``goal``.
 
@@ -223,26 +288,43 @@ def plan(
     if given, hears how the work goes: as often as the search polls
     ``should_stop`` while searching, then once per later stage.
 
+    Every per-map and per-train precomputation (the map's geometry, the heuristic's
+    graphs, the collision world) comes from ``caches`` when given (``cache`` and
+    ``heuristics`` are the older way to pass two of them); without them each call
+    builds its own, as a one-shot plan must. ``metrics["timings_s"]`` says where
+    the time went, by :data:`STAGES`.
+
     Raises:
         InvalidRequestError: malformed start (e.g. wrong number of trailer headings).
         StartInCollision: the start pose is not valid (the message names the vehicle).
         GoalInCollision: the goal pose is blocked or off the map.
     """
     t0 = time.perf_counter()
-    geometry = cache.get(grid_map) if cache is not None else build_geometry(grid_map)
-    world = CollisionWorld(grid_map, geometry, train, options.clearance_m)
-    model = MotionModel(world, options.collision_resolution)
-    _check_in_reach(grid_map, start, goal)
-    start_state = _start_state(start, train)
-    _check_start_goal(world, start_state, goal)
-    inputs = _inputs(grid_map, train, start, goal, options)
-    # One cache for the fields below: the map's distance transform is the costly part, built once.
-    heuristics = heuristics or HeuristicCache(2)
-    field = heuristics.get(grid_map, _inscribed(train, options), (goal.x, goal.y))
-    bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
-    if math.isfinite(field.at(start.x, start.y)):
+    clock = _Clock()
+    with clock.stage("setup"):
+        if caches is not None:
+            cache, heuristics = caches.geometry, caches.heuristics
+        geometry = cache.get(grid_map) if cache is not None else build_geometry(grid_map)
+        world = (
+            caches.worlds.get(grid_map, geometry, train, options.clearance_m)
+            if caches is not None
+            else CollisionWorld(grid_map, geometry, train, options.clearance_m)
+        )
+        model = MotionModel(world, options.collision_resolution)
+        _check_in_reach(grid_map, start, goal)
+        start_state = _start_state(start, train)
+        _check_start_goal(world, start_state, goal)
+        inputs = _inputs(grid_map, train, start, goal, options)
+    with clock.stage("heuristic"):
+        # One cache for the fields below: the map's distance transform is the costly part, built once.
+        heuristics = heuristics or HeuristicCache(2)
+        field = heuristics.get(grid_map, _inscribed(train, options), (goal.x, goal.y))
+        bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
+        reachable = math.isfinite(field.at(start.x, start.y))
+        cut_off = not reachable and _cut_off(heuristics, grid_map, _inscribed(train, options), start, goal)
+    if reachable:
         model.field = field
-    elif _cut_off(heuristics, grid_map, _inscribed(train, options), start, goal):
+    elif cut_off:
         return _no_path(
             train,
             inputs,
@@ -268,16 +350,18 @@ def plan(
                 report(Progress("search", time.perf_counter() - t0, model.all_motions, None, bound))
                 return should_stop()
 
-        extra = (
-            {"corridor": _corridor(heuristics, grid_map, train, options, start, goal, field)}
-            if options.geometric
-            else {}
-        )
-        model.warm_up(start_state)
-        # The first search leans on the corridor less than the restarts below: the corridor
-        # may still be too tight for the train somewhere, and the search must not hang on it.
-        first = replace(options, corridor_bias=options.corridor_bias * FIRST_GUIDANCE)
-        found = search_fn(model, start_state, goal, first, poll, **extra)
+        with clock.stage("heuristic"):
+            extra = (
+                {"corridor": _corridor(heuristics, grid_map, train, options, start, goal, field)}
+                if options.geometric
+                else {}
+            )
+        with clock.stage("search"):
+            model.warm_up(start_state)
+            # The first search leans on the corridor less than the restarts below: the corridor
+            # may still be too tight for the train somewhere, and the search must not hang on it.
+            first = replace(options, corridor_bias=options.corridor_bias * FIRST_GUIDANCE)
+            found = search_fn(model, start_state, goal, first, poll, **extra)
     except NoPathFound as exc:
         return _no_path(train, inputs, str(exc), t0, exc, bound)
     anytime = _Anytime(
@@ -295,12 +379,15 @@ def plan(
         progress=progress,
         t0=t0,
         bound=bound,
+        clock=clock,
     )
     chosen, candidates, optimize_time = anytime.run(found)
     if chosen is None:
         return _no_path(train, inputs, "the path failed its final whole-train check", t0, None, bound)
     trajectory, found = chosen
-    plan_ = _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, model.all_motions)
+    with clock.stage("assemble"):
+        plan_ = _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, model.all_motions)
+    plan_.metrics["timings_s"] = clock.report()
     plan_.metrics["lower_bound_m"] = bound
     plan_.metrics["candidates"] = len(candidates)
     plan_.metrics["restarts"] = options.restarts
@@ -410,6 +497,7 @@ class _Anytime:
     progress: Callable[[Progress], None] | None
     t0: float
     bound: float
+    clock: _Clock = field(default_factory=_Clock)
 
     def run(self, found: Any) -> tuple[tuple[Trajectory, Any] | None, list[_Candidate], float]:
         """``(chosen, candidates, optimize_time)`` from the first search's result ``found``."""
@@ -418,7 +506,8 @@ class _Anytime:
         # Every search's path gets a quick shortcut, enough to tell which way round it goes;
         # the best FINALISTS of them get the rest of the shortcut budget.
         quick = min(QUICK_ITERATIONS, options.optimize_iterations)
-        candidates = [self.candidate(found, options.seed, quick)]
+        with self.clock.stage("shortcut"):
+            candidates = [self.candidate(found, options.seed, quick)]
         self._report("optimize", t_opt, round(candidates[0].length, 3))
         # Anytime: new trees from new seeds, RRT along the heuristic's corridor. A new tree often
         # finds another way round the racks, which no shortcut of the first could. A short
@@ -433,25 +522,31 @@ class _Anytime:
             best = min(c.length for c in candidates)
             if self.should_stop() or (bound > 0 and best <= (1 + EARLY_STOP) * bound):
                 break
-            again = self.restart(restart, short=short)
+            with self.clock.stage("restarts"):
+                again = self.restart(restart, short=short)
             if again is None:
                 continue
-            candidates.append(self.candidate(*again, quick))
+            with self.clock.stage("shortcut"):
+                candidates.append(self.candidate(*again, quick))
             self._report("optimize", time.perf_counter(), round(min(c.length for c in candidates), 3))
         candidates.sort(key=lambda c: c.length)
         if options.geometric and options.optimize_iterations > quick:
-            candidates[:FINALISTS] = sorted(
-                (self.polished(c, options.optimize_iterations - quick) for c in candidates[:FINALISTS]),
-                key=lambda c: c.length,
-            )
+            with self.clock.stage("shortcut"):
+                candidates[:FINALISTS] = sorted(
+                    (self.polished(c, options.optimize_iterations - quick) for c in candidates[:FINALISTS]),
+                    key=lambda c: c.length,
+                )
         optimize_time = time.perf_counter() - t_opt
         chosen = self.chosen(candidates)
         # Rarely, every path grazes the map between its samples and fails the final check;
         # one more search, with the plan's whole time limit, then finds another.
         if chosen is None and options.geometric and not self.should_stop():
-            again = self.restart(restart + 1, options.time_limit)
+            with self.clock.stage("restarts"):
+                again = self.restart(restart + 1, options.time_limit)
             if again is not None:
-                chosen = self.chosen([self.candidate(*again, quick)])
+                with self.clock.stage("shortcut"):
+                    last = self.candidate(*again, quick)
+                chosen = self.chosen([last])
         return chosen, candidates, optimize_time
 
     def _report(self, stage: str, now: float, best: float | None) -> None:
@@ -536,11 +631,13 @@ class _Anytime:
         paths.sort(key=lambda p: p[:3])
         for _, _, i, (wps, end) in paths:
             cand = candidates[i]
-            poses, s, verified = _final(model, self.lane, wps, end, self.start_state, cand.found)
+            with self.clock.stage("verify"):
+                poses, s, verified = _final(model, self.lane, wps, end, self.start_state, cand.found)
             if not verified:
                 continue
             self._report("drive", time.perf_counter(), round(float(s[-1]), 3))
-            trajectory = drive(model, self.goal, poses, s, options.smooth_curvature)
+            with self.clock.stage("drive"):
+                trajectory = drive(model, self.goal, poses, s, options.smooth_curvature)
             if trajectory.continuous or not smooth:
                 return trajectory, cand.found
             fallback = fallback or (trajectory, cand.found)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Literal
 
@@ -19,6 +19,8 @@ __all__ = [
     "PlanOptions",
     "Setting",
     "Start",
+    "as_goal",
+    "as_start",
     "split_settings",
 ]
 
@@ -286,3 +288,42 @@ def split_settings(
             raise InvalidRequestError(f"unknown option {key!r}{hint}", field=field)
     goal_kw = {k: v for k, v in values.items() if k in _GOAL_SETTINGS}
     return goal_kw, PlanOptions(**{k: v for k, v in values.items() if k not in _GOAL_SETTINGS})
+
+
+def as_start(value: Start | Sequence[float] | Mapping[str, Any]) -> Start:
+    """A :class:`Start` from itself, ``(x, y, yaw)`` or a mapping of its fields.
+
+    >>> as_start((1, 2, 0.5))
+    Start(x=1, y=2, yaw=0.5, trailer_yaws=None)
+    """
+    if isinstance(value, Start):
+        return value
+    if isinstance(value, Mapping):
+        return Start(**value)
+    if isinstance(value, Sequence) and len(value) == 3:
+        x, y, yaw = value
+        return Start(x, y, yaw)
+    raise InvalidRequestError("must be a Start, (x, y, yaw) or a mapping", field="start")
+
+
+def as_goal(
+    value: Goal | Sequence[float] | Mapping[str, Any], extra: Mapping[str, Any] | None = None
+) -> Goal:
+    """A :class:`Goal` from itself, ``(x, y, yaw)`` or a mapping, with ``extra`` tolerances for those two.
+
+    >>> as_goal((1, 2, 0.5), {"straight_train": True}).straight_train
+    True
+    """
+    extra = dict(extra or {})
+    if isinstance(value, Goal):
+        if extra:
+            raise InvalidRequestError(
+                f"{', '.join(extra)} belong in the Goal when a Goal is given", field="goal"
+            )
+        return value
+    if isinstance(value, Mapping):
+        return Goal(**{**value, **extra})
+    if isinstance(value, Sequence) and len(value) == 3:
+        x, y, yaw = value
+        return Goal(x, y, yaw, **extra)
+    raise InvalidRequestError("must be a Goal, (x, y, yaw) or a mapping", field="goal")

@@ -237,6 +237,10 @@ class MetricsOut(BaseModel):
         None, description="left-to-right or right-to-left turning changes per 10 m of path"
     )
     total_turning_rad: float | None = Field(None, description="sum of the tractor's absolute heading changes")
+    timings_s: dict[str, float] | None = Field(
+        None,
+        description="seconds per stage: setup, heuristic, search, restarts, shortcut, verify, drive, assemble",
+    )
 
 
 class FeatureCollectionOut(BaseModel):

@@ -65,9 +65,17 @@ def test_one_import_name(tmp_path):
 
 
 def test_the_wheel_holds_one_top_level_name_and_every_data_file(tmp_path):
-    # A real wheel, built as `pip wheel .` builds it (an editable install records only its finder).
+    # A real wheel, built as `pip wheel .` builds it (an editable install records only its finder),
+    # from a copy: setuptools writes build/ and egg-info/ into the tree it builds.
+    import shutil
+
+    source = tmp_path / "source"
+    junk = shutil.ignore_patterns(
+        ".git", ".venv", "build", "*.egg-info", "__pycache__", ".*_cache", ".hypothesis"
+    )
+    shutil.copytree(REPO, source, symlinks=True, ignore=junk)
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(REPO)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(source)],
         capture_output=True,
         text=True,
         timeout=600,

@@ -54,6 +54,7 @@ if TYPE_CHECKING:
     from trailerplan.kinematics.train import Train
     from trailerplan.maps.model import GridMap, MapLimits
     from trailerplan.planner.plan import Plan
+    from trailerplan.planner.planner import Planner
     from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 __version__ = "0.2.0"
@@ -70,6 +71,7 @@ __all__ = [
     "NoPathFound",
     "Plan",
     "PlanOptions",
+    "Planner",
     "PlanningError",
     "PlanningTimeout",
     "Start",
@@ -89,6 +91,7 @@ _LAZY = {
     "MapLimits": "trailerplan.maps.model",
     "Plan": "trailerplan.planner.plan",
     "PlanOptions": "trailerplan.planner.problem",
+    "Planner": "trailerplan.planner.planner",
     "Start": "trailerplan.planner.problem",
     "Train": "trailerplan.kinematics.train",
 }
@@ -123,18 +126,10 @@ def load_map(source: str | Path | Mapping[str, Any] | GridMap, limits: MapLimits
     Raises:
         InvalidMapError: an unknown name, an unreadable or invalid file, or a map over ``limits``.
     """
-    from trailerplan.maps.model import DEFAULT_LIMITS, GridMap
+    from trailerplan.maps.bundled import as_map
+    from trailerplan.maps.model import DEFAULT_LIMITS
 
-    limits = DEFAULT_LIMITS if limits is None else limits
-    if isinstance(source, GridMap):
-        return source
-    if isinstance(source, Mapping):
-        from trailerplan.maps.layout import layout_from_geojson
-
-        return layout_from_geojson(dict(source), limits)
-    from trailerplan.maps.bundled import load_map as load
-
-    return load(source, limits)
+    return as_map(source, DEFAULT_LIMITS if limits is None else limits)
 
 
 def load_train(source: str | Path | Mapping[str, Any] | Train) -> Train:
@@ -146,44 +141,9 @@ def load_train(source: str | Path | Mapping[str, Any] | Train) -> Train:
     Raises:
         InvalidTrainError: naming the field and the problem.
     """
-    from trailerplan.kinematics.train import Train, train_from_mapping
-    from trailerplan.kinematics.train import load_train as load
+    from trailerplan.kinematics.train import as_train
 
-    if isinstance(source, Train):
-        return source
-    if isinstance(source, Mapping):
-        return train_from_mapping(source, source="train")
-    return load(source)
-
-
-def _start(value: Start | Sequence[float] | Mapping[str, Any]) -> Start:
-    from trailerplan.planner.problem import Start
-
-    if isinstance(value, Start):
-        return value
-    if isinstance(value, Mapping):
-        return Start(**value)
-    if isinstance(value, Sequence) and len(value) == 3:
-        x, y, yaw = value
-        return Start(x, y, yaw)
-    raise InvalidRequestError("must be a Start, (x, y, yaw) or a mapping", field="start")
-
-
-def _goal(value: Goal | Sequence[float] | Mapping[str, Any], extra: dict[str, Any]) -> Goal:
-    from trailerplan.planner.problem import Goal
-
-    if isinstance(value, Goal):
-        if extra:
-            raise InvalidRequestError(
-                f"{', '.join(extra)} belong in the Goal when a Goal is given", field="goal"
-            )
-        return value
-    if isinstance(value, Mapping):
-        return Goal(**{**value, **extra})
-    if isinstance(value, Sequence) and len(value) == 3:
-        x, y, yaw = value
-        return Goal(x, y, yaw, **extra)
-    raise InvalidRequestError("must be a Goal, (x, y, yaw) or a mapping", field="goal")
+    return as_train(source)
 
 
 def plan(
@@ -195,6 +155,11 @@ def plan(
     **options: Any,
 ) -> Plan:
     """Plan a path the whole train can drive; the function the CLI and the service call.
+
+    The one-shot form: every call loads the map and train and rebuilds the map's
+    geometry (its distance transform), the obstacle heuristic's graph and field and
+    the collision world. For repeated plans on one map, a :class:`Planner` keeps all
+    of them (a warm plan skips a few tenths of a second).
 
     Args:
         map: A :class:`GridMap` or anything :func:`load_map` takes.
@@ -222,7 +187,7 @@ def plan(
         StartInCollision, GoalInCollision: the pose is blocked (the message names what blocks it).
     """
     from trailerplan.planner.plan import plan as run
-    from trailerplan.planner.problem import split_settings
+    from trailerplan.planner.problem import as_goal, as_start, split_settings
 
     goal_kw, opts = split_settings(options, field="options", every_option=True)
-    return run(load_map(map), load_train(train), _start(start), _goal(goal, goal_kw), opts)
+    return run(load_map(map), load_train(train), as_start(start), as_goal(goal, goal_kw), opts)

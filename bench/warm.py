@@ -1,0 +1,72 @@
+"""Warm plans: repeated queries on one map, the one-shot ``plan()`` against a ``Planner``.
+
+Both plan the same witness missions (bench/missions/*.json) with the same seed
+in the same process, by turns, so the machine's noise falls on both alike. The
+baseline is the one-shot form (``trailerplan.plan``: the map's geometry, the
+heuristic's graphs and the collision world rebuilt per call); the new method is
+:class:`trailerplan.Planner`, which keeps them. Both give the same poses (the
+caches change no verdict): the script checks it. Prints JSON: per-call time
+percentiles of each, their ratio, and the median seconds per stage
+(``metrics.timings_s``) of the warm plans.
+
+    python bench/warm.py [--maps nav2-warehouse,nav2-depot] [--missions 12]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+from common import MISSIONS_DIR, benchmark_train, emit, percentile
+
+import trailerplan
+from trailerplan.planner.plan import STAGES, warm_up
+from trailerplan.planner.problem import Goal, PlanOptions, Start
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--maps", default="nav2-warehouse,nav2-depot")
+    ap.add_argument("--missions", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    train = benchmark_train()
+    warm_up()
+    out: dict = {"bench": "warm", "seed": args.seed, "maps": {}}
+    for name in args.maps.split(","):
+        doc = json.loads((MISSIONS_DIR / f"{name}.json").read_text())
+        missions = doc["missions"][: args.missions]
+        grid_map = trailerplan.load_map(name)
+        options = PlanOptions(seed=args.seed)
+        planner = trailerplan.Planner(grid_map, train, options)
+        # One plan first, so that neither side pays for building the compiled kernels.
+        planner.plan(Start(*missions[0]["start"]), Goal(*missions[0]["goal"]))
+        cold, warm, stages, same = [], [], [], 0
+        for m in missions:
+            start, goal = Start(*m["start"]), Goal(*m["goal"])
+            t = time.perf_counter()
+            a = trailerplan.plan(grid_map, train, start=start, goal=goal, seed=args.seed)
+            cold.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            b = planner.plan(start, goal)
+            warm.append(time.perf_counter() - t)
+            same += bool(a.status == b.status and np.array_equal(a.poses, b.poses))
+            if b.solved:
+                stages.append(b.metrics["timings_s"])
+        out["maps"][name] = {
+            "missions": len(missions),
+            "same_plans": same,
+            "one_shot_s": {"p50": percentile(cold, 50), "p90": percentile(cold, 90)},
+            "planner_s": {"p50": percentile(warm, 50), "p90": percentile(warm, 90)},
+            "ratio_p50": round(percentile(warm, 50) / max(1e-9, percentile(cold, 50)), 3),
+            "stage_p50_s": {k: round(float(np.median([s[k] for s in stages])), 4) for k in STAGES}
+            if stages
+            else {},
+        }
+    emit(out)
+
+
+if __name__ == "__main__":
+    main()
