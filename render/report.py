@@ -2,13 +2,22 @@
 
 It inlines the viewer's own drawing code (``static/draw.js``), Leaflet, the
 map picture and the missions' data, so it needs no server and no network.
+
+Mission ids and train names are the user's text. The page shows them through
+``textContent`` only (``static/report.js``); the data block escapes every
+``<``, ``>`` and ``&``, so no name can end it or open a comment in it; and the
+page carries its own Content-Security-Policy in a ``<meta>`` tag (which also
+holds offline, from ``file://``): its own inline scripts and styles, by hash,
+and nothing from the network.
 """
 
 from __future__ import annotations
 
 import base64
+import hashlib
 import html
 import json
+import re
 from typing import Any
 
 import numpy as np
@@ -16,13 +25,14 @@ import numpy as np
 from trailerplan.maps.model import GridMap
 from trailerplan.render import STATIC
 
-__all__ = ["MAX_REPORT_SAMPLES", "batch_report"]
+__all__ = ["MAX_REPORT_SAMPLES", "batch_report", "csp_hash", "report_policy"]
 
 # Poses kept per mission for the animation; the served footprints stay exact.
 MAX_REPORT_SAMPLES = 600
 
 _PAGE = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
+<meta http-equiv="Content-Security-Policy" content="{policy}">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{title}</title><link rel="icon" href="data:,">
 <style>{leaflet_css}</style><style>{viewer_css}</style>
@@ -66,8 +76,58 @@ def _thin(plan: dict[str, Any]) -> dict[str, Any]:
 
 
 def _inline(text: str) -> str:
-    # Nothing inside a <script> or <style> may close it early.
-    return text.replace("</", "<\\/")
+    # Nothing inside a <script> or <style> may close it early. "<!--" would put the parser
+    # in a script's escaped state, where the closing tag no longer closes it; our own and
+    # the vendored files have none, and a new version that does must not slip in.
+    if "<!--" in text:
+        raise ValueError("an inlined script or style holds '<!--'")
+    # The HTML parser turns CR LF into LF before a script's hash is taken: so do we.
+    return text.replace("\r\n", "\n").replace("\r", "\n").replace("</", "<\\/")
+
+
+def _script_json(data: Any) -> str:
+    r"""JSON for a ``<script type="application/json">``: no character of it is markup.
+
+    ``<``, ``>`` and ``&`` occur only inside JSON strings, where ``\u003c`` and the
+    like mean the same; U+2028 and U+2029 are escaped too (json.dumps does so only while
+    ``ensure_ascii`` holds).
+    """
+    text = json.dumps(data)
+    for char, escaped in (("<", "\\u003c"), (">", "\\u003e"), ("&", "\\u0026")):
+        text = text.replace(char, escaped)
+    return text.replace("\u2028", "\\u2028").replace("\u2029", "\\u2029")
+
+
+def csp_hash(text: str) -> str:
+    """The Content-Security-Policy source that allows an inline script or style of this text."""
+    return "'sha256-" + base64.b64encode(hashlib.sha256(text.encode("utf-8")).digest()).decode() + "'"
+
+
+def _policy(scripts: list[str], styles: list[str]) -> str:
+    # Only directives a <meta> policy may carry (no frame-ancestors: the server adds that).
+    return (
+        "default-src 'none'; "
+        f"script-src {' '.join(csp_hash(t) for t in scripts)}; "
+        f"style-src {' '.join(csp_hash(t) for t in styles)}; "
+        "img-src data:; connect-src 'none'; base-uri 'none'; form-action 'none'"
+    )
+
+
+_META_POLICY = re.compile(r'<meta http-equiv="Content-Security-Policy" content="([^"]*)">')
+# A report that carries no policy of its own runs no script at all.
+_NO_SCRIPT = (
+    "default-src 'none'; img-src data:; style-src 'unsafe-inline'; base-uri 'none'; form-action 'none'"
+)
+
+
+def report_policy(page: str) -> str:
+    """The Content-Security-Policy header to serve a report with: its own ``<meta>`` policy.
+
+    A header may say what a ``<meta>`` cannot: the page is framed by nobody.
+    """
+    found = _META_POLICY.search(page[:4096])
+    policy = html.unescape(found.group(1)) if found else _NO_SCRIPT
+    return policy + "; frame-ancestors 'none'"
 
 
 def batch_report(
@@ -122,4 +182,8 @@ def batch_report(
             "report_js": "report.js",
         }.items()
     }
-    return _PAGE.format(title=html.escape(title), data=_inline(json.dumps(data)), **parts)
+    scripts = [parts["leaflet_js"], parts["draw_js"], parts["report_js"]]
+    policy = _policy(scripts, [parts["leaflet_css"], parts["viewer_css"]])
+    return _PAGE.format(
+        title=html.escape(title), policy=html.escape(policy), data=_script_json(data), **parts
+    )

@@ -20,7 +20,7 @@ from fastapi.staticfiles import StaticFiles
 from trailerplan import __version__
 from trailerplan.service.deps import Runtime, require_api_key
 from trailerplan.service.errors import install_handlers
-from trailerplan.service.middleware import AccessLog, BodyLimit
+from trailerplan.service.middleware import AccessLog, BodyLimit, SecurityHeaders
 from trailerplan.service.routes import batches, health, jobs, maps, plans, trains, web
 from trailerplan.service.schemas import ERROR_RESPONSES
 from trailerplan.service.settings import Settings
@@ -50,14 +50,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
         responses=ERROR_RESPONSES,
         # Behind the key the schema is served by a guarded route below, and the browser
-        # pages are off: they fetch the schema without the key.
-        docs_url=None if hide_docs else "/docs",
-        redoc_url=None if hide_docs else "/redoc",
+        # pages are off: they fetch the schema without the key. Otherwise web.add_docs
+        # serves them, each with its own Content-Security-Policy.
+        docs_url=None,
+        redoc_url=None,
         openapi_url=None if hide_docs else "/openapi.json",
     )
     install_handlers(app)
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     app.add_middleware(AccessLog)
+    # Last added is outermost: the 413 and every early answer get the headers too.
+    app.add_middleware(SecurityHeaders)
     for module in (health, plans, jobs, batches, maps, trains, web):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
@@ -67,5 +70,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         @app.get("/openapi.json", dependencies=guarded, include_in_schema=False)
         async def openapi() -> JSONResponse:
             return JSONResponse(app.openapi())
+    else:
+        web.add_docs(app)
 
     return app

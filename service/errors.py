@@ -23,6 +23,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from trailerplan.errors import InvalidInputError, error_info, http_status
+from trailerplan.service.headers import SECURITY_HEADERS
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
 from trailerplan.vda5050.mqtt import BrokerUnreachable
@@ -177,4 +178,9 @@ def install_handlers(app: FastAPI) -> None:
     async def _crash(request: Request, exc: Exception) -> JSONResponse:
         rid = request_id(request)
         log.exception("unhandled error in request %s", rid)
-        return JSONResponse(error_body("internal error; the log has the details", None, rid), status_code=500)
+        # Starlette answers this one outside every middleware: the headers come from here.
+        return JSONResponse(
+            error_body("internal error; the log has the details", None, rid),
+            status_code=500,
+            headers=SECURITY_HEADERS,
+        )

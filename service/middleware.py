@@ -1,6 +1,6 @@
-"""ASGI middleware of the service: the body-size limit and the JSON access log.
+"""ASGI middleware of the service: security headers, the body-size limit and the JSON access log.
 
-Both are pure ASGI (not ``BaseHTTPMiddleware``), so a client's disconnect stays
+All are pure ASGI (not ``BaseHTTPMiddleware``), so a client's disconnect stays
 visible to the planning route, which cancels the solve when it sees one.
 """
 
@@ -14,8 +14,9 @@ from collections.abc import Callable
 from typing import Any
 
 from trailerplan.service.errors import error_body
+from trailerplan.service.headers import FALLBACK_CSP, SECURITY_HEADERS
 
-__all__ = ["AccessLog", "BodyLimit"]
+__all__ = ["AccessLog", "BodyLimit", "SecurityHeaders"]
 
 log = logging.getLogger("trailerplan.service")
 
@@ -71,6 +72,36 @@ class BodyLimit:
 
 class _TooLarge(Exception):
     pass
+
+
+class SecurityHeaders:
+    """``nosniff``, no referrer and no framing on every answer; a no-script policy on any page without one.
+
+    Outermost of our middleware, so it sees the 413 and every other early answer too.
+    """
+
+    def __init__(self, app: Any):
+        self.app = app
+        self.extra = [(k.lower().encode(), v.encode()) for k, v in SECURITY_HEADERS.items()]
+
+    async def __call__(self, scope: dict, receive: Callable, send: Callable) -> None:
+        """Pass the request on, adding the headers to the answer's start."""
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def sending(message: dict) -> None:
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers") or [])
+                names = {k.lower() for k, _ in headers}
+                headers += [(k, v) for k, v in self.extra if k not in names]
+                ctype = next((v for k, v in headers if k.lower() == b"content-type"), b"")
+                if ctype.startswith(b"text/html") and b"content-security-policy" not in names:
+                    headers.append((b"content-security-policy", FALLBACK_CSP.encode()))
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, sending)
 
 
 class AccessLog:

@@ -257,6 +257,16 @@
     return out;
   }
 
+  /* A name or any other text as a DOM node, for Leaflet tooltips and popups: given a
+   * string, Leaflet inserts it as HTML, and names come from users (mission ids, map and
+   * train names). */
+  function text(value, className) {
+    var el = document.createElement("span");
+    el.textContent = String(value);
+    if (className) el.className = className;
+    return el;
+  }
+
   /* A colour square for legends and keys. */
   function swatch(colour) {
     var sw = document.createElement("span");
@@ -267,7 +277,7 @@
 
   /* A legend with a checkbox per layer; toggling adds or removes it from the map. */
   function legend(el, map, entries) {
-    el.innerHTML = "";
+    el.replaceChildren();
     entries.forEach(function (e) {
       var row = document.createElement("label");
       row.className = "tp-legend-row";
@@ -286,7 +296,7 @@
 
   /* The map's cell classes as swatches. */
   function mapKey(el) {
-    el.innerHTML = "";
+    el.replaceChildren();
     MAP_CLASSES.forEach(function (c) {
       var row = document.createElement("span");
       row.className = "tp-key";
@@ -326,7 +336,7 @@
   }
 
   function fillTable(el, rows) {
-    el.innerHTML = "";
+    el.replaceChildren();
     rows.forEach(function (r) {
       var tr = document.createElement("tr");
       var th = document.createElement("th");
@@ -341,7 +351,7 @@
 
   global.TP = {
     ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow,
-    planLayers: planLayers, legend: legend, mapKey: mapKey, swatch: swatch, metricRows: metricRows, fillTable: fillTable,
+    planLayers: planLayers, legend: legend, mapKey: mapKey, swatch: swatch, text: text, metricRows: metricRows, fillTable: fillTable,
     Train: Train, Player: Player, vehicleColour: vehicleColour, missionColour: missionColour,
     PATH_COLOUR: PATH_COLOUR, START_COLOUR: START_COLOUR, GOAL_COLOUR: GOAL_COLOUR
   };

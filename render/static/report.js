@@ -1,4 +1,8 @@
-/* The batch report: every mission's corridor, the conflicts, and one mission at a time to inspect. */
+/* The batch report: every mission's corridor, the conflicts, and one mission at a time to inspect.
+ *
+ * Mission ids are the user's own text: they reach the page through textContent and
+ * TP.text nodes only, never as HTML (Leaflet inserts a string tooltip as HTML).
+ */
 (function () {
   "use strict";
   var TP = window.TP;
@@ -14,7 +18,8 @@
   var data = JSON.parse($("report-data").textContent);
   var leaf = TP.createMap($("map"));
   var img = TP.mapImage(leaf, data.map.image, data.map.extent);
-  var corridors = {};
+  // A Map, not an object: a mission may be called "__proto__" or "constructor".
+  var corridors = new Map();
   var selected = { entries: [], player: null, id: null };
 
   $("summary-line").textContent = data.missions.length + " missions on " + data.map.name + ": " +
@@ -29,18 +34,18 @@
     var c = TP.missionColour(k);
     var layer = L.geoJSON(union, { style: { color: c, weight: 1.5, fillColor: c, fillOpacity: 0.25 } });
     var mid = m.plan.poses[Math.floor(m.plan.poses.length / 2)][0];
-    layer.bindTooltip(m.id, { permanent: true, direction: "center", className: "tp-label" });
+    layer.bindTooltip(TP.text(m.id), { permanent: true, direction: "center", className: "tp-label" });
     layer.on("click", function () { select(m.id); });
     layer.addTo(leaf);
     layer.openTooltip(TP.ll(mid[0], mid[1]));
-    corridors[m.id] = { layer: layer, colour: c };
+    corridors.set(m.id, { layer: layer, colour: c });
   });
 
   var sharedLayer = L.featureGroup().addTo(leaf);
   data.shared_floor.forEach(function (c) {
     var text = c.missions[0] + " and " + c.missions[1] + " share " + c.overlap_m2.toFixed(2) + " m²";
     L.geoJSON(c.geometry, { style: { color: "#b36b00", weight: 1, fillColor: "#ffb347", fillOpacity: 0.5 } })
-      .bindTooltip(text).addTo(sharedLayer);
+      .bindTooltip(TP.text(text)).addTo(sharedLayer);
     var li = document.createElement("li");
     li.textContent = text;
     $("shared").appendChild(li);
@@ -58,7 +63,7 @@
       c.window_s[1].toFixed(1) + " s";
     L.circleMarker(TP.ll(c.place[0], c.place[1]), {
       radius: 9, color: "#b00020", weight: 3, fillColor: "#ff0033", fillOpacity: 0.5
-    }).bindTooltip(text).addTo(conflictLayer);
+    }).bindTooltip(TP.text(text)).addTo(conflictLayer);
     var li = document.createElement("li");
     li.textContent = text;
     li.dataset.missions = c.missions.join(" ");
@@ -121,8 +126,8 @@
     tr.className = "mission";
     tr.dataset.mission = m.id;
     var name = td(m.id);
-    if (corridors[m.id]) {
-      name.prepend(TP.swatch(corridors[m.id].colour), " ");
+    if (corridors.has(m.id)) {
+      name.prepend(TP.swatch(corridors.get(m.id).colour), " ");
     }
     tr.appendChild(name);
     tr.appendChild(td(m.status, "status-" + m.status));
@@ -141,15 +146,15 @@
     if (selected.player) selected.player.pause();
     selected = { entries: [], player: null, id: id };
     document.querySelectorAll("tr.mission").forEach(function (tr) { tr.classList.toggle("selected", tr.dataset.mission === id); });
-    Object.keys(corridors).forEach(function (k) {
-      corridors[k].layer.setStyle({ fillOpacity: k === id ? 0.05 : 0.12, opacity: k === id ? 1 : 0.4 });
+    corridors.forEach(function (c, k) {
+      c.layer.setStyle({ fillOpacity: k === id ? 0.05 : 0.12, opacity: k === id ? 1 : 0.4 });
     });
     var m = data.missions.find(function (x) { return x.id === id; });
     $("mission-name").textContent = id;
     $("result").hidden = false;
     if (!m.plan) {
       TP.fillTable($("metrics"), [["status", m.status], ["error", m.error || ""]]);
-      $("legend").innerHTML = "";
+      $("legend").replaceChildren();
       return;
     }
     var entries = TP.planLayers(m.plan);

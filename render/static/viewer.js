@@ -362,7 +362,7 @@
       var page = await getJSON("/plans?limit=" + PAGE + "&offset=" + offset);
       state.offset = offset;
       var ol = $("plan-list");
-      ol.innerHTML = "";
+      ol.replaceChildren();
       ol.start = offset + 1;
       page.plans.forEach(function (p) {
         var li = document.createElement("li");
@@ -387,7 +387,7 @@
   // ---- start-up ----------------------------------------------------------------------
   function fillSelects() {
     var ms = $("map-select");
-    ms.innerHTML = "";
+    ms.replaceChildren();
     state.maps.forEach(function (m) {
       var o = document.createElement("option");
       o.value = m.id;
@@ -395,7 +395,7 @@
       ms.appendChild(o);
     });
     var ts = $("train-select");
-    ts.innerHTML = "";
+    ts.replaceChildren();
     function group(label, items) {
       if (!items.length) return;
       var g = document.createElement("optgroup");

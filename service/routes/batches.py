@@ -22,6 +22,7 @@ from trailerplan.fleet.batch import (
 )
 from trailerplan.fleet.jobs import run_plan_job
 from trailerplan.maps.refs import load_map_ref
+from trailerplan.render.report import report_policy
 from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, QueueFull, request_id
 from trailerplan.service.pool import WorkerDied
@@ -164,4 +165,6 @@ def get_batch_report(batch_id: str, rt: RuntimeDep) -> FileResponse:
     path = task.folder / "report.html"
     if task.status != "done" or not path.exists():
         raise Conflict(f"the batch is {task.status}; the report comes when it is done", retry_after=2)
-    return FileResponse(path, media_type="text/html")
+    # The page's own policy (its inline scripts by hash), from the file's <meta> tag.
+    policy = report_policy(path.read_text(encoding="utf-8"))
+    return FileResponse(path, media_type="text/html", headers={"Content-Security-Policy": policy})

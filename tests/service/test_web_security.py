@@ -1,0 +1,291 @@
+"""The pages and the API against a hostile web (issue 30), on a real server and a real Chromium.
+
+Stored names reach the viewer and the batch report as text, never as HTML; every
+page has a strict Content-Security-Policy.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+import yaml
+
+from tests.scenes import WALLED_ROOM, WALLED_START
+from tests.service.server import Server
+from tests.service.test_viewer import CHROMIUM_FLAGS, Page, _chromium
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+# Printable, at most 64 characters and without '/' (what a mission id may be).
+IMG = "<img src=x onerror=document.body.setAttribute('data-xss','ran')>"
+QUOTES = "\"'><svg onload=document.body.setAttribute('data-xss','quote')>"
+# "<!--<script" puts the HTML parser in a <script>'s double-escaped state: a page that
+# escapes only "</" in its inlined data loses every script after that block.
+COMMENT = "<!--<script>x"
+# Train names may hold '/' (mission ids may not): the classic way out of an inline script.
+SCRIPT = "</script><script>document.body.setAttribute('data-xss','script')</script>"
+HOSTILE = (IMG, QUOTES, COMMENT)
+# A tractor alone: it plans in a moment.
+_TRAIN = {
+    "tractor": {"kind": "car", "min_turning_radius": 1.2, "front": 0.6, "rear": 0.2, "width": 0.6},
+    "trailers": [],
+}
+
+# Tries to run script in a page the way an injection would; the page's CSP must stop both.
+INJECT = """() => {
+  document.body.insertAdjacentHTML('beforeend', '<img src=x onerror="document.body.dataset.csp=1">');
+  const s = document.createElement('script');
+  s.textContent = 'document.body.dataset.csp2 = 1';
+  document.body.appendChild(s);
+}"""
+# Opens every tooltip on the report's map: hover-only ones are filled only when they open.
+OPEN_TOOLTIPS = """() => {
+  window.report.map.eachLayer(l => {
+    if (!l.getTooltip || !l.getTooltip() || l.isTooltipOpen()) return;
+    l.openTooltip(l.getLatLng ? l.getLatLng() : l.getBounds().getCenter());
+  });
+  return Array.from(document.querySelectorAll('.leaflet-tooltip')).map(t => t.textContent);
+}"""
+
+
+@pytest.fixture(scope="module")
+def browser():
+    exe = _chromium()
+    if exe is None:
+        import os
+
+        if os.environ.get("TRAILERPLAN_REQUIRE_BROWSER"):
+            pytest.fail("TRAILERPLAN_REQUIRE_BROWSER is set but no chromium is installed")
+        pytest.skip("no Chromium found (apt-get install -y chromium, or set TRAILERPLAN_CHROMIUM)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe, args=CHROMIUM_FLAGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    p = Page(browser)
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("websec"), workers=2, max_body_bytes=2_000_000).start()
+    yield srv
+    srv.stop()
+
+
+def _poll(url: str, until: set[str], timeout: float) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        doc = httpx.get(url, timeout=10).json()
+        if doc["status"] in until:
+            return doc
+        time.sleep(0.3)
+    raise AssertionError(f"{url} did not reach {until}: {doc}")
+
+
+@pytest.fixture(scope="module")
+def hostile_batch(server):
+    """The example fleet (its missions cross) with hostile mission ids and a hostile train name."""
+    assert all(len(i) <= 64 and i.isprintable() and "/" not in i for i in HOSTILE)
+    doc = yaml.safe_load((EXAMPLES / "fleet.yaml").read_text())
+    train = {**yaml.safe_load((EXAMPLES / "tugger3.yaml").read_text()), "name": SCRIPT}
+    doc["trains"] = {SCRIPT: train}
+    for m, ident in zip(doc["missions"], HOSTILE, strict=True):
+        m["id"], m["train"] = ident, SCRIPT
+    r = httpx.post(server.url + "/batches", json=doc, timeout=30)
+    assert r.status_code == 202, r.text
+    batch = _poll(server.url + r.headers["location"], {"done", "failed"}, timeout=180)
+    assert batch["status"] == "done", batch
+    assert batch["summary"]["conflicts"], "the renamed example missions still cross"
+    return batch
+
+
+def _no_script_ran(page: Page) -> None:
+    # An onerror fires once its image fails to load: give it the time.
+    page.page.wait_for_timeout(500)
+    marks = page.page.evaluate(
+        "() => Array.from(document.querySelectorAll('[data-xss], [data-csp], [data-csp2]')).length"
+    )
+    assert marks == 0
+
+
+def _csp(r: httpx.Response) -> dict[str, list[str]]:
+    policy = r.headers["content-security-policy"]
+    out = {}
+    for part in policy.split(";"):
+        words = part.split()
+        if words:
+            out[words[0]] = words[1:]
+    return out
+
+
+def _check_report_page(page: Page, ids: tuple[str, ...]) -> None:
+    page.wait("ready")
+    tips = page.page.evaluate(OPEN_TOOLTIPS)
+    _no_script_ran(page)
+    assert page.errors == []  # nothing in the report is refused by its own policy
+    table = page.page.inner_text("#missions")
+    labels = page.page.inner_text("#map")
+    conflicts = page.page.inner_text("#conflicts")
+    for ident in ids:
+        assert ident in table and ident in labels, ident
+        assert any(ident in t for t in tips), ident
+    assert any(a in conflicts for a in ids)
+    page.page.click("tr.mission")  # the first mission's panel names it
+    assert page.page.inner_text("#mission-name") == ids[0]
+    _no_script_ran(page)
+
+
+def test_hostile_mission_ids_are_text_in_the_served_report(server, page, hostile_batch):
+    url = f"{server.url}/batches/{hostile_batch['id']}/report.html"
+    r = httpx.get(url, timeout=30)
+    assert r.status_code == 200
+    assert r.headers["x-content-type-options"] == "nosniff"
+    policy = _csp(r)
+    assert policy["default-src"] == ["'none'"] and policy["connect-src"] == ["'none'"]
+    assert policy["frame-ancestors"] == ["'none'"]
+    scripts = policy["script-src"]
+    assert scripts and all(s.startswith("'sha256-") for s in scripts), scripts
+    # The data block escapes every '<': no name comes through as markup, not even in JSON.
+    for raw in (*HOSTILE, SCRIPT):
+        assert raw not in r.text, raw
+    page.page.goto(url)
+    _check_report_page(page, HOSTILE)
+    # The policy stops what escaping might miss: injected markup and scripts do not run.
+    page.page.evaluate(INJECT)
+    _no_script_ran(page)
+    assert any("Content Security Policy" in e for e in page.errors), page.errors
+
+
+def test_hostile_mission_ids_are_text_in_the_report_opened_offline(server, page, hostile_batch, tmp_path):
+    # The same file saved and opened from disk: its <meta> policy allows its own scripts only.
+    raw = httpx.get(f"{server.url}/batches/{hostile_batch['id']}/report.html", timeout=30).content
+    report = tmp_path / "report.html"
+    report.write_bytes(raw)
+    page.page.goto(report.as_uri())
+    _check_report_page(page, HOSTILE)
+    assert set(page.requests) == {report.as_uri()}
+    page.page.evaluate(INJECT)
+    _no_script_ran(page)
+
+
+def test_hostile_names_in_the_viewer_are_text(server, page):
+    stored = httpx.post(server.url + "/maps", json={**WALLED_ROOM, "name": IMG}, timeout=60)
+    assert stored.status_code == 201 and stored.json()["name"] == IMG
+    train = httpx.post(server.url + "/trains", json={**_TRAIN, "name": SCRIPT}, timeout=30)
+    assert train.status_code == 201 and train.json()["name"] == SCRIPT
+    plan = httpx.post(
+        server.url + "/plan",
+        json={
+            "map": {"id": stored.json()["id"]},
+            "train": {"id": train.json()["id"]},
+            "start": dict(zip(("x", "y", "yaw"), WALLED_START, strict=True)),
+            "goal": {"x": 10.0, "y": 14.0, "yaw": 1.5708},
+            "options": {"time_limit": 10},
+        },
+        timeout=60,
+    )
+    assert plan.status_code == 200, plan.text
+    r = httpx.get(server.url + "/", timeout=10)
+    assert r.headers["x-content-type-options"] == "nosniff"
+    assert _csp(r)["script-src"] == ["'self'"]
+
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    options = page.page.eval_on_selector_all(
+        "#map-select option, #train-select option", "os => os.map(o => o.text)"
+    )
+    assert f"{IMG} (stored)" in options and any(o.startswith(SCRIPT) for o in options)
+    listed = page.page.inner_text("#plan-list")
+    assert IMG in listed and SCRIPT in listed
+    _no_script_ran(page)
+    # The stored plan opens on its hostile-named map with its hostile-named train.
+    page.page.goto(f"{server.url}/?plan={plan.json()['id']}")
+    page.wait("ready")
+    assert page.page.input_value("#map-select") == stored.json()["id"]
+    _no_script_ran(page)
+    assert page.errors == []
+    # A hostile plan id in the address comes back in the error as text.
+    page.page.goto(f"{server.url}/?plan={IMG}")
+    page.wait("error")
+    assert IMG in page.page.inner_text("#error-box")
+    _no_script_ran(page)
+    page.page.evaluate(INJECT)
+    _no_script_ran(page)
+
+
+def _chunks():
+    # Streamed, so the limit is found while reading (2.1 MB against the server's 2 MB).
+    for _ in range(21):
+        yield b"x" * 100_000
+
+
+def test_every_answer_says_nosniff_and_every_page_has_a_policy(server, hostile_batch):
+    u = server.url
+    answers = {
+        "health": httpx.get(u + "/health"),
+        "viewer": httpx.get(u + "/"),
+        "asset": httpx.get(u + "/static/viewer.js"),
+        "list": httpx.get(u + "/maps"),
+        "picture": httpx.get(u + "/maps/demo-warehouse/image.png"),
+        "404": httpx.get(u + "/plans/nope"),
+        "422": httpx.post(u + "/plan", json={}),
+        "413": httpx.post(u + "/plan", content=_chunks(), headers={"content-type": "application/json"}),
+        "report": httpx.get(f"{u}/batches/{hostile_batch['id']}/report.html"),
+        "docs": httpx.get(u + "/docs"),
+        "redoc": httpx.get(u + "/redoc"),
+        "schema": httpx.get(u + "/openapi.json"),
+    }
+    for name, r in answers.items():
+        assert r.headers.get("x-content-type-options") == "nosniff", name
+        assert r.headers.get("referrer-policy") == "no-referrer", name
+        assert r.headers.get("x-frame-options") == "DENY", name
+        if r.headers.get("content-type", "").startswith("text/html"):
+            policy = _csp(r)
+            assert "'unsafe-inline'" not in policy["script-src"], name
+            assert policy["frame-ancestors"] == ["'none'"] and policy["base-uri"] == ["'none'"], name
+    assert answers["413"].status_code == 413 and answers["422"].status_code == 422
+
+
+def test_the_api_docs_pages_run_under_their_policy(server, page):
+    # Swagger UI and ReDoc load from their CDN (as FastAPI serves them); Swagger UI's inline
+    # start-up script is allowed by its hash. The CDN is cut off here (as on an offline plant
+    # network), so Swagger UI's start-up script runs and finds no SwaggerUIBundle: proof that
+    # the policy let it run. No resource may be refused by the policy itself.
+    page.page.route(lambda url: not url.startswith(server.url), lambda route: route.abort())
+    for path in ("/docs", "/redoc"):
+        page.errors.clear()
+        r = httpx.get(server.url + path)
+        assert "'unsafe-inline'" not in _csp(r)["script-src"], path
+        page.page.goto(server.url + path)
+        page.page.wait_for_timeout(300)
+        refused = [e for e in page.errors if "Content Security Policy" in e]
+        assert refused == [], (path, refused)
+        if path == "/docs":
+            assert any("SwaggerUIBundle is not defined" in e for e in page.errors), page.errors
+
+
+def test_our_scripts_never_hand_text_to_the_browser_as_html():
+    # The browser tests above try the names we know of; this keeps new code to the rule:
+    # no HTML from strings, and every Leaflet tooltip or popup is given a DOM node.
+    import re
+
+    static = Path(__file__).resolve().parents[2] / "render" / "static"
+    calls = 0
+    for name in ("viewer.js", "draw.js", "report.js"):
+        code = (static / name).read_text()
+        for sink in ("innerHTML", "outerHTML", "insertAdjacentHTML", "document.write", "DOMParser"):
+            assert sink not in code, (name, sink)
+        for arg in re.findall(r"\.(?:bindTooltip|bindPopup|setContent|setTooltipContent)\(([^,)]*)", code):
+            assert arg.startswith("TP.text("), (name, arg)
+            calls += 1
+    assert calls >= 3  # the report's mission labels, shared floor and conflicts
