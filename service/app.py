@@ -20,6 +20,7 @@ from fastapi.staticfiles import StaticFiles
 from trailerplan import __version__
 from trailerplan.service.deps import Runtime, require_api_key
 from trailerplan.service.errors import install_handlers
+from trailerplan.service.guards import guard_writes
 from trailerplan.service.middleware import AccessLog, BodyLimit, SecurityHeaders
 from trailerplan.service.routes import batches, health, jobs, maps, plans, trains, web
 from trailerplan.service.schemas import ERROR_RESPONSES
@@ -49,6 +50,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "on-axle and three-point trailers. Plans come with every trailer's swept footprint.",
         lifespan=lifespan,
         responses=ERROR_RESPONSES,
+        # Every write: a body only of its route's declared type, and none from another site.
+        dependencies=[Depends(guard_writes)],
         # Behind the key the schema is served by a guarded route below, and the browser
         # pages are off: they fetch the schema without the key. Otherwise web.add_docs
         # serves them, each with its own Content-Security-Policy.

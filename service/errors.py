@@ -30,9 +30,11 @@ from trailerplan.vda5050.mqtt import BrokerUnreachable
 
 __all__ = [
     "Conflict",
+    "CrossSite",
     "QueueFull",
     "ReadOnly",
     "Unauthorized",
+    "UnsupportedMediaType",
     "error_body",
     "input_error_body",
     "install_handlers",
@@ -61,6 +63,19 @@ class ReadOnly(PermissionError):
 
 class Unauthorized(PermissionError):
     """Missing or wrong API key."""
+
+
+class UnsupportedMediaType(ValueError):
+    """A request body sent with a content type its route does not declare (415)."""
+
+    def __init__(self, declared: list[str]):
+        self.declared = declared
+        names = ", ".join(declared[:-1]) + (" or " if len(declared) > 1 else "") + declared[-1]
+        super().__init__(f"this route takes a body of type {names}")
+
+
+class CrossSite(PermissionError):
+    """A browser sent this write from a page of another site (403)."""
 
 
 def request_id(request: Request) -> str:
@@ -109,7 +124,7 @@ def _validation_message(err: dict[str, Any]) -> str:
 
 
 def install_handlers(app: FastAPI) -> None:
-    """Map every error to its status and the one shape: 422, 404, 403, 401, 409, 413, 503, 500."""
+    """Map every error to its status and the one shape: 422, 404, 403, 401, 409, 413, 415, 503, 500."""
 
     def answer(
         request: Request, status: int, message: str, field: str | None = None, **kw: Any
@@ -145,6 +160,14 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(Unauthorized)
     async def _unauthorized(request: Request, exc: Unauthorized) -> JSONResponse:
         return answer(request, 401, "missing or wrong X-API-Key", "X-API-Key")
+
+    @app.exception_handler(UnsupportedMediaType)
+    async def _media(request: Request, exc: UnsupportedMediaType) -> JSONResponse:
+        return answer(request, 415, str(exc), "Content-Type")
+
+    @app.exception_handler(CrossSite)
+    async def _cross_site(request: Request, exc: CrossSite) -> JSONResponse:
+        return answer(request, 403, str(exc), "Sec-Fetch-Site")
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:

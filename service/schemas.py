@@ -394,9 +394,16 @@ class OrderOut(BaseModel):
 
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     401: {"model": ErrorBody, "description": "missing or wrong X-API-Key (when the server has one)"},
-    403: {"model": ErrorBody, "description": "a bundled map is read-only"},
+    403: {
+        "model": ErrorBody,
+        "description": "a bundled map is read-only, or a browser sent a write from another site's page",
+    },
     404: {"model": ErrorBody, "description": "unknown map, train or plan"},
     413: {"model": ErrorBody, "description": "request body over the limit"},
+    415: {
+        "model": ErrorBody,
+        "description": "a body of a content type the route does not declare (JSON routes: application/json)",
+    },
     422: {"model": ErrorBody, "description": "invalid input, or a start or goal in collision"},
     500: {"model": ErrorBody, "description": "an internal error; the log has it under the request id"},
     503: {"model": ErrorBody, "description": "queue full or a worker died; retry after Retry-After seconds"},

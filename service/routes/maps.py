@@ -26,6 +26,9 @@ _UPLOAD_BODY = {
             "application/json": {
                 "schema": {"type": "object", "description": "GeoJSON FeatureCollection layout"}
             },
+            "application/geo+json": {
+                "schema": {"type": "object", "description": "GeoJSON FeatureCollection layout"}
+            },
             "multipart/form-data": {
                 "schema": {
                     "type": "object",

@@ -1,11 +1,16 @@
 """The pages and the API against a hostile web (issue 30), on a real server and a real Chromium.
 
 Stored names reach the viewer and the batch report as text, never as HTML; every
-page has a strict Content-Security-Policy.
+page has a strict Content-Security-Policy; a request body is accepted only with
+the content type its route declares, and a page of another site cannot post to
+the service from the user's browser.
 """
 
 from __future__ import annotations
 
+import http.server
+import json
+import threading
 import time
 from pathlib import Path
 
@@ -15,6 +20,7 @@ import yaml
 
 from tests.scenes import WALLED_ROOM, WALLED_START
 from tests.service.server import Server
+from tests.service.test_hostile import PGM, YAML
 from tests.service.test_viewer import CHROMIUM_FLAGS, Page, _chromium
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -289,3 +295,120 @@ def test_our_scripts_never_hand_text_to_the_browser_as_html():
             assert arg.startswith("TP.text("), (name, arg)
             calls += 1
     assert calls >= 3  # the report's mission labels, shared floor and conflicts
+
+
+# -- content types -------------------------------------------------------------------------
+
+
+def _body_routes(server) -> list[tuple[str, str]]:
+    """Every (method, path) of the published API that takes a request body."""
+    spec = httpx.get(server.url + "/openapi.json", timeout=10).json()
+    out = []
+    for template, ops in spec["paths"].items():
+        for method, op in ops.items():
+            if "requestBody" in op:
+                out.append((method.upper(), template.replace("{plan_id}", "some-plan")))
+    return out
+
+
+def _stored(server) -> tuple[int, ...]:
+    u = server.url
+    batches = server.data_dir / "batches"
+    return (
+        len(httpx.get(u + "/maps").json()["maps"]),
+        len(httpx.get(u + "/trains").json()["trains"]),
+        httpx.get(u + "/plans").json()["total"],
+        len(list(batches.iterdir())) if batches.exists() else 0,
+        httpx.get(u + "/health").json()["pool"]["in_flight"],
+    )
+
+
+def test_a_body_is_accepted_only_with_its_declared_content_type(server):
+    routes = _body_routes(server)
+    assert {p for _, p in routes} >= {"/plan", "/jobs", "/batches", "/maps", "/trains"}
+    before = _stored(server)
+    # A body each route would otherwise take: a real layout, train, plan and fleet.
+    text = json.dumps({**WALLED_ROOM, **_TRAIN, "map": "demo-warehouse"})
+    for method, path in routes:
+        for ctype in ("text/plain", "text/plain;charset=UTF-8", "application/x-www-form-urlencoded", None):
+            headers = {"content-type": ctype} if ctype else {}
+            r = httpx.request(method, server.url + path, content=text, headers=headers, timeout=30)
+            assert r.status_code == 415, (path, ctype, r.status_code, r.text[:200])
+            detail = r.json()["detail"]
+            assert detail["field"] == "Content-Type" and detail["request_id"], (path, detail)
+            assert "application/json" in detail["message"], detail
+    assert _stored(server) == before
+    # The declared types go through, a charset and a GeoJSON type included.
+    utf8 = {"content-type": "application/json; charset=utf-8"}
+    ok = httpx.post(server.url + "/trains", content=json.dumps(_TRAIN), headers=utf8)
+    assert ok.status_code == 201, ok.text
+    geojson = {"content-type": "application/geo+json"}
+    geo = httpx.post(server.url + "/maps", content=json.dumps(WALLED_ROOM), headers=geojson, timeout=60)
+    assert geo.status_code == 201, geo.text
+    for made in (f"/trains/{ok.json()['id']}", f"/maps/{geo.json()['id']}"):
+        assert httpx.delete(server.url + made).status_code == 204
+
+
+ROS_YAML = YAML.format(res="0.05", origin="[0, 0, 0]")
+
+# The other site's page: three posts the browser sends without asking the server first.
+ATTACKER = """<!doctype html><html><body><script>
+const target = %s;
+const layout = %s;
+const pgm = new Uint8Array(%s);
+window.done = Promise.allSettled([
+  fetch(target + "/maps", {method: "POST", mode: "no-cors", body: JSON.stringify(layout)}),
+  fetch(target + "/maps", {method: "POST", mode: "no-cors", body: new Blob([JSON.stringify(layout)])}),
+  fetch(target + "/maps", {method: "POST", mode: "no-cors",
+    body: new URLSearchParams({"x": JSON.stringify(layout)})}),
+  (() => { const f = new FormData();
+    f.append("yaml", new Blob([%s]), "m.yaml"); f.append("image", new Blob([pgm]), "m.pgm");
+    f.append("name", "csrf");
+    return fetch(target + "/maps", {method: "POST", mode: "no-cors", body: f}); })(),
+]).then(() => "sent");
+</script></body></html>"""
+
+
+def test_a_page_of_another_site_cannot_store_a_map(server, page):
+    # The multipart upload is a valid map: sent by a client that is not a browser, it is stored.
+    files = {"yaml": ("m.yaml", ROS_YAML.encode()), "image": ("m.pgm", PGM)}
+    r = httpx.post(server.url + "/maps", files=files, timeout=30)
+    assert r.status_code == 201, r.text
+    assert httpx.delete(server.url + f"/maps/{r.json()['id']}").status_code == 204
+    before = _stored(server)
+    html = ATTACKER % (
+        json.dumps(server.url),
+        json.dumps({**WALLED_ROOM, "name": "csrf"}),
+        json.dumps(list(PGM)),
+        json.dumps(ROS_YAML),
+    )
+    answers: list[int] = []
+
+    class Attacker(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            body = html.encode()
+            self.send_response(200)
+            self.send_header("content-type", "text/html")
+            self.send_header("content-length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    site = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Attacker)
+    threading.Thread(target=site.serve_forever, daemon=True).start()
+    try:
+        # The browser sees the answers even though the page may not read them.
+        page.page.on("response", lambda a: answers.append(a.status) if a.url.startswith(server.url) else None)
+        # "localhost" is another site than "127.0.0.1", as any web page is.
+        page.page.goto(f"http://localhost:{site.server_address[1]}/")
+        assert page.page.evaluate("() => window.done") == "sent"
+    finally:
+        site.shutdown()
+        site.server_close()
+    # Three bodies of a type no route declares; the multipart upload, marked cross-site.
+    assert sorted(answers) == [403, 415, 415, 415], answers
+    assert _stored(server) == before
+    names = [m["name"] for m in httpx.get(server.url + "/maps").json()["maps"]]
+    assert "csrf" not in names
