@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import ipaddress
 import os
 from pathlib import Path
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-__all__ = ["Settings"]
+__all__ = ["Settings", "is_loopback"]
 
 
 class Settings(BaseSettings):
@@ -29,6 +30,9 @@ class Settings(BaseSettings):
     default_time_limit: float = Field(5.0, gt=0)
     max_time_limit: float = Field(60.0, gt=0)
     api_key: str | None = Field(None, description="when set, every route but /health wants X-API-Key")
+    allow_unauthenticated: bool = Field(
+        False, description="serve beyond loopback with no API key (trailerplan serve --insecure-no-key)"
+    )
     worker_memory_mb: int | None = Field(
         4096,
         ge=768,  # below this a worker cannot even import its libraries
@@ -70,9 +74,38 @@ class Settings(BaseSettings):
     def _zero_is_none(cls, v: object) -> object:
         return None if v in (0, "0", "") else v
 
+    def unprotected_exposure(self) -> str | None:
+        """Why this server must not start as set (``None``: it may).
+
+        Without an API key any web page the user opens can make the browser write maps,
+        trains and plans here; on loopback only this machine's browser can, but from a
+        network address every browser on that network can. So without a key the server
+        listens on loopback only, unless told otherwise.
+        """
+        if self.api_key is not None or self.allow_unauthenticated or is_loopback(self.host):
+            return None
+        return (
+            f"{self.host} is reachable from the network and no API key is set: "
+            "set TRAILERPLAN_API_KEY, serve on 127.0.0.1, or pass --insecure-no-key "
+            "(TRAILERPLAN_ALLOW_UNAUTHENTICATED=1) to serve without a key anyway"
+        )
+
     def sqlite_path(self) -> Path:
         """The SQLite file the database URL names."""
         url = self.database_url or f"sqlite:///{self.data_dir / 'trailerplan.db'}"
         if not url.startswith("sqlite:///"):
             raise ValueError(f"only sqlite:/// database URLs are supported, got {url!r}")
         return Path(url[len("sqlite:///") :])
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a host to listen on is this machine alone: ``localhost`` or a loopback address.
+
+    Any other name counts as the network: what it resolves to is not looked up.
+    """
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False

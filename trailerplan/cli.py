@@ -263,18 +263,16 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 def _cmd_serve(args: argparse.Namespace) -> int:
     import logging
 
-    import uvicorn
-
-    from trailerplan.service.app import create_app
     from trailerplan.service.settings import Settings
 
-    overrides = {
+    overrides: dict[str, Any] = {
         k: v
         for k, v in (
             ("host", args.host),
             ("port", args.port),
             ("data_dir", args.data_dir),
             ("workers", args.workers),
+            ("allow_unauthenticated", True if args.insecure_no_key else None),
         )
         if v is not None
     }
@@ -287,6 +285,14 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         name = ".".join(str(p) for p in first.get("loc", ())) or "settings"
         message = str(first.get("msg", "invalid"))
         raise InvalidRequestError(message, field=f"TRAILERPLAN_{name.upper()}") from None
+    # Before anything starts: without a key, any web page could write here.
+    exposure = settings.unprotected_exposure()
+    if exposure is not None:
+        raise InvalidRequestError(exposure, field="--host")
+    import uvicorn
+
+    from trailerplan.service.app import create_app
+
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
     return 0
@@ -504,10 +510,20 @@ def _build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_export_factsheet)
 
     p = command("serve", "run the REST service")
-    p.add_argument("--host", help="default 127.0.0.1 (env TRAILERPLAN_HOST)")
+    p.add_argument(
+        "--host",
+        help="default 127.0.0.1 (env TRAILERPLAN_HOST); any other address wants an API key "
+        "(TRAILERPLAN_API_KEY) or --insecure-no-key",
+    )
     p.add_argument("--port", type=int, help="default 8000 (env TRAILERPLAN_PORT)")
     p.add_argument("--data-dir", help="where the SQLite file lives (default ./data)")
     p.add_argument("--workers", type=int, help="planning worker processes (default: one per core)")
+    p.add_argument(
+        "--insecure-no-key",
+        action="store_true",
+        help="serve beyond loopback with no API key: any web page a user on that network opens "
+        "could then write maps, trains and plans (env TRAILERPLAN_ALLOW_UNAUTHENTICATED=1)",
+    )
     p.set_defaults(func=_cmd_serve)
 
     maps = command("maps", "list, inspect and draw maps").add_subparsers(

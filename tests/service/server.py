@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
 
@@ -23,9 +24,10 @@ def free_port() -> int:
 class Server:
     """``trailerplan serve`` in a subprocess; ``kill()`` is a SIGKILL, like a crash."""
 
-    def __init__(self, data_dir: Path, workers: int = 2, **env: str):
+    def __init__(self, data_dir: Path, workers: int = 2, args: Sequence[str] = (), **env: str):
         self.data_dir = data_dir
         self.workers = workers
+        self.args = list(args)  # more flags for ``trailerplan serve``
         self.env = {**os.environ, **{f"TRAILERPLAN_{k.upper()}": str(v) for k, v in env.items()}}
         self.port = free_port()
         self.proc: subprocess.Popen | None = None
@@ -62,6 +64,7 @@ class Server:
                 str(self.data_dir),
                 "--workers",
                 str(self.workers),
+                *self.args,
             ],
             env=self.env,
             stdout=subprocess.DEVNULL,

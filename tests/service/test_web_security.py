@@ -3,13 +3,16 @@
 Stored names reach the viewer and the batch report as text, never as HTML; every
 page has a strict Content-Security-Policy; a request body is accepted only with
 the content type its route declares, and a page of another site cannot post to
-the service from the user's browser.
+the service from the user's browser; and a server without an API key does not
+listen beyond loopback unless told to.
 """
 
 from __future__ import annotations
 
 import http.server
 import json
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -19,7 +22,7 @@ import pytest
 import yaml
 
 from tests.scenes import WALLED_ROOM, WALLED_START
-from tests.service.server import Server
+from tests.service.server import Server, free_port
 from tests.service.test_hostile import PGM, YAML
 from tests.service.test_viewer import CHROMIUM_FLAGS, Page, _chromium
 
@@ -412,3 +415,72 @@ def test_a_page_of_another_site_cannot_store_a_map(server, page):
     assert _stored(server) == before
     names = [m["name"] for m in httpx.get(server.url + "/maps").json()["maps"]]
     assert "csrf" not in names
+
+
+# -- binding ---------------------------------------------------------------------------------
+
+
+def _serve(tmp_path: Path, *args: str, **env: str) -> subprocess.CompletedProcess:
+    import os
+
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("TRAILERPLAN_")}
+    cmd = [sys.executable, "-m", "trailerplan.cli", "serve", "--data-dir", str(tmp_path), "--workers", "1"]
+    return subprocess.run(
+        [*cmd, *args],
+        env={**clean, **env},
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+
+
+@pytest.mark.parametrize(
+    "args,env",
+    [
+        pytest.param(["--host", "0.0.0.0"], {}, id="all-ipv4"),
+        pytest.param(["--host", "::"], {}, id="all-ipv6"),
+        pytest.param([], {"TRAILERPLAN_HOST": "192.0.2.1"}, id="address-from-env"),
+        pytest.param(["--host", "plant-server.example"], {}, id="a-name"),
+        pytest.param(["--host", "192.0.2.1"], {}, id="an-address"),
+    ],
+)
+def test_without_a_key_the_server_refuses_a_non_loopback_host(tmp_path, args, env):
+    port = str(free_port())
+    done = _serve(tmp_path, *args, "--port", port, **env)
+    assert done.returncode == 2, (done.returncode, done.stderr[-500:])
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert "API key" in lines[0] and "--insecure-no-key" in lines[0], lines[0]
+    assert not (tmp_path / "trailerplan.db").exists()  # refused before anything started
+
+
+def test_with_a_key_it_listens_beyond_loopback(tmp_path):
+    srv = Server(tmp_path, workers=1, args=["--host", "0.0.0.0"], api_key="s3cret").start()
+    try:
+        assert httpx.get(srv.url + "/health", timeout=10).status_code == 200
+        assert httpx.get(srv.url + "/maps", timeout=10).status_code == 401
+    finally:
+        srv.stop()
+
+
+@pytest.mark.parametrize(
+    "args,env",
+    [
+        pytest.param(["--insecure-no-key"], {}, id="flag"),
+        pytest.param([], {"TRAILERPLAN_ALLOW_UNAUTHENTICATED": "1"}, id="setting"),
+    ],
+)
+def test_told_so_it_serves_beyond_loopback_without_a_key(tmp_path, args, env):
+    # 192.0.2.1 (TEST-NET-1) is no address of this machine: the server gets past the check,
+    # starts, and fails only to bind. Nothing is ever open to the network, even for a moment.
+    done = _serve(tmp_path, "--host", "192.0.2.1", "--port", str(free_port()), *args, **env)
+    assert "no API key is set" not in done.stderr
+    assert "Started server process" in done.stderr and "192.0.2.1" in done.stderr, done.stderr[-800:]
+
+
+def test_on_localhost_it_serves_without_a_key(tmp_path):
+    srv = Server(tmp_path, workers=1, args=["--host", "localhost"]).start()
+    try:
+        assert httpx.get(srv.url + "/maps", timeout=10).status_code == 200
+    finally:
+        srv.stop()
