@@ -95,8 +95,11 @@ def test_heavy_libraries_stay_in_their_rooms(library, allowed):
 
 
 def _loaded_after(statement: str) -> set[str]:
-    code = f"import sys, json; {statement}; print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}})))"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    tops = "sorted({m.split('.')[0] for m in sys.modules})"
+    code = f"import sys, json; {statement}; print(json.dumps({tops}))"
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
     return set(json.loads(proc.stdout))
 
 
