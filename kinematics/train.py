@@ -17,7 +17,7 @@ from typing import Any, Literal
 import numpy as np
 
 from trailerplan._parse import parse_text, read_bytes
-from trailerplan.errors import InvalidTrainError, closest, suggest
+from trailerplan.errors import InvalidTrainError, closest, shown, suggest
 
 __all__ = [
     "DEFAULT_MAX_HITCH_ANGLE",
@@ -229,7 +229,7 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
     value = d[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InvalidTrainError(
-            f"must be a number, got {_show(value)}", field=f"{where}.{key}", source=source
+            f"must be a number, got {shown(value)}", field=f"{where}.{key}", source=source
         )
     try:
         value = float(value)
@@ -246,11 +246,6 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
     return value
 
 
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 def _close(value: Any, choices: tuple[str, ...]) -> str:
     match = closest(value, choices)
     return f"; did you mean {match!r}?" if match else ""
@@ -262,7 +257,7 @@ def _check_keys(d: Any, allowed: set[str], where: str, source: str | None) -> Ma
     unknown = sorted(map(str, set(d) - allowed))
     if unknown:
         raise InvalidTrainError(
-            f"unknown key {unknown[0]!r}{suggest(unknown[0], allowed)}"
+            f"unknown key {shown(unknown[0])}{suggest(unknown[0], allowed)}"
             + (f" (and {len(unknown) - 1} more unknown)" if len(unknown) > 1 else ""),
             field=where,
             source=source,
@@ -321,7 +316,7 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
     kind = tr.get("kind", "car")
     if kind not in TRACTOR_KINDS:
         raise InvalidTrainError(
-            f"must be one of {', '.join(TRACTOR_KINDS)}, got {kind!r}{_close(kind, TRACTOR_KINDS)}",
+            f"must be one of {', '.join(TRACTOR_KINDS)}, got {shown(kind)}{_close(kind, TRACTOR_KINDS)}",
             field="tractor.kind",
             source=source,
         )
@@ -357,7 +352,7 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
         hitch = t.get("hitch")
         if hitch not in HITCH_TYPES:
             raise InvalidTrainError(
-                f"must be one of {', '.join(HITCH_TYPES)}, got {hitch!r}{_close(hitch, HITCH_TYPES)}",
+                f"must be one of {', '.join(HITCH_TYPES)}, got {shown(hitch)}{_close(hitch, HITCH_TYPES)}",
                 field=f"{where}.hitch",
                 source=source,
             )

@@ -21,7 +21,7 @@ import numpy as np
 import shapely
 
 from trailerplan._parse import parse_text, read_bytes
-from trailerplan.errors import InvalidMapError
+from trailerplan.errors import InvalidMapError, shown
 from trailerplan.maps.model import DEFAULT_LIMITS, MAX_COORDINATE, GridMap, MapLimits, as_finite
 
 __all__ = ["LAYOUT_MARGIN", "layout_from_bytes", "layout_from_geojson", "load_layout", "rasterize"]
@@ -158,7 +158,7 @@ def layout_from_geojson(
         role = props.get("role", "obstacle")
         if role not in _ROLES:
             raise InvalidMapError(
-                f"role must be one of {', '.join(_ROLES)}, got {role!r}",
+                f"role must be one of {', '.join(_ROLES)}, got {shown(role)}",
                 field=f"{where}.properties.role",
                 source=src,
             )
@@ -166,7 +166,7 @@ def layout_from_geojson(
         if not isinstance(geom, dict) or geom.get("type") not in ("Polygon", "MultiPolygon"):
             got = geom.get("type") if isinstance(geom, dict) else geom
             raise InvalidMapError(
-                f"geometry must be a Polygon or MultiPolygon, got {got!r}",
+                f"geometry must be a Polygon or MultiPolygon, got {shown(got)}",
                 field=f"{where}.geometry",
                 source=src,
             )

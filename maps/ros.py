@@ -11,7 +11,7 @@ import numpy as np
 from PIL import Image
 
 from trailerplan._parse import parse_text, read_bytes
-from trailerplan.errors import InvalidMapError, suggest
+from trailerplan.errors import InvalidMapError, shown, suggest
 from trailerplan.maps.model import (
     DEFAULT_LIMITS,
     MAX_COORDINATE,
@@ -144,7 +144,7 @@ def ros_map_from_bytes(
         raise InvalidMapError("must be a YAML mapping", source=src)
     unknown = sorted(map(str, set(doc) - _KEYS))
     if unknown:
-        raise InvalidMapError(f"unknown key {unknown[0]!r}{suggest(unknown[0], _KEYS)}", source=src)
+        raise InvalidMapError(f"unknown key {shown(unknown[0])}{suggest(unknown[0], _KEYS)}", source=src)
     if not isinstance(doc.get("image"), str) or not doc["image"]:
         raise InvalidMapError("is required and must be a file name", field="image", source=src)
     resolution = _num(doc, "resolution", src)
@@ -171,18 +171,19 @@ def ros_map_from_bytes(
         )
     mode = doc.get("mode", "trinary")
     if mode not in ("trinary", "scale"):
-        raise InvalidMapError(f"must be trinary or scale, got {mode!r}", field="mode", source=src)
+        raise InvalidMapError(f"must be trinary or scale, got {shown(mode)}", field="mode", source=src)
     negate = doc.get("negate", 0)
     if negate not in (0, 1, True, False):
-        raise InvalidMapError(f"must be 0 or 1, got {negate!r}", field="negate", source=src)
+        raise InvalidMapError(f"must be 0 or 1, got {shown(negate)}", field="negate", source=src)
 
+    label = _label(doc["image"])
     try:
         image_bytes = image(doc["image"])
     except OSError as exc:
         raise InvalidMapError(
-            f"image {doc['image']} cannot be read ({exc.strerror})", field="image", source=src
+            f"image {label} cannot be read ({exc.strerror})", field="image", source=src
         ) from None
-    blocked, unknown_cells = _decode_image(image_bytes, doc["image"], src, limits, bool(negate), occ, free)
+    blocked, unknown_cells = _decode_image(image_bytes, label, src, limits, bool(negate), occ, free)
     digest = hashlib.sha256(raw + b"\0" + image_bytes).hexdigest()
     return GridMap(
         name=name,
@@ -195,6 +196,11 @@ def ros_map_from_bytes(
         content_hash=digest,
         unknown=unknown_cells,
     )
+
+
+def _label(name: str) -> str:
+    """The image's file name as messages show it: as written if short, else cut and quoted."""
+    return name if len(name) <= 40 and name.isprintable() else shown(name)
 
 
 def _decode_image(

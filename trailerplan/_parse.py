@@ -4,15 +4,23 @@ Train specs, fleet files, map_server YAML, GeoJSON layouts and plan files
 all come through here, so every one of them reports an unreadable file, bad
 UTF-8, a syntax error (with line and column), an over-long integer or absurd
 nesting in the same words, as the caller's own error class.
+
+YAML aliases (``*name``) are refused: an alias shares a node instead of
+copying it, so a file of a few hundred bytes can stand for a tree of billions
+of leaves ("billion laughs"). Loading it is cheap, but anything that walks
+the result (a message showing a value, a comparison, JSON encoding) expands
+it: one such ``mode:`` in a map YAML held a worker for over a minute and
+4 GB. None of our formats needs anchors or aliases.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 from typing import Any, Literal
 
-from trailerplan.errors import InvalidInputError, yaml_problem
+from trailerplan.errors import InvalidInputError, shown, yaml_problem
 
 __all__ = ["parse_text", "read_bytes"]
 
@@ -63,6 +71,69 @@ def parse_text(
     import yaml
 
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_loader())
+    except _AliasRefused as exc:
+        where = exc.mark
+        at = f" (line {where.line + 1}, column {where.column + 1})" if where is not None else ""
+        raise error(
+            f"YAML aliases (*{exc.anchor}) are not allowed{at}",
+            source=source,
+            field=_join(field, exc.path),
+        ) from None
     except (yaml.YAMLError, ValueError, RecursionError) as exc:
         raise error(f"is not valid {name} ({yaml_problem(exc)})", source=source, field=field) from None
+
+
+class _AliasRefused(Exception):
+    """An alias met while composing: its anchor's name, where it stands, and the dotted path to it."""
+
+    def __init__(self, anchor: str, mark: Any, path: str | None):
+        # Anchor names are printable and unspaced, but of any length.
+        self.anchor = anchor if len(anchor) <= 40 else anchor[:37] + "..."
+        self.mark = mark
+        self.path = path
+        super().__init__(self.anchor)
+
+
+def _join(*parts: str | None) -> str | None:
+    out = ""
+    for part in parts:
+        if part:
+            out += part if part.startswith("[") or not out else "." + part
+    return out or None
+
+
+@functools.cache
+def _loader() -> type:
+    """PyYAML's safe loader, refusing aliases and keeping the path to each node for the message.
+
+    Built on first use, like the ``import yaml`` above, so that importing this module does not
+    import PyYAML.
+    """
+    import yaml
+    from yaml.nodes import Node, ScalarNode
+
+    class Loader(yaml.SafeLoader):
+        def __init__(self, stream: str) -> None:
+            super().__init__(stream)
+            self.path: list[str] = []
+
+        def compose_node(self, parent: Node | None, index: Any) -> Node | None:
+            # ``index`` is a sequence item's position, a mapping value's key node, or
+            # None for a key itself and for the document.
+            if isinstance(index, int):
+                self.path.append(f"[{index}]")
+            elif isinstance(index, ScalarNode):
+                key = str(index.value)
+                self.path.append(key if len(key) <= 40 and key.isprintable() else shown(key))
+            else:
+                self.path.append("?" if isinstance(index, Node) else "")
+            try:
+                if self.check_event(yaml.AliasEvent):
+                    event = self.peek_event()
+                    raise _AliasRefused(str(event.anchor), event.start_mark, _join(*self.path))
+                return super().compose_node(parent, index)
+            finally:
+                self.path.pop()
+
+    return Loader

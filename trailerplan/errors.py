@@ -36,6 +36,7 @@ close it came:
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Iterable
 from typing import Any
 
@@ -53,6 +54,7 @@ __all__ = [
     "error_info",
     "exit_code",
     "http_status",
+    "shown",
     "suggest",
     "yaml_problem",
 ]
@@ -175,8 +177,21 @@ def closest(value: object, choices: Iterable[str]) -> str | None:
     >>> closest("of_axle", ["off_axle", "on_axle"])
     'off_axle'
     """
-    close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1, cutoff=0.6)
+    close = _close_matches(value, [str(c) for c in choices], 1)
     return close[0] if close else None
+
+
+# difflib's ratio is 2 M / (len(a) + len(b)) with M <= the shorter length, so a value
+# more than (2 / cutoff - 1) times as long as every choice can match none of them.
+_CUTOFF = 0.6
+_MAX_STRETCH = 2 / _CUTOFF - 1
+
+
+def _close_matches(value: object, options: list[str], n: int) -> list[str]:
+    """The close matches (difflib) of a string; none for anything else (never ``str()`` of a structure)."""
+    if not isinstance(value, str) or len(value) > _MAX_STRETCH * max(map(len, options), default=0):
+        return []
+    return difflib.get_close_matches(value, options, n=n, cutoff=_CUTOFF)
 
 
 def suggest(value: object, choices: Iterable[str]) -> str:
@@ -188,10 +203,14 @@ def suggest(value: object, choices: Iterable[str]) -> str:
     '; valid: a, b'
     """
     options = sorted({str(c) for c in choices})
-    close = difflib.get_close_matches(str(value), options, n=3, cutoff=0.6)
+    close = _close_matches(value, options, 3)
     ordered = close + [c for c in options if c not in close]
     hint = f"; did you mean {close[0]!r}?" if close else ";"
     return f"{hint} valid: {', '.join(ordered)}"
+
+
+# Longest syntax problem a message carries (PyYAML's own texts are shorter).
+_MAX_PROBLEM = 120
 
 
 def yaml_problem(exc: Exception) -> str:
@@ -210,9 +229,61 @@ def yaml_problem(exc: Exception) -> str:
         return "a number has too many digits"
     mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
     problem = getattr(exc, "problem", None) or getattr(exc, "msg", None) or type(exc).__name__
+    # Some problems quote the input (an unknown tag, an unknown escape): never at length.
+    problem = str(problem)
+    if len(problem) > _MAX_PROBLEM:
+        problem = problem[: _MAX_PROBLEM - 3] + "..."
     if mark is not None:
         return f"line {mark.line + 1}, column {mark.column + 1}: {problem}"
     lineno, colno = getattr(exc, "lineno", None), getattr(exc, "colno", None)
     if lineno is not None:
         return f"line {lineno}, column {colno}: {problem}"
     return str(problem)
+
+
+def shown(value: object, limit: int = 40) -> str:
+    r"""A value from the input as an error message may show it: at most ``limit`` characters.
+
+    Strings appear quoted and cut, numbers as written; a container or any other
+    object appears by its type and size alone. Nothing is walked: a parsed
+    document can be huge, or (through YAML aliases) a tree of billions of leaves
+    sharing a few nodes, and ``repr`` of it would build all of them.
+
+    >>> shown("trinry")
+    "'trinry'"
+    >>> shown("x" * 1000)
+    "'xxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx...'"
+    >>> shown(0.5), shown(None), shown(True), shown(-12)
+    ('0.5', 'None', 'True', '-12')
+    >>> shown(10**300)
+    'an integer of 301 digits'
+    >>> shown([["lol"] * 9] * 9), shown({"a": 1}), shown(b"\x89PNG")
+    ('a list of 9 items', 'a mapping of 1 key', '4 bytes')
+    """
+    if isinstance(value, str):
+        text = repr(value[: limit + 1])  # the quotes take two: longer means it was cut
+        return text if len(text) <= limit else text[: limit - 4] + "..." + text[0]
+    if value is None or isinstance(value, bool | float):
+        return repr(value)  # at most 24 characters
+    if isinstance(value, int):
+        if value.bit_length() <= 64:
+            return repr(value)
+        # Counted without str(), which is quadratic in the digits and refused past 4300 of them.
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        if abs(value) < 10 ** (digits - 1):
+            digits -= 1
+        return f"an integer of {digits} digits"
+    if isinstance(value, bytes | bytearray):
+        return f"{len(value)} bytes"
+    if isinstance(value, dict):
+        return f"a mapping of {_count(len(value), 'key')}"
+    if isinstance(value, list | tuple):
+        return f"a list of {_count(len(value), 'item')}"
+    if isinstance(value, set | frozenset):
+        return f"a set of {_count(len(value), 'item')}"
+    name = type(value).__name__
+    return f"{'an' if name[:1] in 'aeiou' else 'a'} {name}"
+
+
+def _count(n: int, unit: str) -> str:
+    return f"{n} {unit}{'' if n == 1 else 's'}"

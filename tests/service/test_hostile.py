@@ -32,9 +32,16 @@ def body(**over) -> dict:
     return doc
 
 
+def _warm(srv: Server) -> None:
+    """Wait until a worker answers: /health is up before the workers have warmed up."""
+    r = httpx.post(srv.url + "/maps", files={"yaml": ("m.yaml", b"[]"), "image": ("m.pgm", b"")}, timeout=120)
+    assert r.status_code == 422 and "must be a YAML mapping" in r.text
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     srv = Server(tmp_path_factory.mktemp("hostile"), workers=2, max_body_bytes=2_000_000).start()
+    _warm(srv)
     yield srv
     srv.stop()
 
@@ -149,11 +156,13 @@ def test_map_upload_rejects_hostile_json(server, case, raw):
     assert _fields(r)[0] is not None
 
 
-def _ros_upload(server, yaml_text: str, image: bytes, filename: str = "m.pgm") -> httpx.Response:
+def _ros_upload(
+    server, yaml_text: str, image: bytes, filename: str = "m.pgm", timeout: float = 60
+) -> httpx.Response:
     return httpx.post(
         server.url + "/maps",
         files={"yaml": ("m.yaml", yaml_text.encode()), "image": (filename, image)},
-        timeout=60,
+        timeout=timeout,
     )
 
 
@@ -198,6 +207,31 @@ def test_png_bomb_is_refused_from_its_header(server):
     assert len(buf.getvalue()) < 1_000_000  # the declared size, not the byte count, sets the cost
     r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), buf.getvalue(), "m.png")
     assert r.status_code == 422 and _fields(r)[0] == "image"
+
+
+def _laughs(levels: int = 8) -> str:
+    """A list whose last item is 9 ** levels leaves, in a few hundred bytes of YAML aliases."""
+    names = "abcdefghij"
+    items = ["&a [" + ",".join(["lol"] * 9) + "]"]
+    items += [f"&{names[k]} [" + ",".join([f"*{names[k - 1]}"] * 9) + "]" for k in range(1, levels)]
+    return "[" + ",".join(items) + "]"
+
+
+@pytest.mark.parametrize("field", ["mode", "negate"])
+def test_billion_laughs_map_yaml_is_refused_at_once(server, field):
+    # Before: the message's repr expanded 43 million leaves (64-97 s and 3-4 GB in `mode`).
+    text = YAML.format(res="0.05", origin="[0, 0, 0]").replace("negate: 0\n", "") + f"{field}: {_laughs()}\n"
+    assert len(text) < 400
+    t0 = time.monotonic()
+    r = _ros_upload(server, text, PGM, timeout=10)
+    assert r.status_code == 422 and time.monotonic() - t0 < 2, (r.status_code, r.text[:300])
+    detail = r.json()["detail"]
+    assert detail["field"] == f"{field}[1][0]"
+    assert (
+        detail["message"]
+        == f"yaml: {field}[1][0]: YAML aliases (*a) are not allowed (line 6, column {len(field) + 49})"
+    )
+    assert len(r.content) < 500 and "lol" not in r.text
 
 
 @pytest.mark.parametrize("filename", ["..", "x" * 300, "a\x00b.pgm", "../../etc/passwd"])
