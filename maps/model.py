@@ -49,7 +49,16 @@ def as_finite(value: object) -> float | None:
 class MapLimits:
     """Size limits a map must respect (they are settings of the service and CLI)."""
 
-    max_cells: int = 40_000_000
+    # 10 million cells (a 158 m square at 5 cm) keep one upload to a few seconds of a
+    # worker. Decoding, checking and building the geometry of a 3162 x 3162 PNG scan took
+    # 1.8 s of CPU, 2.3 s with noise up to max_runs below, a 158 m layout 1.9 s (measured
+    # 2026-12-17); the 40 million allowed before took 6.5 s for a scan, 9.6 s for a layout.
+    max_cells: int = 10_000_000
+    # Separate stretches of blocked cells in the rows of a raster map, each at most one
+    # collision rectangle: the scans we ship have 0.2-1.1 % of their cells start one, so
+    # this is 5 times the noisiest of them at max_cells. A checkerboard has 50 %, and
+    # merging costs about 1.2 us a stretch (a 6000 x 6000 one: over 20 s and 3 GB).
+    max_runs: int = 500_000
     # Loading costs about 2.3 ms of CPU per feature and a little per vertex (measured
     # 2026-12-15: 5,000 features of 20 vertices, 13 s; 100 of 1,000, 2.5 s), so these
     # bound a layout's worst case to roughly 15 s of one worker.

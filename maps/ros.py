@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import io
+import struct
+import warnings
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,6 +29,10 @@ from trailerplan.maps.model import (
 __all__ = ["load_ros_map", "occupancy_from_image", "ros_map_from_bytes", "unknown_from_image"]
 
 _KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
+
+# The image formats of a map_server map. Pillow would open some forty others, each its own
+# decoder and its own surprises; a map has no use for them.
+_FORMATS = ("PNG", "PPM")  # PPM is Pillow's reader of PGM (and PBM, PPM)
 
 
 def _num(doc: dict[str, Any], key: str, src: str) -> float:
@@ -212,41 +220,121 @@ def _decode_image(
     occ: float,
     free: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    import io
-    import warnings
+    """Decode a map image within the limits: every size is checked before the work it causes.
+
+    Opening reads the header alone; the cells it declares are checked against
+    ``limits.max_cells`` before any pixel is decoded (a 42 kB PNG can declare
+    6000 x 6000). Our check is the binding one, so Pillow's own, process-wide,
+    ``Image.MAX_IMAGE_PIXELS`` is left as the application set it. A PNG whose
+    compressed data ends early would decode without complaint, its missing
+    rows black, so its data is measured first; a short PGM Pillow refuses
+    itself (``ImageFile.LOAD_TRUNCATED_IMAGES`` is off, and we never turn it on).
+    """
+
+    def bad(why: str) -> InvalidMapError:
+        return InvalidMapError(f"image {image_name} {why}", field="image", source=src)
 
     try:
         with warnings.catch_warnings():
             # Our own cell limit, checked on the header below, is the one that applies.
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            img = Image.open(io.BytesIO(data))
+            img = Image.open(io.BytesIO(data), formats=_FORMATS)
     except Image.DecompressionBombError:
-        raise InvalidMapError(
-            f"image {image_name} declares more pixels than any map may have (limit {limits.max_cells} cells)",
-            field="image",
-            source=src,
-        ) from None
-    except (OSError, SyntaxError, ValueError) as exc:
-        raise InvalidMapError(
-            f"image {image_name} cannot be decoded ({exc})", field="image", source=src
-        ) from None
+        raise bad(f"declares more pixels than any map may have (limit {limits.max_cells} cells)") from None
+    except Image.UnidentifiedImageError:
+        if data.startswith(b"\x89PNG\r\n\x1a\n"):
+            raise bad("is a PNG that cannot be read up to its pixel data (malformed or cut short)") from None
+        raise bad("is not a PGM or PNG image") from None
+    except (OSError, SyntaxError, ValueError, struct.error) as exc:
+        raise bad(f"cannot be decoded ({_reason(exc)})") from None
     try:
         with img:
             w, h = img.size
             if w * h > limits.max_cells:
-                raise InvalidMapError(
-                    f"image {image_name} has {w * h} cells, over the limit of {limits.max_cells}",
-                    field="image",
-                    source=src,
-                )
+                raise bad(f"has {w} x {h} = {w * h} cells, over the limit of {limits.max_cells}")
+            short = _png_shortfall(data) if img.format == "PNG" else None
+            if short is not None:
+                raise bad(short)
             img.load()
             alpha = np.asarray(img.getchannel("A")) if "A" in img.getbands() else None
             grey = np.asarray(img.convert("L"))
     except InvalidMapError:
         raise
-    except (OSError, SyntaxError, ValueError) as exc:
-        why = "is truncated" if "truncated" in str(exc).lower() else f"cannot be decoded ({exc})"
-        raise InvalidMapError(f"image {image_name} {why}", field="image", source=src) from None
+    except (OSError, SyntaxError, ValueError, struct.error, zlib.error) as exc:
+        why = "is truncated" if "truncated" in str(exc).lower() else f"cannot be decoded ({_reason(exc)})"
+        raise bad(why) from None
     if grey.size == 0:
-        raise InvalidMapError(f"image {image_name} is empty", field="image", source=src)
-    return _classify(grey, negate, occ, free, alpha)
+        raise bad("is empty")
+    blocked, unknown = _classify(grey, negate, occ, free, alpha)
+    runs = _runs(blocked)
+    if runs > limits.max_runs:
+        raise bad(
+            f"has {runs} separate stretches of blocked cells, over the limit of {limits.max_runs} "
+            "(noise or dithering, not a map: each stretch becomes a collision shape)"
+        )
+    return blocked, unknown
+
+
+def _reason(exc: BaseException) -> str:
+    # Pillow's messages are its own, but may carry header fields: never at length.
+    text = str(exc) or type(exc).__name__
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _runs(blocked: np.ndarray) -> int:
+    """Stretches of blocked cells, row by row: the most rectangles ``merge_rectangles`` can make."""
+    starts = blocked[:, 1:] & ~blocked[:, :-1]
+    return int(np.count_nonzero(starts) + np.count_nonzero(blocked[:, 0]))
+
+
+# Channels of each PNG colour type: grey, -, RGB, palette, grey + alpha, -, RGBA.
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}
+# The seven passes of Adam7 interlacing: (first column, first row, column step, row step).
+_ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
+# Decompressed bytes looked at per step while a PNG's data is measured (the rest is dropped).
+_PIECE = 1 << 20
+
+
+def _png_shortfall(data: bytes) -> str | None:
+    """``None`` if a PNG's compressed data holds every row its header declares, else what it holds.
+
+    Pillow stops without complaint where the compressed stream ends and leaves
+    the rows after it black, so a PNG declaring 6000 x 6000 that carries one row
+    would load as a map of 36 million cells, nearly all blocked. The data is
+    decompressed here in pieces, each kept only long enough to be counted.
+    Anything malformed is left for Pillow to report.
+    """
+    view = memoryview(data)
+    expected = row = interlace = 0
+    got, pos, seen = 0, 8, False
+    inflate = zlib.decompressobj()
+    while pos + 8 <= len(view) and not inflate.eof:
+        length, kind = struct.unpack(">I4s", view[pos : pos + 8])
+        body = view[pos + 8 : pos + 8 + length]
+        if kind == b"IHDR" and len(body) == 13:
+            w, h, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", body)
+            bits = depth * _PNG_CHANNELS.get(colour, 4)
+            row = 1 + (w * bits + 7) // 8  # a filter byte, then the pixels
+            passes = _ADAM7 if interlace else ((0, 0, 1, 1),)
+            for x0, y0, dx, dy in passes:
+                pw, ph = -(-(w - x0) // dx), -(-(h - y0) // dy)
+                if pw > 0 and ph > 0:
+                    expected += ph * (1 + (pw * bits + 7) // 8)
+        elif kind == b"IDAT":
+            if not expected:
+                return None
+            seen = True
+            chunk: bytes | memoryview = body
+            while chunk and got < expected:
+                got += len(inflate.decompress(chunk, _PIECE))
+                chunk = inflate.unconsumed_tail
+            if got >= expected:
+                return None
+        elif seen or kind == b"IEND":
+            break  # the image data is one run of IDAT chunks
+        pos += 12 + length
+    if not expected:
+        return None
+    if interlace:
+        return f"is truncated: its data ends after {got} of the {expected} bytes its header declares"
+    return f"is truncated: its data holds {got // row} of the {expected // row} rows its header declares"

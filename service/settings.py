@@ -23,7 +23,7 @@ class Settings(BaseSettings):
     workers: int = Field(default_factory=lambda: max(1, os.cpu_count() or 1), ge=1, le=64)
     queue_size: int = Field(16, ge=1, description="plans waiting or running before 503")
     max_body_bytes: int = Field(20_000_000, ge=1024)
-    max_map_cells: int = Field(40_000_000, ge=100, le=1_000_000_000)
+    max_map_cells: int = Field(10_000_000, ge=100, le=1_000_000_000)
     max_map_features: int = Field(5_000, ge=1, le=100_000)
     max_map_vertices: int = Field(100_000, ge=4, le=10_000_000)
     default_time_limit: float = Field(5.0, gt=0)

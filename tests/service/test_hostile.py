@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import threading
 import time
+from collections.abc import Iterator
 
 import httpx
 import pytest
@@ -234,6 +236,83 @@ def test_billion_laughs_map_yaml_is_refused_at_once(server, field):
     assert len(r.content) < 500 and "lol" not in r.text
 
 
+def _png(w: int, h: int, rows: list[bytes]) -> bytes:
+    """An 8-bit grey PNG of the given filtered rows (each with its filter byte), in one zlib stream."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    z = zlib.compressobj(9)
+    data = b"".join(z.compress(r) for r in rows) + z.flush()
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", data) + chunk(b"IEND", b"")
+
+
+def _checkerboard(n: int) -> bytes:
+    a, b = b"\0" + bytes([0, 254] * (n // 2)), b"\0" + bytes([254, 0] * (n // 2))
+    return _png(n, n, [a if r % 2 else b for r in range(n)])
+
+
+@contextlib.contextmanager
+def _health_watch(server) -> Iterator[list[float]]:
+    """Poll /health every 50 ms while the block runs; yields the latencies."""
+    latencies: list[float] = []
+    done = threading.Event()
+
+    def poll() -> None:
+        with httpx.Client(timeout=5) as c:
+            while not done.is_set():
+                t0 = time.perf_counter()
+                c.get(server.url + "/health")
+                latencies.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+
+    t = threading.Thread(target=poll)
+    t.start()
+    try:
+        yield latencies
+    finally:
+        done.set()
+        t.join()
+
+
+def test_checkerboard_png_bombs_are_refused_from_the_header_and_planning_goes_on(server):
+    # 42 kB declaring 6000 x 6000. Before: 45-61 s then a MemoryError per upload, and two
+    # of them took both workers, so no plan was answered meanwhile.
+    png = _checkerboard(6000)
+    assert len(png) < 50_000
+    yaml_text = YAML.format(res="0.05", origin="[0, 0, 0]")
+    with _health_watch(server) as latencies:
+        for _ in range(2):
+            t0 = time.monotonic()
+            r = _ros_upload(server, yaml_text, png, "m.png", timeout=10)
+            assert r.status_code == 422 and time.monotonic() - t0 < 2, (r.status_code, r.text[:300])
+            assert r.json()["detail"]["field"] == "image"
+            assert (
+                "has 6000 x 6000 = 36000000 cells, over the limit of 10000000"
+                in r.json()["detail"]["message"]
+            )
+        t0 = time.monotonic()
+        r = httpx.post(server.url + "/plan", json=body(options={"time_limit": 2}), timeout=30)
+        assert r.status_code == 200 and r.json()["status"] == "solved"
+        assert time.monotonic() - t0 < 10
+    assert len(latencies) >= 2 and max(latencies) < 0.2, latencies
+
+
+@pytest.mark.parametrize(
+    ("side", "message"),
+    [(6000, "over the limit of 10000000"), (3000, "is truncated: its data holds 1 of the 3000 rows")],
+)
+def test_png_carrying_one_row_is_refused_naming_image(server, side, message):
+    # Before: accepted (201) as a map of 36 million cells, all but one row black.
+    png = _png(side, side, [b"\0" + bytes([254] * side)])
+    r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), png, "m.png", timeout=10)
+    assert r.status_code == 422, (r.status_code, r.text[:300])
+    assert r.json()["detail"]["field"] == "image" and message in r.json()["detail"]["message"]
+
+
 @pytest.mark.parametrize("filename", ["..", "x" * 300, "a\x00b.pgm", "../../etc/passwd"])
 def test_odd_image_filenames_are_harmless(server, filename):
     # The image is valid whatever its name: the name is replaced, never used as a path.
@@ -334,10 +413,8 @@ def _state(pid: int) -> str:
         return "zombie"
 
 
-def test_large_layout_upload_does_not_block_health(server):
-    # 316 m square: ~40 million cells to rasterise, seconds of CPU, all in a worker.
-    side = 316
-    layout = {
+def _square_layout(side: float) -> dict:
+    return {
         "type": "FeatureCollection",
         "features": [
             {
@@ -350,28 +427,16 @@ def test_large_layout_upload_does_not_block_health(server):
             }
         ],
     }
-    latencies: list[float] = []
-    done = threading.Event()
 
-    def poll() -> None:
-        with httpx.Client(timeout=5) as c:
-            while not done.is_set():
-                t0 = time.perf_counter()
-                c.get(server.url + "/health")
-                latencies.append(time.perf_counter() - t0)
-                time.sleep(0.05)
 
-    t = threading.Thread(target=poll)
-    t.start()
-    try:
+def test_large_layout_upload_does_not_block_health(server):
+    # 120 m square: 5.8 million cells to rasterise, about 1.5 s of CPU, all in a worker.
+    with _health_watch(server) as latencies:
         t0 = time.perf_counter()
-        r = httpx.post(server.url + "/maps", json=layout, timeout=120)
+        r = httpx.post(server.url + "/maps", json=_square_layout(120), timeout=120)
         upload_s = time.perf_counter() - t0
-    finally:
-        done.set()
-        t.join()
     assert r.status_code == 201, r.text[:300]
-    assert r.json()["size_cells"] == {"width": 6320, "height": 6320}  # 316 m / 0.05 m
+    assert r.json()["size_cells"] == {"width": 2400, "height": 2400}  # 120 m / 0.05 m
     assert (
         upload_s > 0.5 and len(latencies) >= 5
     )  # the upload was real work, and health was polled through it
@@ -463,25 +528,12 @@ def test_plan_retention_keeps_the_newest(tmp_path):
 
 
 def test_a_request_over_the_memory_cap_is_a_422_and_the_worker_lives_on(tmp_path):
-    # A 316 m layout needs about 2.2 GB to rasterise (measured); the cap here is 1 GiB.
-    srv = Server(tmp_path, workers=1, worker_memory_mb=1024).start()
+    # A 316 m layout needs about 2.2 GB to rasterise (measured); the cap here is 1 GiB. The
+    # cell limit is raised so that memory is what stops it.
+    srv = Server(tmp_path, workers=1, worker_memory_mb=1024, max_map_cells=40_000_000).start()
     try:
         pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
-        side = 316
-        layout = {
-            "type": "FeatureCollection",
-            "features": [
-                {
-                    "type": "Feature",
-                    "properties": {"role": "boundary"},
-                    "geometry": {
-                        "type": "Polygon",
-                        "coordinates": [[[0, 0], [side, 0], [side, side], [0, side], [0, 0]]],
-                    },
-                }
-            ],
-        }
-        r = httpx.post(srv.url + "/maps", json=layout, timeout=120)
+        r = httpx.post(srv.url + "/maps", json=_square_layout(316), timeout=120)
         assert r.status_code == 422 and r.json()["detail"]["field"] == "body"
         assert "1024 MiB" in r.json()["detail"]["message"]
         assert httpx.post(srv.url + "/plan", json=body(), timeout=60).json()["status"] == "solved"
