@@ -262,17 +262,29 @@ def rasterize(
         empty = np.zeros(shape, dtype=bool)
         return empty, empty.copy()
     shapely.prepare(geom)
-    X, Y = np.meshgrid(xs, ys)
-    centre_in = shapely.contains_xy(geom, X, Y) | shapely.intersects_xy(geom, X, Y)
     edge = shapely.boundary(geom)
-    near = np.zeros(shape, dtype=bool)
+    shapely.prepare(edge)
     half_diag = res * math.sqrt(2) / 2 * (1 + 1e-9)
     # Only cells whose box meets the boundary's buffered outline need the distance test.
     band = shapely.buffer(edge, half_diag, quad_segs=2)
     shapely.prepare(band)
-    cand = shapely.intersects_xy(band, X, Y)
-    if cand.any():
-        shapely.prepare(edge)
-        pts = shapely.points(X[cand], Y[cand])
-        near[cand] = shapely.dwithin(edge, pts, half_diag)
-    return centre_in | near, centre_in & ~near
+    touched = np.empty(shape, dtype=bool)
+    inside = np.empty(shape, dtype=bool)
+    # A block of rows at a time: one GEOS call over a whole 10-million-cell raster runs
+    # for seconds, and an upload's CPU budget (a signal, seen between calls) must be
+    # able to stop it; the coordinate arrays stay small too.
+    step = max(1, _BLOCK_CELLS // w)
+    for r0 in range(0, h, step):
+        X, Y = np.meshgrid(xs, ys[r0 : r0 + step])
+        centre_in = shapely.contains_xy(geom, X, Y) | shapely.intersects_xy(geom, X, Y)
+        near = np.zeros(X.shape, dtype=bool)
+        cand = shapely.intersects_xy(band, X, Y)
+        if cand.any():
+            near[cand] = shapely.dwithin(edge, shapely.points(X[cand], Y[cand]), half_diag)
+        touched[r0 : r0 + step] = centre_in | near
+        inside[r0 : r0 + step] = centre_in & ~near
+    return touched, inside
+
+
+# Cells tested per block of rows in rasterize (tens of milliseconds of GEOS each).
+_BLOCK_CELLS = 1 << 18

@@ -35,6 +35,9 @@ class Settings(BaseSettings):
         le=1_048_576,
         description="address-space cap of each planning worker (MiB); 0 or unset: none",
     )
+    upload_cpu_s: float = Field(
+        5.0, gt=0, le=3600, description="CPU seconds one map upload may use in its worker before a 422"
+    )
     max_trailers: int = Field(16, ge=0, le=64, description="trailers a train may have")
     docs_require_key: bool = Field(
         False, description="with an API key: /openapi.json wants it too, and /docs and /redoc are off"

@@ -52,7 +52,8 @@ def _map_name(raw: Any) -> str:
 async def post_map(request: Request, rt: RuntimeDep) -> Any:
     """Store a GeoJSON layout (JSON body) or a map_server YAML plus its image (multipart).
 
-    Decoding, rasterising and validating run in the worker pool, never on the event loop.
+    Decoding, rasterising and validating run in the worker pool, never on the event loop,
+    within ``upload_cpu_s`` of the worker's CPU and its memory cap (past either: 422).
     """
     if request.headers.get("content-type", "").startswith("multipart/form-data"):
         form = await request.form()
@@ -63,9 +64,11 @@ async def post_map(request: Request, rt: RuntimeDep) -> Any:
         image_bytes = await image_part.read()  # type: ignore[union-attr]
         name = _map_name(form.get("name") or Path(str(getattr(yaml_part, "filename", "") or "map")).stem)
         image_name = getattr(image_part, "filename", None)
-        result = await rt.pool.run(ros_upload_job, yaml_bytes, image_bytes, image_name, name)
+        result = await rt.pool.run(
+            ros_upload_job, yaml_bytes, image_bytes, image_name, name, rt.settings.upload_cpu_s
+        )
     else:
-        result = await rt.pool.run(geojson_upload_job, await request.body())
+        result = await rt.pool.run(geojson_upload_job, await request.body(), rt.settings.upload_cpu_s)
     if "error" in result:
         return JSONResponse(input_error_body(result["error"], request_id(request)), 422)
     summary, files = result["ok"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import signal
@@ -182,6 +183,7 @@ YAML = (
         ("origin 1e308", YAML.format(res="0.05", origin="[1e308, -1e308, 0]"), PGM, "origin"),
         ("resolution of 300 digits", YAML.format(res="9" * 300, origin="[0, 0, 0]"), PGM, "resolution"),
         ("5000-digit origin", YAML.format(res="0.05", origin="[" + "9" * 5000 + ", 0, 0]"), PGM, None),
+        ("100 kB of YAML", YAML.format(res="0.05", origin="[0, 0, 0]") + "#" * 100_000 + "\n", PGM, "yaml"),
         (
             "PGM bomb 100000x100000",
             YAML.format(res="0.05", origin="[0, 0, 0]"),
@@ -443,6 +445,58 @@ def test_large_layout_upload_does_not_block_health(server):
     assert max(latencies) < 0.2, max(latencies)
 
 
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+
+
+def test_an_upload_over_its_cpu_budget_is_a_422_and_the_worker_serves_on(tmp_path):
+    srv = Server(tmp_path, workers=1, upload_cpu_s=0.3).start()
+    try:
+        _warm(srv)
+        pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
+        before = _rss_mb(pids[0])
+        from PIL import Image
+
+        scan = io.BytesIO()
+        Image.new("L", (3000, 3000), 254).save(scan, format="PNG")  # 9 million free cells
+        uploads = [
+            # (what, how it is sent, the field named): each needs over a second of CPU
+            ("layout", lambda: httpx.post(srv.url + "/maps", json=_square_layout(120), timeout=60), "body"),
+            (
+                "scan",
+                lambda: _ros_upload(
+                    srv, YAML.format(res="0.05", origin="[0, 0, 0]"), scan.getvalue(), "m.png"
+                ),
+                "image",
+            ),
+        ]
+        with _health_watch(srv) as latencies:
+            for what, send, field in uploads:
+                t0 = time.monotonic()
+                r = send()
+                assert r.status_code == 422, (what, r.status_code, r.text[:300])
+                assert time.monotonic() - t0 < 3, what
+                detail = r.json()["detail"]
+                assert detail["field"] == field, (what, detail)
+                assert (
+                    "needs more than the 0.3 s of CPU an upload may use (TRAILERPLAN_UPLOAD_CPU_S)"
+                    in detail["message"]
+                ), (what, detail)
+        assert max(latencies) < 0.2, latencies
+        # The worker was not replaced, and holds no more than it did before.
+        health = httpx.get(srv.url + "/health", timeout=5).json()["pool"]
+        assert health["worker_pids"] == pids and health["restarts"] == 0 and health["state"] == "ok"
+        assert _rss_mb(pids[0]) < before + 150, (before, _rss_mb(pids[0]))
+        r = httpx.post(srv.url + "/plan", json=body(), timeout=60)
+        assert r.status_code == 200 and r.json()["status"] == "solved"
+        # A small upload fits the budget.
+        r = _ros_upload(srv, YAML.format(res="0.05", origin="[0, 0, 0]"), PGM)
+        assert r.status_code == 201, r.text[:300]
+    finally:
+        srv.stop()
+
+
 def test_default_time_limit_is_capped_and_a_larger_one_refused(tmp_path):
     srv = Server(tmp_path, workers=1, max_time_limit=0.5).start()
     try:
@@ -529,13 +583,18 @@ def test_plan_retention_keeps_the_newest(tmp_path):
 
 def test_a_request_over_the_memory_cap_is_a_422_and_the_worker_lives_on(tmp_path):
     # A 316 m layout needs about 2.2 GB to rasterise (measured); the cap here is 1 GiB. The
-    # cell limit is raised so that memory is what stops it.
-    srv = Server(tmp_path, workers=1, worker_memory_mb=1024, max_map_cells=40_000_000).start()
+    # cell and CPU limits are raised so that memory is what stops it.
+    srv = Server(
+        tmp_path, workers=1, worker_memory_mb=1024, max_map_cells=40_000_000, upload_cpu_s=120
+    ).start()
     try:
         pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
         r = httpx.post(srv.url + "/maps", json=_square_layout(316), timeout=120)
         assert r.status_code == 422 and r.json()["detail"]["field"] == "body"
-        assert "1024 MiB" in r.json()["detail"]["message"]
+        assert r.json()["detail"]["message"] == (
+            "body: decoding and checking this map needs more memory than a worker may use "
+            "(1024 MiB: TRAILERPLAN_WORKER_MEMORY_MB)"
+        )
         assert httpx.post(srv.url + "/plan", json=body(), timeout=60).json()["status"] == "solved"
         health = httpx.get(srv.url + "/health", timeout=5).json()["pool"]
         assert health["worker_pids"] == pids and health["restarts"] == 0
