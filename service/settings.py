@@ -24,7 +24,7 @@ class Settings(BaseSettings):
     workers: int = Field(default_factory=lambda: max(1, os.cpu_count() or 1), ge=1, le=64)
     queue_size: int = Field(16, ge=1, description="plans waiting or running before 503")
     max_body_bytes: int = Field(20_000_000, ge=1024)
-    max_map_cells: int = Field(40_000_000, ge=100, le=1_000_000_000)
+    max_map_cells: int = Field(10_000_000, ge=100, le=1_000_000_000)
     max_map_features: int = Field(5_000, ge=1, le=100_000)
     max_map_vertices: int = Field(100_000, ge=4, le=10_000_000)
     default_time_limit: float = Field(5.0, gt=0)
@@ -38,6 +38,9 @@ class Settings(BaseSettings):
         ge=768,  # below this a worker cannot even import its libraries
         le=1_048_576,
         description="address-space cap of each planning worker (MiB); 0 or unset: none",
+    )
+    upload_cpu_s: float = Field(
+        5.0, gt=0, le=3600, description="CPU seconds one map upload may use in its worker before a 422"
     )
     max_trailers: int = Field(16, ge=0, le=64, description="trailers a train may have")
     docs_require_key: bool = Field(

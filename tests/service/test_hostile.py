@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import signal
 import threading
 import time
+from collections.abc import Iterator
 
 import httpx
 import pytest
@@ -32,9 +35,16 @@ def body(**over) -> dict:
     return doc
 
 
+def _warm(srv: Server) -> None:
+    """Wait until a worker answers: /health is up before the workers have warmed up."""
+    r = httpx.post(srv.url + "/maps", files={"yaml": ("m.yaml", b"[]"), "image": ("m.pgm", b"")}, timeout=120)
+    assert r.status_code == 422 and "must be a YAML mapping" in r.text
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     srv = Server(tmp_path_factory.mktemp("hostile"), workers=2, max_body_bytes=2_000_000).start()
+    _warm(srv)
     yield srv
     srv.stop()
 
@@ -149,11 +159,13 @@ def test_map_upload_rejects_hostile_json(server, case, raw):
     assert _fields(r)[0] is not None
 
 
-def _ros_upload(server, yaml_text: str, image: bytes, filename: str = "m.pgm") -> httpx.Response:
+def _ros_upload(
+    server, yaml_text: str, image: bytes, filename: str = "m.pgm", timeout: float = 60
+) -> httpx.Response:
     return httpx.post(
         server.url + "/maps",
         files={"yaml": ("m.yaml", yaml_text.encode()), "image": (filename, image)},
-        timeout=60,
+        timeout=timeout,
     )
 
 
@@ -171,6 +183,7 @@ YAML = (
         ("origin 1e308", YAML.format(res="0.05", origin="[1e308, -1e308, 0]"), PGM, "origin"),
         ("resolution of 300 digits", YAML.format(res="9" * 300, origin="[0, 0, 0]"), PGM, "resolution"),
         ("5000-digit origin", YAML.format(res="0.05", origin="[" + "9" * 5000 + ", 0, 0]"), PGM, None),
+        ("100 kB of YAML", YAML.format(res="0.05", origin="[0, 0, 0]") + "#" * 100_000 + "\n", PGM, "yaml"),
         (
             "PGM bomb 100000x100000",
             YAML.format(res="0.05", origin="[0, 0, 0]"),
@@ -198,6 +211,108 @@ def test_png_bomb_is_refused_from_its_header(server):
     assert len(buf.getvalue()) < 1_000_000  # the declared size, not the byte count, sets the cost
     r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), buf.getvalue(), "m.png")
     assert r.status_code == 422 and _fields(r)[0] == "image"
+
+
+def _laughs(levels: int = 8) -> str:
+    """A list whose last item is 9 ** levels leaves, in a few hundred bytes of YAML aliases."""
+    names = "abcdefghij"
+    items = ["&a [" + ",".join(["lol"] * 9) + "]"]
+    items += [f"&{names[k]} [" + ",".join([f"*{names[k - 1]}"] * 9) + "]" for k in range(1, levels)]
+    return "[" + ",".join(items) + "]"
+
+
+@pytest.mark.parametrize("field", ["mode", "negate"])
+def test_billion_laughs_map_yaml_is_refused_at_once(server, field):
+    # Before: the message's repr expanded 43 million leaves (64-97 s and 3-4 GB in `mode`).
+    text = YAML.format(res="0.05", origin="[0, 0, 0]").replace("negate: 0\n", "") + f"{field}: {_laughs()}\n"
+    assert len(text) < 400
+    t0 = time.monotonic()
+    r = _ros_upload(server, text, PGM, timeout=10)
+    assert r.status_code == 422 and time.monotonic() - t0 < 2, (r.status_code, r.text[:300])
+    detail = r.json()["detail"]
+    assert detail["field"] == f"{field}[1][0]"
+    assert (
+        detail["message"]
+        == f"yaml: {field}[1][0]: YAML aliases (*a) are not allowed (line 6, column {len(field) + 49})"
+    )
+    assert len(r.content) < 500 and "lol" not in r.text
+
+
+def _png(w: int, h: int, rows: list[bytes]) -> bytes:
+    """An 8-bit grey PNG of the given filtered rows (each with its filter byte), in one zlib stream."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    z = zlib.compressobj(9)
+    data = b"".join(z.compress(r) for r in rows) + z.flush()
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", data) + chunk(b"IEND", b"")
+
+
+def _checkerboard(n: int) -> bytes:
+    a, b = b"\0" + bytes([0, 254] * (n // 2)), b"\0" + bytes([254, 0] * (n // 2))
+    return _png(n, n, [a if r % 2 else b for r in range(n)])
+
+
+@contextlib.contextmanager
+def _health_watch(server) -> Iterator[list[float]]:
+    """Poll /health every 50 ms while the block runs; yields the latencies."""
+    latencies: list[float] = []
+    done = threading.Event()
+
+    def poll() -> None:
+        with httpx.Client(timeout=5) as c:
+            while not done.is_set():
+                t0 = time.perf_counter()
+                c.get(server.url + "/health")
+                latencies.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+
+    t = threading.Thread(target=poll)
+    t.start()
+    try:
+        yield latencies
+    finally:
+        done.set()
+        t.join()
+
+
+def test_checkerboard_png_bombs_are_refused_from_the_header_and_planning_goes_on(server):
+    # 42 kB declaring 6000 x 6000. Before: 45-61 s then a MemoryError per upload, and two
+    # of them took both workers, so no plan was answered meanwhile.
+    png = _checkerboard(6000)
+    assert len(png) < 50_000
+    yaml_text = YAML.format(res="0.05", origin="[0, 0, 0]")
+    with _health_watch(server) as latencies:
+        for _ in range(2):
+            t0 = time.monotonic()
+            r = _ros_upload(server, yaml_text, png, "m.png", timeout=10)
+            assert r.status_code == 422 and time.monotonic() - t0 < 2, (r.status_code, r.text[:300])
+            assert r.json()["detail"]["field"] == "image"
+            assert (
+                "has 6000 x 6000 = 36000000 cells, over the limit of 10000000"
+                in r.json()["detail"]["message"]
+            )
+        t0 = time.monotonic()
+        r = httpx.post(server.url + "/plan", json=body(options={"time_limit": 2}), timeout=30)
+        assert r.status_code == 200 and r.json()["status"] == "solved"
+        assert time.monotonic() - t0 < 10
+    assert len(latencies) >= 2 and max(latencies) < 0.2, latencies
+
+
+@pytest.mark.parametrize(
+    ("side", "message"),
+    [(6000, "over the limit of 10000000"), (3000, "is truncated: its data holds 1 of the 3000 rows")],
+)
+def test_png_carrying_one_row_is_refused_naming_image(server, side, message):
+    # Before: accepted (201) as a map of 36 million cells, all but one row black.
+    png = _png(side, side, [b"\0" + bytes([254] * side)])
+    r = _ros_upload(server, YAML.format(res="0.05", origin="[0, 0, 0]"), png, "m.png", timeout=10)
+    assert r.status_code == 422, (r.status_code, r.text[:300])
+    assert r.json()["detail"]["field"] == "image" and message in r.json()["detail"]["message"]
 
 
 @pytest.mark.parametrize("filename", ["..", "x" * 300, "a\x00b.pgm", "../../etc/passwd"])
@@ -300,10 +415,8 @@ def _state(pid: int) -> str:
         return "zombie"
 
 
-def test_large_layout_upload_does_not_block_health(server):
-    # 316 m square: ~40 million cells to rasterise, seconds of CPU, all in a worker.
-    side = 316
-    layout = {
+def _square_layout(side: float) -> dict:
+    return {
         "type": "FeatureCollection",
         "features": [
             {
@@ -316,32 +429,72 @@ def test_large_layout_upload_does_not_block_health(server):
             }
         ],
     }
-    latencies: list[float] = []
-    done = threading.Event()
 
-    def poll() -> None:
-        with httpx.Client(timeout=5) as c:
-            while not done.is_set():
-                t0 = time.perf_counter()
-                c.get(server.url + "/health")
-                latencies.append(time.perf_counter() - t0)
-                time.sleep(0.05)
 
-    t = threading.Thread(target=poll)
-    t.start()
-    try:
+def test_large_layout_upload_does_not_block_health(server):
+    # 120 m square: 5.8 million cells to rasterise, about 1.5 s of CPU, all in a worker.
+    with _health_watch(server) as latencies:
         t0 = time.perf_counter()
-        r = httpx.post(server.url + "/maps", json=layout, timeout=120)
+        r = httpx.post(server.url + "/maps", json=_square_layout(120), timeout=120)
         upload_s = time.perf_counter() - t0
-    finally:
-        done.set()
-        t.join()
     assert r.status_code == 201, r.text[:300]
-    assert r.json()["size_cells"] == {"width": 6320, "height": 6320}  # 316 m / 0.05 m
+    assert r.json()["size_cells"] == {"width": 2400, "height": 2400}  # 120 m / 0.05 m
     assert (
         upload_s > 0.5 and len(latencies) >= 5
     )  # the upload was real work, and health was polled through it
     assert max(latencies) < 0.2, max(latencies)
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+
+
+def test_an_upload_over_its_cpu_budget_is_a_422_and_the_worker_serves_on(tmp_path):
+    srv = Server(tmp_path, workers=1, upload_cpu_s=0.3).start()
+    try:
+        _warm(srv)
+        pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
+        before = _rss_mb(pids[0])
+        from PIL import Image
+
+        scan = io.BytesIO()
+        Image.new("L", (3000, 3000), 254).save(scan, format="PNG")  # 9 million free cells
+        uploads = [
+            # (what, how it is sent, the field named): each needs over a second of CPU
+            ("layout", lambda: httpx.post(srv.url + "/maps", json=_square_layout(120), timeout=60), "body"),
+            (
+                "scan",
+                lambda: _ros_upload(
+                    srv, YAML.format(res="0.05", origin="[0, 0, 0]"), scan.getvalue(), "m.png"
+                ),
+                "image",
+            ),
+        ]
+        with _health_watch(srv) as latencies:
+            for what, send, field in uploads:
+                t0 = time.monotonic()
+                r = send()
+                assert r.status_code == 422, (what, r.status_code, r.text[:300])
+                assert time.monotonic() - t0 < 3, what
+                detail = r.json()["detail"]
+                assert detail["field"] == field, (what, detail)
+                assert (
+                    "needs more than the 0.3 s of CPU an upload may use (TRAILERPLAN_UPLOAD_CPU_S)"
+                    in detail["message"]
+                ), (what, detail)
+        assert max(latencies) < 0.2, latencies
+        # The worker was not replaced, and holds no more than it did before.
+        health = httpx.get(srv.url + "/health", timeout=5).json()["pool"]
+        assert health["worker_pids"] == pids and health["restarts"] == 0 and health["state"] == "ok"
+        assert _rss_mb(pids[0]) < before + 150, (before, _rss_mb(pids[0]))
+        r = httpx.post(srv.url + "/plan", json=body(), timeout=60)
+        assert r.status_code == 200 and r.json()["status"] == "solved"
+        # A small upload fits the budget.
+        r = _ros_upload(srv, YAML.format(res="0.05", origin="[0, 0, 0]"), PGM)
+        assert r.status_code == 201, r.text[:300]
+    finally:
+        srv.stop()
 
 
 def test_default_time_limit_is_capped_and_a_larger_one_refused(tmp_path):
@@ -429,27 +582,19 @@ def test_plan_retention_keeps_the_newest(tmp_path):
 
 
 def test_a_request_over_the_memory_cap_is_a_422_and_the_worker_lives_on(tmp_path):
-    # A 316 m layout needs about 2.2 GB to rasterise (measured); the cap here is 1 GiB.
-    srv = Server(tmp_path, workers=1, worker_memory_mb=1024).start()
+    # A 316 m layout needs about 2.2 GB to rasterise (measured); the cap here is 1 GiB. The
+    # cell and CPU limits are raised so that memory is what stops it.
+    srv = Server(
+        tmp_path, workers=1, worker_memory_mb=1024, max_map_cells=40_000_000, upload_cpu_s=120
+    ).start()
     try:
         pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
-        side = 316
-        layout = {
-            "type": "FeatureCollection",
-            "features": [
-                {
-                    "type": "Feature",
-                    "properties": {"role": "boundary"},
-                    "geometry": {
-                        "type": "Polygon",
-                        "coordinates": [[[0, 0], [side, 0], [side, side], [0, side], [0, 0]]],
-                    },
-                }
-            ],
-        }
-        r = httpx.post(srv.url + "/maps", json=layout, timeout=120)
+        r = httpx.post(srv.url + "/maps", json=_square_layout(316), timeout=120)
         assert r.status_code == 422 and r.json()["detail"]["field"] == "body"
-        assert "1024 MiB" in r.json()["detail"]["message"]
+        assert r.json()["detail"]["message"] == (
+            "body: decoding and checking this map needs more memory than a worker may use "
+            "(1024 MiB: TRAILERPLAN_WORKER_MEMORY_MB)"
+        )
         assert httpx.post(srv.url + "/plan", json=body(), timeout=60).json()["status"] == "solved"
         health = httpx.get(srv.url + "/health", timeout=5).json()["pool"]
         assert health["worker_pids"] == pids and health["restarts"] == 0
