@@ -1,8 +1,9 @@
 """The service's own worker functions: map uploads and pictures, run in the planning pool.
 
 Planning itself is :func:`trailerplan.fleet.jobs.run_plan_job`, shared with
-the batch runner and Dask. Input errors come back as plain data,
-``{"error": ...}``, so the server maps them without unpickling exception types.
+the batch runner and Dask. An upload's answer is an :class:`UploadOutcome`
+(frozen, picklable): the checked map, or its input error as data, so the server
+maps it without unpickling exception types.
 
 An upload runs on a budget: ``cpu_s`` seconds of the worker's CPU (the
 ``upload_cpu_s`` setting) and the worker's address-space cap. Past either it
@@ -20,12 +21,13 @@ from __future__ import annotations
 import base64
 import signal
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from trailerplan.errors import InvalidInputError, InvalidMapError, error_info
+from trailerplan.errors import ErrorInfo, InvalidInputError, InvalidMapError, error_info
 from trailerplan.fleet.jobs import worker_state
 from trailerplan.maps.geometry import build_geometry
 from trailerplan.maps.layout import layout_from_bytes
@@ -33,7 +35,14 @@ from trailerplan.maps.refs import MapRef, load_map_ref
 from trailerplan.maps.ros import ros_map_from_bytes
 from trailerplan.maps.summary import map_summary
 
-__all__ = ["geojson_upload_job", "map_image_job", "render_plan_job", "ros_upload_job"]
+__all__ = [
+    "UploadOutcome",
+    "UploadedMap",
+    "geojson_upload_job",
+    "map_image_job",
+    "render_plan_job",
+    "ros_upload_job",
+]
 
 # Longest file name kept from a multipart upload; anything odd is replaced.
 _MAX_FILENAME = 100
@@ -42,8 +51,24 @@ _MAX_FILENAME = 100
 _MAX_MAP_YAML = 64 * 1024
 
 
-def _error(exc: InvalidInputError) -> dict[str, Any]:
-    return {"error": error_info(exc)}
+@dataclass(frozen=True, slots=True)
+class UploadedMap:
+    """An uploaded map, decoded and checked: its summary (as ``GET /maps`` shows it) and its files."""
+
+    summary: Mapping[str, Any]
+    files: Mapping[str, str]
+
+
+@dataclass(frozen=True, slots=True)
+class UploadOutcome:
+    """How an upload ended: the map, or the input error that refused it."""
+
+    map: UploadedMap | None = None
+    error: ErrorInfo | None = None
+
+
+def _error(exc: InvalidInputError) -> UploadOutcome:
+    return UploadOutcome(error=error_info(exc))
 
 
 class _OverBudget(BaseException):
@@ -98,12 +123,12 @@ def _memory_cap() -> str:
     return "no cap" if cap == resource.RLIM_INFINITY else f"{cap // (1024 * 1024)} MiB"
 
 
-def _budgeted(work: Callable[[], dict[str, Any]], cpu_s: float | None, field: str) -> dict[str, Any]:
-    """``work()`` within the upload budget; an input error, or the budget spent, as ``{"error": ...}``."""
+def _budgeted(work: Callable[[], UploadedMap], cpu_s: float | None, field: str) -> UploadOutcome:
+    """``work()`` within the upload budget; an input error, or the budget spent, as the outcome's error."""
     spent = None
     try:
         with _cpu_budget(cpu_s):
-            return work()
+            return UploadOutcome(map=work())
     except InvalidInputError as exc:
         return _error(exc)
     except _OverBudget:
@@ -115,18 +140,18 @@ def _budgeted(work: Callable[[], dict[str, Any]], cpu_s: float | None, field: st
     return _error(InvalidMapError(f"decoding and checking this map needs {spent}", field=field))
 
 
-def geojson_upload_job(body: bytes, cpu_s: float | None = None) -> dict[str, Any]:
+def geojson_upload_job(body: bytes, cpu_s: float | None = None) -> UploadOutcome:
     """Parse and validate an uploaded GeoJSON layout (in a worker), within ``cpu_s`` of CPU.
 
     Returns:
-        ``{"ok": (summary, files)}`` or ``{"error": {...}}``.
+        The checked map, or the input error.
     """
 
-    def work() -> dict[str, Any]:
+    def work() -> UploadedMap:
         m = layout_from_bytes(body, worker_state().limits, name=None, source="upload", field="body")
         summary = map_summary(m, build_geometry(m))
         # It parsed as UTF-8 JSON, so the text decodes; stored as sent.
-        return {"ok": (summary, {"layout.geojson": body.decode("utf-8")})}
+        return UploadedMap(summary, {"layout.geojson": body.decode("utf-8")})
 
     return _budgeted(work, cpu_s, "body")
 
@@ -142,11 +167,11 @@ def _image_name(given: str | None, data: bytes) -> str:
 
 def ros_upload_job(
     yaml_bytes: bytes, image_bytes: bytes, image_name: str | None, name: str, cpu_s: float | None = None
-) -> dict[str, Any]:
+) -> UploadOutcome:
     """Decode and validate an uploaded map_server YAML and image (in a worker), within ``cpu_s`` of CPU.
 
     Returns:
-        ``{"ok": (summary, files)}`` or ``{"error": {...}}``; messages name
+        The checked map, or the input error; messages name
         ``yaml`` or ``image``, never a temporary path.
     """
     if len(yaml_bytes) > _MAX_MAP_YAML:
@@ -154,14 +179,14 @@ def ros_upload_job(
             InvalidMapError(f"is over {_MAX_MAP_YAML} bytes; a map_server YAML is a few lines", field="yaml")
         )
 
-    def work() -> dict[str, Any]:
+    def work() -> UploadedMap:
         # The upload's image is the map's image, whatever file name the YAML gives.
         limits = worker_state().limits
         m = ros_map_from_bytes(yaml_bytes, lambda _: image_bytes, limits, name=name, source="yaml")
         summary = {**map_summary(m, build_geometry(m)), "source": "upload"}
         image = _image_name(image_name, image_bytes)
         files = {"map.yaml": yaml_bytes.decode("utf-8"), image: base64.b64encode(image_bytes).decode()}
-        return {"ok": (summary, files)}
+        return UploadedMap(summary, files)
 
     # The YAML is small (above), so a spent budget is the image's doing.
     return _budgeted(work, cpu_s, "image")

@@ -128,3 +128,20 @@ def test_every_public_name_of_the_root_resolves():
     for name in trailerplan.__all__:
         assert getattr(trailerplan, name) is not None, name
     assert set(trailerplan.__all__) <= set(dir(trailerplan))
+
+
+def test_what_crosses_the_pool_is_typed():
+    # The functions the pool, the batch runner and Dask run: no dict[str, Any] goes in or out.
+    import dataclasses
+    import typing
+
+    from trailerplan.fleet.jobs import PlanJob, run_plan_job
+    from trailerplan.service.work import geojson_upload_job, ros_upload_job
+
+    for fn in (run_plan_job, geojson_upload_job, ros_upload_job):
+        hints = typing.get_type_hints(fn)
+        assert dataclasses.is_dataclass(hints.pop("return")), fn.__name__
+        assert not [k for k, v in hints.items() if typing.get_origin(v) is dict or v is dict], fn.__name__
+    assert typing.get_type_hints(run_plan_job)["job"] is PlanJob
+    for value in (PlanJob, typing.get_type_hints(run_plan_job)["return"]):
+        assert value.__dataclass_params__.frozen, value  # type: ignore[attr-defined]

@@ -80,7 +80,7 @@ def test_no_file_we_ship_uses_anchors():
     # Refusing aliases costs nothing only if none of our own files needs them.
     files = [
         p
-        for folder in ("examples", "maps/bundled", "service/trains", "tests")
+        for folder in ("examples", "maps/data", "service/trains", "tests")
         for p in (REPO / folder).rglob("*")
         if p.suffix in (".yaml", ".yml")
     ]

@@ -72,9 +72,10 @@ async def post_map(request: Request, rt: RuntimeDep) -> Any:
         )
     else:
         result = await rt.pool.run(geojson_upload_job, await request.body(), rt.settings.upload_cpu_s)
-    if "error" in result:
-        return JSONResponse(input_error_body(result["error"], request_id(request)), 422)
-    summary, files = result["ok"]
+    if result.error is not None:
+        return JSONResponse(input_error_body(result.error, request_id(request)), 422)
+    assert result.map is not None  # no error: the checked map
+    summary, files = dict(result.map.summary), dict(result.map.files)
     ident = await run_in_threadpool(rt.store.add_map, summary["name"], summary["kind"], summary, files)
     return MapOut(**{**summary, "id": ident, "source": f"stored:{ident}", "read_only": False})
 
