@@ -1,8 +1,11 @@
 """GeoJSON obstacle layouts in metres.
 
 A FeatureCollection of Polygon/MultiPolygon features. ``properties.role`` is
-``obstacle`` (the default), ``keepout`` (blocks like an obstacle) or
-``boundary`` (at most one: the free space lies inside it). Without a
+``obstacle`` (the default), ``keepout`` (blocks like an obstacle),
+``boundary`` (at most one: the free space lies inside it), or a traffic rule
+that blocks nothing: ``one_way`` (with ``yaw``, the direction of travel in
+radians: inside it the tractor heads within ±90° of it) or ``speed_limit``
+(with ``max_speed_mps``: no faster while any body overlaps it). Without a
 boundary the free space is the features' bounding box grown by
 ``LAYOUT_MARGIN``. Rings must be closed, have four or more points and not
 cross themselves: a self-intersecting ring is rejected, not repaired, since a
@@ -25,8 +28,12 @@ from trailerplan.errors import InvalidMapError, shown
 from trailerplan.maps.model import (
     DEFAULT_LIMITS,
     MAX_COORDINATE,
+    MAX_ZONE_SPEED,
+    MIN_ZONE_SPEED,
+    ZONE_KINDS,
     GridMap,
     MapLimits,
+    Zone,
     as_finite,
     cell_half_diagonal,
 )
@@ -34,7 +41,7 @@ from trailerplan.maps.model import (
 __all__ = ["LAYOUT_MARGIN", "layout_from_bytes", "layout_from_geojson", "load_layout", "rasterize"]
 
 LAYOUT_MARGIN = 2.0
-_ROLES = ("obstacle", "keepout", "boundary")
+_ROLES = ("obstacle", "keepout", "boundary", "one_way", "speed_limit")
 
 
 def load_layout(path: str | Path, limits: MapLimits = DEFAULT_LIMITS, name: str | None = None) -> GridMap:
@@ -131,6 +138,37 @@ def _polygon(coords: Any, where: str, src: str) -> shapely.Polygon:
     return poly
 
 
+def _zone(role: str, label: str, shape: shapely.Geometry, props: dict, where: str, src: str) -> Zone:
+    """A ``one_way`` or ``speed_limit`` feature's rule, its value checked."""
+    if role == "one_way":
+        yaw = props.get("yaw")
+        v = as_finite(yaw)
+        if v is None:
+            raise InvalidMapError(
+                f"a one-way zone needs a finite yaw (rad, the direction of travel), got {shown(yaw)}",
+                field=f"{where}.properties.yaw",
+                source=src,
+            )
+        if abs(v) > 2 * math.pi:
+            raise InvalidMapError(
+                f"yaw is in radians and must lie within [-2π, 2π], got {v:g}"
+                f" (if that was degrees: {math.radians(v):.4f} rad)",
+                field=f"{where}.properties.yaw",
+                source=src,
+            )
+        return Zone("one_way", label, shape, yaw=v)
+    limit = props.get("max_speed_mps")
+    v = as_finite(limit)
+    if v is None or not MIN_ZONE_SPEED <= v <= MAX_ZONE_SPEED:
+        raise InvalidMapError(
+            f"a speed zone needs max_speed_mps, a speed in [{MIN_ZONE_SPEED:g}, {MAX_ZONE_SPEED:g}] m/s,"
+            f" got {shown(limit)}",
+            field=f"{where}.properties.max_speed_mps",
+            source=src,
+        )
+    return Zone("speed_limit", label, shape, max_speed_mps=v)
+
+
 def layout_from_geojson(
     doc: Any, limits: MapLimits = DEFAULT_LIMITS, *, name: str = "inline", source: str = "inline"
 ) -> GridMap:
@@ -153,6 +191,7 @@ def layout_from_geojson(
         )
     blocking: list[shapely.Geometry] = []
     named: list[tuple[str, str, shapely.Geometry]] = []
+    zones: list[Zone] = []
     boundary: shapely.Geometry | None = None
     vertices = 0
     for i, f in enumerate(feats):
@@ -196,6 +235,9 @@ def layout_from_geojson(
                 [_polygon(c, f"{where}.geometry.polygons[{k}]", src) for k, c in enumerate(coords)]
             )
         label = props.get("name") or props.get("id") or f.get("id") or where
+        if role in ZONE_KINDS:
+            zones.append(_zone(str(role), str(label)[:120], shape, props, where, src))
+            continue
         named.append((str(label)[:120], str(role), shape))
         if role == "boundary":
             if boundary is not None:
@@ -247,6 +289,7 @@ def layout_from_geojson(
         obstacles=blocked_geom,
         feature_count=len(feats),
         features=tuple(named),
+        zones=tuple(zones),
     )
 
 

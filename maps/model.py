@@ -26,6 +26,7 @@ __all__ = [
     "MIN_RESOLUTION",
     "GridMap",
     "MapLimits",
+    "Zone",
     "as_finite",
     "cell_half_diagonal",
 ]
@@ -73,6 +74,41 @@ DEFAULT_LIMITS = MapLimits()
 
 
 @dataclass(frozen=True, slots=True, eq=False)
+class Zone:
+    """A traffic rule on part of the floor: a one-way zone or a speed limit.
+
+    Attributes:
+        kind: ``one_way`` (the tractor's heading within ±90° of ``yaw`` wherever its axle
+            centre is inside) or ``speed_limit`` (no faster than ``max_speed_mps`` while
+            any body of the train overlaps it).
+        name: The feature's name, for messages and pictures.
+        area: The zone's polygon (map frame, m).
+        yaw: A one-way zone's direction of travel (rad).
+        max_speed_mps: A speed zone's limit (m/s).
+    """
+
+    kind: str
+    name: str
+    area: shapely.Geometry
+    yaw: float | None = None
+    max_speed_mps: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ZONE_KINDS:
+            raise ValueError(f"unknown zone kind {self.kind!r}")
+        if (self.kind == "one_way") != (self.yaw is not None):
+            raise ValueError("a one-way zone, and only one, has a yaw")
+        if (self.kind == "speed_limit") != (self.max_speed_mps is not None):
+            raise ValueError("a speed zone, and only one, has a limit")
+
+
+ZONE_KINDS = ("one_way", "speed_limit")
+# Speed limits a zone may set (m/s): a walking pace's tenth up to well past any tugger's top speed.
+MIN_ZONE_SPEED = 0.01
+MAX_ZONE_SPEED = 20.0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
 class GridMap:
     """A loaded, validated map.
 
@@ -91,6 +127,7 @@ class GridMap:
             error messages that name what a pose hits (empty for rasters).
         unknown: (H, W) bool, a raster's unknown cells (a subset of ``blocked``),
             or ``None``; pictures draw them apart from obstacles.
+        zones: Traffic rules: one-way zones and speed limits (:class:`Zone`).
     """
 
     name: str
@@ -105,6 +142,7 @@ class GridMap:
     feature_count: int = field(default=0)
     features: tuple[tuple[str, str, shapely.Geometry], ...] = ()
     unknown: np.ndarray | None = None
+    zones: tuple[Zone, ...] = ()
 
     @property
     def shape(self) -> tuple[int, int]:

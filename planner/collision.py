@@ -69,6 +69,18 @@ def _prism_object(tri: np.ndarray) -> fcl.CollisionObject:
     return fcl.CollisionObject(fcl.Convex(verts, 5, _PRISM_FACES), fcl.Transform())
 
 
+def _one_way_rasters(grid_map: GridMap) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Each one-way zone's name, the (H, W) cells it touches, and its direction of travel (unit)."""
+    from trailerplan.maps.layout import rasterize
+
+    out = []
+    for zone in grid_map.zones:
+        if zone.kind == "one_way" and zone.yaw is not None:
+            touched, _ = rasterize(zone.area, grid_map.origin, grid_map.resolution, grid_map.shape)
+            out.append((zone.name, touched, np.array([math.cos(zone.yaw), math.sin(zone.yaw)])))
+    return out
+
+
 class CollisionWorld:
     """Checks train poses against one map for one train.
 
@@ -110,6 +122,7 @@ class CollisionWorld:
         self._limits = np.asarray(train.max_hitch_angles, dtype=float)
         # Unclearanced body rectangles for the self-overlap test: front, rear, half width.
         self._shape = np.array([[b.front, b.rear, b.width / 2] for b in train.bodies])
+        self._one_way = _one_way_rasters(grid_map)
 
     def _size_bodies(self, clearance: float) -> None:
         """Every body grown by ``clearance`` (m): its FCL box and the discs the pre-check uses.
@@ -289,10 +302,14 @@ class CollisionWorld:
             if ok.any():
                 idx = np.flatnonzero(ok)
                 ok[idx] = ~self.map_hits(poses[idx]).any(axis=1)
+            if self._one_way:
+                ok &= ~self.against_one_way(poses)
             return ok
         ok, state, centres = _screen(
             poses, self._limits, self._shape, self._pairs, self._pair_reach, *self._precheck_args()
         )
+        if self._one_way:
+            ok &= ~self.against_one_way(poses)  # before FCL: a wrong-way pose needs no FCL call
         self.stats.bodies += int((state >= 0).sum())
         self.stats.pre_free += int((state == _FREE).sum())
         self.stats.pre_hit += int((state == _HIT).sum())
@@ -303,6 +320,39 @@ class CollisionWorld:
                 ok[k] = not self._fcl_hit(int(v), centres[k, v, 0], centres[k, v, 1], poses[k, v, 2])
         self.stats.fcl += calls
         return ok
+
+    def against_one_way(self, poses: np.ndarray) -> np.ndarray:
+        """(M,) bool: whether the tractor heads against a one-way zone its axle centre is in.
+
+        Against means its heading is 90° or more off the zone's direction of travel (the
+        tractor only drives forward, so its heading is its direction of travel). A zone
+        covers every cell it touches, so a pose within half a cell's diagonal outside it
+        counts as inside: the rule is never missed at an edge.
+        """
+        poses = np.asarray(poses, dtype=float)
+        bad = np.zeros(len(poses), dtype=bool)
+        if not self._one_way:
+            return bad
+        m = self.map
+        col = np.floor((poses[:, 0, 0] - m.origin[0]) / m.resolution).astype(np.int64)
+        row = np.floor((poses[:, 0, 1] - m.origin[1]) / m.resolution).astype(np.int64)
+        h, w = m.shape
+        on = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        row, col = np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)
+        heading = np.column_stack([np.cos(poses[:, 0, 2]), np.sin(poses[:, 0, 2])])
+        for _name, mask, direction in self._one_way:
+            bad |= on & mask[row, col] & (heading @ direction <= 0.0)
+        return bad
+
+    def one_way_zone_against(self, pose: np.ndarray) -> str | None:
+        """The name of a one-way zone the train pose (N+1, 3) heads against, if any."""
+        pose = np.asarray(pose, dtype=float)[None]
+        for name, mask, direction in self._one_way:
+            solo = copy.copy(self)
+            solo._one_way = [(name, mask, direction)]
+            if solo.against_one_way(pose)[0]:
+                return name
+        return None
 
     def explain(self, pose: np.ndarray) -> list[str]:
         """Why one train pose (N+1, 3) is invalid, vehicle by vehicle; empty if it is valid."""
@@ -321,12 +371,16 @@ class CollisionWorld:
             reasons.append(
                 f"hitch angle of vehicle {i + 1} ({names[i + 1]}) exceeds its limit {self._limits[i]:.3f} rad"
             )
+        zone = self.one_way_zone_against(pose[0])
+        if zone is not None:
+            reasons.append(f"vehicle 0 ({names[0]}) heads against the one-way zone {zone!r}")
         return reasons
 
     def first_bad_vehicle(self, pose: np.ndarray) -> int:
         """The first vehicle that makes a pose invalid (-1 if it is valid)."""
         pose = np.asarray(pose, dtype=float)[None]
         bad = self.map_hits(pose)[0].copy()
+        bad[0] |= bool(self.against_one_way(pose)[0])
         for p in np.flatnonzero(self.self_hits(pose)[0]):
             bad[self._pairs[p, 1]] = True
         bad[1:] |= self.hitch_violations(pose)[0]

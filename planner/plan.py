@@ -217,6 +217,10 @@ def _check_start_goal(world: CollisionWorld, start: np.ndarray, goal: Goal) -> N
 
         what = describe_map_hit(world.map, train, straight, 0, world.clearance)
         raise GoalInCollision(f"the tractor {what}", vehicle=0)
+    else:
+        zone = world.one_way_zone_against(straight)
+        if zone is not None:
+            raise GoalInCollision(f"the tractor heads against the one-way zone {zone!r}", vehicle=0)
 
 
 _SWEPT_GROUP = 4

@@ -11,10 +11,13 @@ Then it fits the speed profile and the arrival times.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
+from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.profile import (
     arrival_times,
     lateral_demand,
@@ -25,10 +28,12 @@ from trailerplan.kinematics.profile import (
     vertex_curvature,
 )
 from trailerplan.kinematics.rollout import wrap_angle
+from trailerplan.kinematics.train import Train
+from trailerplan.maps.model import Zone
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal
 
-__all__ = ["Trajectory", "drive", "goal_reached"]
+__all__ = ["Trajectory", "drive", "goal_reached", "zone_speed_caps"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -119,6 +124,27 @@ def _smooth(
     return rolled, s_new, np.interp(s_new, s_kept * (s_new[-1] / max(s_kept[-1], 1e-12)), tractor_kappa)
 
 
+def zone_speed_caps(poses: np.ndarray, train: Train, zones: Sequence[Zone]) -> np.ndarray:
+    """(K,) the lowest speed limit (m/s) of any speed zone any body overlaps at each sample (``inf``: none).
+
+    Bodies are grown by the farthest any corner moves between two samples, so a body
+    that enters a zone between samples is held to its limit at the sample before: the
+    forward-backward speed pass then slows the train before its tractor enters, and
+    lets it speed up only once its last trailer has left.
+    """
+    caps = np.full(len(poses), np.inf)
+    rules = [z for z in zones if z.kind == "speed_limit" and z.max_speed_mps is not None]
+    if not rules or len(poses) == 0:
+        return caps
+    corners = body_corners(poses, train)  # (K, V, 4, 2)
+    moved = float(np.hypot(*np.diff(corners, axis=0).reshape(-1, 2).T).max(initial=0.0))
+    bodies = shapely.polygons(corners.reshape(-1, 4, 2))
+    for zone in rules:
+        hit = shapely.dwithin(bodies, zone.area, moved).reshape(corners.shape[:2]).any(axis=1)
+        caps[hit] = np.minimum(caps[hit], float(zone.max_speed_mps))  # type: ignore[arg-type]
+    return caps
+
+
 def drive(
     model: MotionModel, goal: Goal, poses: np.ndarray, s: np.ndarray, smooth: bool = True
 ) -> Trajectory:
@@ -148,6 +174,7 @@ def drive(
     demand, ratio = lateral_demand(poses, s)
     own = np.array([np.inf] + [t.max_speed if t.max_speed is not None else np.inf for t in train.trailers])
     limit = speed_limits(demand, ratio, limits.max_speed, limits.max_lateral_accel, own)
+    limit = np.minimum(limit, zone_speed_caps(poses, train, model.world.map.zones))
     v = speed_profile(s, limit, limits.max_accel, limits.max_decel)
     t = arrival_times(s, v)
     return Trajectory(poses, s, t, v, kappa, continuous, v**2 * demand.max(axis=1))

@@ -1,0 +1,120 @@
+"""Traffic rules: one-way zones hold in every stage of a plan, speed zones slow the train."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from tests.checks import MapTruth, check_plan
+from tests.scenes import make_train
+from trailerplan.errors import GoalInCollision, InvalidMapError, StartInCollision
+from trailerplan.kinematics.geometry import body_corners
+from trailerplan.maps.layout import layout_from_geojson
+from trailerplan.planner.planner import Planner
+from trailerplan.planner.problem import Goal, Start
+
+
+def _box(x0, y0, x1, y1, **props):
+    ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]
+    return {"type": "Feature", "properties": props, "geometry": {"type": "Polygon", "coordinates": [ring]}}
+
+
+# A hall with one long rack block: a lower aisle (y 2-8) and an upper one (y 12-18).
+HALL = [_box(0, 0, 44, 20, role="boundary"), _box(8, 8, 36, 12, name="rack")]
+LOWER_WESTBOUND = _box(10, 2, 34, 8, role="one_way", yaw=math.pi, name="lower aisle")
+START, GOAL = Start(4.0, 5.0, 0.0), Goal(40.0, 5.0, 0.0)
+
+
+def _layout(*extra):
+    return layout_from_geojson({"type": "FeatureCollection", "features": [*HALL, *extra]})
+
+
+def _wrong_way_samples(poses: np.ndarray, zone: dict) -> int:
+    # Independent of the planner: shapely's own test of the tractor's axle centre, and its heading.
+    area = shapely.geometry.shape(zone["geometry"])
+    yaw = zone["properties"]["yaw"]
+    inside = shapely.contains_xy(area, poses[:, 0, 0], poses[:, 0, 1])
+    return int((inside & (np.cos(poses[:, 0, 2] - yaw) <= 0)).sum())
+
+
+@pytest.mark.parametrize("hitch", ["off_axle", "on_axle"])
+def test_a_plan_goes_round_a_one_way_aisle_and_takes_it_without_the_rule(hitch):
+    train = make_train(hitch, n=2, link=0.5)
+    free = Planner(_layout(), train, seed=2, time_limit=10).plan(START, GOAL)
+    assert free.solved
+    assert _wrong_way_samples(free.poses, LOWER_WESTBOUND) > 50  # the direct way runs through the aisle
+    ruled_map = _layout(LOWER_WESTBOUND)
+    ruled = Planner(ruled_map, train, seed=2, time_limit=10).plan(START, GOAL)
+    assert ruled.solved
+    assert _wrong_way_samples(ruled.poses, LOWER_WESTBOUND) == 0
+    assert ruled.poses[:, 0, 1].max() > 12.0  # round by the upper aisle
+    assert ruled.metrics["length_m"] > free.metrics["length_m"] + 8
+    # Still a valid plan, and the bound is still a lower bound (the rule only removes paths).
+    assert check_plan(MapTruth(ruled_map), ruled, GOAL) == []
+    assert ruled.metrics["lower_bound_m"] <= free.metrics["length_m"] <= ruled.metrics["length_m"]
+
+
+def test_with_the_flow_the_aisle_is_open():
+    eastbound = {**LOWER_WESTBOUND, "properties": {**LOWER_WESTBOUND["properties"], "yaw": 0.0}}
+    plan = Planner(_layout(eastbound), make_train("off_axle", n=2), seed=2, time_limit=10).plan(START, GOAL)
+    assert plan.solved and plan.poses[:, 0, 1].max() < 8.0
+
+
+def test_a_start_or_goal_facing_against_the_zone_is_refused_by_name():
+    planner = Planner(_layout(LOWER_WESTBOUND), make_train("off_axle", n=1), seed=1)
+    with pytest.raises(StartInCollision, match="one-way zone 'lower aisle'"):
+        planner.plan(Start(20.0, 5.0, 0.0), Goal(40.0, 15.0, 0.0))
+    with pytest.raises(GoalInCollision, match="one-way zone 'lower aisle'"):
+        planner.plan(START, Goal(20.0, 5.0, 0.0))
+    with pytest.raises(GoalInCollision, match="one-way zone 'lower aisle'"):
+        planner.plan(START, Goal(20.0, 5.0, 0.0, straight_train=True))
+
+
+@pytest.mark.parametrize(
+    ("props", "field"),
+    [
+        ({"role": "one_way"}, "properties.yaw"),
+        ({"role": "one_way", "yaw": "north"}, "properties.yaw"),
+        ({"role": "one_way", "yaw": 180}, "properties.yaw"),
+        ({"role": "speed_limit"}, "properties.max_speed_mps"),
+        ({"role": "speed_limit", "max_speed_mps": 0}, "properties.max_speed_mps"),
+        ({"role": "speed_limit", "max_speed_mps": -1}, "properties.max_speed_mps"),
+        ({"role": "speed_limit", "max_speed_mps": 1e308 * 10}, "properties.max_speed_mps"),
+    ],
+)
+def test_bad_zones_are_named(props, field):
+    with pytest.raises(InvalidMapError, match=rf"features\[2\]\.{field}"):
+        _layout(_box(10, 2, 34, 8, **props))
+
+
+SLOW = _box(18, 2, 26, 8, role="speed_limit", max_speed_mps=0.3, name="crossing")
+
+
+def _overlaps(poses: np.ndarray, train, zone: dict, grow: float = 0.0) -> np.ndarray:
+    area = shapely.geometry.shape(zone["geometry"]).buffer(grow)
+    corners = body_corners(poses, train)  # (K, V, 4, 2)
+    bodies = shapely.polygons(corners.reshape(-1, 4, 2)).reshape(corners.shape[:2])
+    return shapely.intersects(bodies, area).any(axis=1)
+
+
+def test_a_speed_zone_slows_every_body_inside_it():
+    train = make_train("off_axle", n=2)
+    free = Planner(_layout(), train, seed=2, time_limit=10).plan(START, GOAL)
+    slow = Planner(_layout(SLOW), train, seed=2, time_limit=10).plan(START, GOAL)
+    assert free.solved and slow.solved
+    assert np.array_equal(free.poses, slow.poses)  # the rule changes the speeds, not the path
+    inside = _overlaps(slow.poses, train, SLOW)
+    assert inside.sum() > 50
+    assert slow.v[inside].max() <= 0.3 + 1e-9
+    assert free.v[inside].max() > 0.6  # without the zone the train is faster there
+    # The slow stretch starts when the tractor's front reaches the zone, ends when the last trailer leaves.
+    first, last = np.flatnonzero(inside)[[0, -1]]
+    assert slow.v[first] <= 0.3 + 1e-9 and slow.v[last] <= 0.3 + 1e-9
+    limits = train.tractor.drive
+    dv2 = np.diff(slow.v**2) / np.maximum(np.diff(slow.s), 1e-12)
+    assert dv2.max() <= 2 * limits.max_accel + 1e-6 and dv2.min() >= -2 * limits.max_decel - 1e-6
+    assert slow.metrics["duration_s"] > free.metrics["duration_s"] + 10
+    assert slow.t[-1] == pytest.approx(slow.metrics["duration_s"], abs=1e-3)
