@@ -84,7 +84,9 @@ class Zone:
         name: The feature's name, for messages and pictures.
         area: The zone's polygon (map frame, m).
         yaw: A one-way zone's direction of travel (rad).
-        max_speed_mps: A speed zone's limit (m/s).
+        max_speed_mps: A speed zone's limit (m/s), or
+        max_speed_percent: its limit in percent of the train's top speed (a Nav2 speed
+            mask of filter type 1).
     """
 
     kind: str
@@ -92,14 +94,23 @@ class Zone:
     area: shapely.Geometry
     yaw: float | None = None
     max_speed_mps: float | None = None
+    max_speed_percent: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ZONE_KINDS:
             raise ValueError(f"unknown zone kind {self.kind!r}")
         if (self.kind == "one_way") != (self.yaw is not None):
             raise ValueError("a one-way zone, and only one, has a yaw")
-        if (self.kind == "speed_limit") != (self.max_speed_mps is not None):
-            raise ValueError("a speed zone, and only one, has a limit")
+        limits = (self.max_speed_mps is not None) + (self.max_speed_percent is not None)
+        if limits != (self.kind == "speed_limit"):
+            raise ValueError("a speed zone, and only one, has one limit")
+
+    def speed_limit(self, top_speed: float) -> float:
+        """A speed zone's limit (m/s) for a train whose top speed is ``top_speed``."""
+        if self.max_speed_mps is not None:
+            return self.max_speed_mps
+        assert self.max_speed_percent is not None, "not a speed zone"
+        return top_speed * self.max_speed_percent / 100.0
 
 
 ZONE_KINDS = ("one_way", "speed_limit")

@@ -116,6 +116,7 @@ def ros_map_from_bytes(
     *,
     name: str,
     source: str,
+    grey_out: list[tuple[np.ndarray, bool, float, float, str]] | None = None,
 ) -> GridMap:
     """Validate a map_server YAML's bytes and decode its image, with no file system involved.
 
@@ -125,6 +126,8 @@ def ros_map_from_bytes(
         limits: Size limits (cells are checked from the image header, before decoding).
         name: The map's name.
         source: Named in messages, and the map's ``source``.
+        grey_out: If given, gets the image's grey levels, ``negate``, the thresholds and
+            the mode appended (a costmap filter mask's values come from them).
 
     Raises:
         InvalidMapError: naming the field and the problem.
@@ -175,6 +178,8 @@ def ros_map_from_bytes(
             f"image {label} cannot be read ({exc.strerror})", field="image", source=src
         ) from None
     blocked, unknown_cells = _decode_image(image_bytes, label, src, limits, bool(negate), occ, free)
+    if grey_out is not None:
+        grey_out.append((_read_grey(image_bytes, label, src, limits)[0], bool(negate), occ, free, mode))
     digest = hashlib.sha256(raw + b"\0" + image_bytes).hexdigest()
     return GridMap(
         name=name,
@@ -217,6 +222,25 @@ def _decode_image(
     def bad(why: str) -> InvalidMapError:
         return InvalidMapError(f"image {image_name} {why}", field="image", source=src)
 
+    grey, alpha = _read_grey(data, image_name, src, limits)
+    blocked, unknown = _classify(grey, negate, occ, free, alpha)
+    runs = _runs(blocked)
+    if runs > limits.max_runs:
+        raise bad(
+            f"has {runs} separate stretches of blocked cells, over the limit of {limits.max_runs} "
+            "(noise or dithering, not a map: each stretch becomes a collision shape)"
+        )
+    return blocked, unknown
+
+
+def _read_grey(
+    data: bytes, image_name: str, src: str, limits: MapLimits
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """An image's (H, W) grey levels and alpha (if any), every size checked before decoding."""
+
+    def bad(why: str) -> InvalidMapError:
+        return InvalidMapError(f"image {image_name} {why}", field="image", source=src)
+
     try:
         with warnings.catch_warnings():
             # Our own cell limit, checked on the header below, is the one that applies.
@@ -248,14 +272,7 @@ def _decode_image(
         raise bad(why) from None
     if grey.size == 0:
         raise bad("is empty")
-    blocked, unknown = _classify(grey, negate, occ, free, alpha)
-    runs = _runs(blocked)
-    if runs > limits.max_runs:
-        raise bad(
-            f"has {runs} separate stretches of blocked cells, over the limit of {limits.max_runs} "
-            "(noise or dithering, not a map: each stretch becomes a collision shape)"
-        )
-    return blocked, unknown
+    return grey, alpha
 
 
 def _reason(exc: BaseException) -> str:

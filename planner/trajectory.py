@@ -133,7 +133,7 @@ def zone_speed_caps(poses: np.ndarray, train: Train, zones: Sequence[Zone]) -> n
     lets it speed up only once its last trailer has left.
     """
     caps = np.full(len(poses), np.inf)
-    rules = [z for z in zones if z.kind == "speed_limit" and z.max_speed_mps is not None]
+    rules = [z for z in zones if z.kind == "speed_limit"]
     if not rules or len(poses) == 0:
         return caps
     corners = body_corners(poses, train)  # (K, V, 4, 2)
@@ -141,7 +141,7 @@ def zone_speed_caps(poses: np.ndarray, train: Train, zones: Sequence[Zone]) -> n
     bodies = shapely.polygons(corners.reshape(-1, 4, 2))
     for zone in rules:
         hit = shapely.dwithin(bodies, zone.area, moved).reshape(corners.shape[:2]).any(axis=1)
-        caps[hit] = np.minimum(caps[hit], float(zone.max_speed_mps))  # type: ignore[arg-type]
+        caps[hit] = np.minimum(caps[hit], zone.speed_limit(train.tractor.drive.max_speed))
     return caps
 
 

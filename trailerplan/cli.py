@@ -213,7 +213,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.start_trailers:
         trailer_yaws = parse_pose(args.start_trailers, "--start-trailers", n=None)
     train = load_train(args.train)
-    grid_map = load_map(args.map)
+    grid_map = _with_rules(load_map(args.map), args)
     try:
         goal_kw, options = split_settings(settings)
     except InvalidInputError as exc:
@@ -389,6 +389,25 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or ""
 
 
+def _with_rules(grid_map: Any, args: argparse.Namespace) -> Any:
+    """The map with the traffic rules the flags give: a zone overlay and Nav2 filter masks."""
+    from trailerplan._parse import parse_text, read_bytes
+    from trailerplan.errors import InvalidMapError
+    from trailerplan.maps import zones
+
+    if args.zones:
+        doc = parse_text(read_bytes(args.zones, InvalidMapError), "json", InvalidMapError, source=args.zones)
+        grid_map = zones.with_overlay(grid_map, doc, source=args.zones)
+    if args.speed_mask:
+        kind, base, mult = parse_pose(args.speed_filter, "--speed-filter")
+        if kind not in (1, 2):
+            raise InvalidRequestError("type must be 1 (percent) or 2 (m/s)", field="--speed-filter")
+        grid_map = zones.with_speed_mask(grid_map, args.speed_mask, int(kind), base, mult)
+    if args.keepout_mask:
+        grid_map = zones.with_keepout_mask(grid_map, args.keepout_mask)
+    return grid_map
+
+
 def _setting_flags(p: argparse.ArgumentParser) -> None:
     """A flag for every settable option in the table (:data:`SETTINGS`) that has one."""
     for s in SETTINGS:
@@ -450,6 +469,17 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = command("plan", "plan a path for a train on a map")
     p.add_argument("--map", required=True, help="a bundled map name or a .yaml/.geojson path")
+    p.add_argument(
+        "--zones", metavar="GEOJSON", help="traffic rules over the map (one_way, speed_limit, keepout)"
+    )
+    p.add_argument("--speed-mask", metavar="YAML", help="a Nav2 speed filter mask (map_server YAML)")
+    p.add_argument(
+        "--speed-filter",
+        metavar="TYPE,BASE,MULT",
+        default="2,0,0.01",
+        help="the speed mask's filter_info: type 1 (percent) or 2 (m/s), base, multiplier",
+    )
+    p.add_argument("--keepout-mask", metavar="YAML", help="a Nav2 keepout filter mask (map_server YAML)")
     p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
     p.add_argument("--start", required=True, help="tractor start X,Y,YAW (m, m, rad)")
     p.add_argument(

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.checks import check_plan
@@ -98,3 +99,43 @@ def test_plan_invalid_input_exits_2(args, message):
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_plan_with_a_zone_overlay_and_a_bad_one(tmp_path):
+    entry = [[18, 10.5], [21.5, 10.5], [21.5, 11.7], [18, 11.7], [18, 10.5]]
+    zones = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "geometry": {"type": "Polygon", "coordinates": [entry]},
+                "properties": {"role": "one_way", "yaw": -1.5708},
+            }
+        ],
+    }
+    (tmp_path / "zones.geojson").write_text(json.dumps(zones))
+    args = [
+        "--map",
+        "demo-warehouse",
+        "--train",
+        str(EXAMPLES / "tugger3.yaml"),
+        "--start",
+        "6,4,0",
+        "--goal",
+        "30,13.45,0",
+        "--seed",
+        "2",
+        "--out",
+        str(tmp_path / "p.json"),
+    ]
+    proc = run("plan", *args, "--zones", str(tmp_path / "zones.geojson"))
+    assert proc.returncode == 0, proc.stderr
+    poses = np.array(json.loads((tmp_path / "p.json").read_text())["poses"])
+    inside = (
+        (poses[:, 0, 0] > 18) & (poses[:, 0, 0] < 21.5) & (poses[:, 0, 1] > 10.5) & (poses[:, 0, 1] < 11.7)
+    )
+    assert not (inside & (np.sin(poses[:, 0, 2]) > 0)).any()  # nobody heads north through the entry
+    zones["features"][0]["properties"]["yaw"] = 270
+    (tmp_path / "zones.geojson").write_text(json.dumps(zones))
+    proc = run("plan", *args, "--zones", str(tmp_path / "zones.geojson"))
+    assert proc.returncode == 2 and "features[0].properties.yaw" in proc.stderr and "degrees" in proc.stderr
