@@ -12,6 +12,7 @@ its ``coordinate_system`` member.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -125,6 +126,8 @@ def plan_to_dict(plan: Any) -> dict[str, Any]:
         doc["t"] = _round(plan.t, 4)
         doc["v"] = _round(plan.v, 4)
         doc["kappa"] = _round(plan.kappa, 5)
+    if plan.zone_limit is not None:
+        doc["zone_limit_mps"] = [round(float(v), 4) if math.isfinite(v) else None for v in plan.zone_limit]
     if plan.reason:
         doc["reason"] = plan.reason
     return doc
@@ -165,6 +168,11 @@ def plan_from_dict(doc: dict[str, Any]) -> Any:
         t=np.asarray(doc.get("t", []), dtype=float),
         v=np.asarray(doc.get("v", []), dtype=float),
         kappa=np.asarray(doc.get("kappa", []), dtype=float),
+        zone_limit=(
+            np.array([np.inf if v is None else v for v in doc["zone_limit_mps"]], dtype=float)
+            if doc.get("zone_limit_mps")
+            else None
+        ),
     )
 
 

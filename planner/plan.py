@@ -131,6 +131,8 @@ class Plan:
         reason: Why there is no path (empty when solved).
         t: (K,) time from departure (s), ``v`` (K,) tractor speed (m/s) and
             ``kappa`` (K,) tractor curvature (1/m); empty if no path.
+        zone_limit: (K,) the speed zones' limit at each sample (m/s, ``inf`` where no
+            zone holds the train), or ``None`` where the map has no speed zone on the path.
     """
 
     status: str
@@ -147,6 +149,7 @@ class Plan:
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v: np.ndarray = field(default_factory=lambda: np.zeros(0))
     kappa: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    zone_limit: np.ndarray | None = None
 
     @property
     def solved(self) -> bool:
@@ -788,6 +791,10 @@ def _assemble(
         "max_curvature_rate_per_m2": round(_steepest(trajectory.kappa, s), 4),
         **turning_metrics(poses[:, 0], s),
     }
+    if trajectory.zone_limit is not None:
+        # How much of the path a speed zone held the train below what it could do there.
+        held = np.isfinite(trajectory.zone_limit)
+        metrics["zone_slowed_m"] = round(float(np.diff(s)[held[1:] | held[:-1]].sum()), 3)
     return Plan(
         "solved",
         poses,
@@ -802,6 +809,7 @@ def _assemble(
         t=trajectory.t,
         v=trajectory.v,
         kappa=trajectory.kappa,
+        zone_limit=trajectory.zone_limit,
     )
 
 

@@ -50,6 +50,8 @@ class Trajectory:
             (``False``: no limit is set, or the smoothed path failed its check
             and the Dubins path stands).
         lateral_accel: (K,) largest lateral acceleration of any vehicle (m/s²).
+        zone_limit: (K,) the lowest limit of any speed zone a body overlaps (m/s; ``inf``
+            where none), or ``None`` on a map without speed zones.
     """
 
     poses: np.ndarray
@@ -59,6 +61,7 @@ class Trajectory:
     kappa: np.ndarray
     continuous: bool
     lateral_accel: np.ndarray
+    zone_limit: np.ndarray | None = None  # (K,) speed zones' limit (m/s), inf where none
 
 
 def goal_reached(goal: Goal, final: np.ndarray) -> bool:
@@ -174,7 +177,9 @@ def drive(
     demand, ratio = lateral_demand(poses, s)
     own = np.array([np.inf] + [t.max_speed if t.max_speed is not None else np.inf for t in train.trailers])
     limit = speed_limits(demand, ratio, limits.max_speed, limits.max_lateral_accel, own)
-    limit = np.minimum(limit, zone_speed_caps(poses, train, model.world.map.zones))
+    zones = zone_speed_caps(poses, train, model.world.map.zones)
+    limit = np.minimum(limit, zones)
     v = speed_profile(s, limit, limits.max_accel, limits.max_decel)
     t = arrival_times(s, v)
-    return Trajectory(poses, s, t, v, kappa, continuous, v**2 * demand.max(axis=1))
+    slowed = zones if np.isfinite(zones).any() else None
+    return Trajectory(poses, s, t, v, kappa, continuous, v**2 * demand.max(axis=1), slowed)

@@ -237,6 +237,9 @@ class MetricsOut(BaseModel):
         None, description="left-to-right or right-to-left turning changes per 10 m of path"
     )
     total_turning_rad: float | None = Field(None, description="sum of the tractor's absolute heading changes")
+    zone_slowed_m: float | None = Field(
+        None, description="path length over which a speed zone held the train (m)"
+    )
     timings_s: dict[str, float] | None = Field(
         None,
         description=(
@@ -262,6 +265,9 @@ class PlanOut(BaseModel):
     t: list[float] | None = Field(None, description="time of every sample from departure (s)")
     v: list[float] | None = Field(None, description="tractor speed at every sample (m/s)")
     kappa: list[float] | None = Field(None, description="tractor curvature at every sample (1/m)")
+    zone_limit_mps: list[float | None] | None = Field(
+        None, description="the speed zones' limit at every sample (m/s; null where no zone holds the train)"
+    )
     footprints: FeatureCollectionOut
     corridor: CorridorOut
     metrics: MetricsOut

@@ -15,6 +15,7 @@ from __future__ import annotations
 import datetime as dt
 import itertools
 import math
+from collections.abc import Sequence
 from importlib import resources
 from typing import Any
 
@@ -44,12 +45,14 @@ def load_schema(version: str) -> dict[str, Any]:
     return schema
 
 
-def split_edges(tractor: np.ndarray, s: np.ndarray) -> list[tuple[int, int]]:
+def split_edges(tractor: np.ndarray, s: np.ndarray, cuts_at: Sequence[int] = ()) -> list[tuple[int, int]]:
     """Sample ranges ``[i, j]`` (inclusive) of the edges of a tractor path.
 
     Args:
         tractor: (K, 3) tractor poses.
         s: (K,) arc length.
+        cuts_at: Samples where an edge must end and the next begin, whatever its
+            length (where a speed zone's limit starts or stops holding the train).
     """
     if len(tractor) < 2:
         return []
@@ -67,7 +70,11 @@ def split_edges(tractor: np.ndarray, s: np.ndarray) -> list[tuple[int, int]]:
             merged[-1][1] = b
         else:
             merged.append([a, b])
-    return [(a, b) for a, b in merged]
+    out = []
+    for a, b in merged:
+        inner = sorted({int(k) for k in cuts_at if a < k < b})
+        out += list(itertools.pairwise([a, *inner, b]))
+    return out
 
 
 def _nurbs(xy: np.ndarray, s: np.ndarray) -> dict[str, Any]:
@@ -119,7 +126,16 @@ def order_from_plan(
     map_id = str(plan["inputs"]["map"]["name"])
     order_id = order_id or str(plan.get("id") or "trailerplan-order")
     v3 = version.startswith("3.")
-    edges_idx = split_edges(tractor, s)
+    zone = plan.get("zone_limit_mps")
+    # A speed zone's edges end where its limit starts or stops holding the train, so the
+    # edges inside carry the zone's limit as their maxSpeed.
+    changes: list[int] = []
+    if zone:
+        lim = np.array([np.inf if v is None else v for v in zone])
+        for i in np.flatnonzero(lim[1:] != lim[:-1]).tolist():
+            # Cut on the held side: where a tighter limit begins, or where the last held sample is.
+            changes.append(i + 1 if lim[i + 1] < lim[i] else i)
+    edges_idx = split_edges(tractor, s, changes)
     node_at = [0] + [b for _, b in edges_idx]
     nodes = []
     for i, k in enumerate(node_at):

@@ -224,3 +224,30 @@ def test_on_demo_warehouse_a_southbound_cross_aisle_entry_sends_the_train_round(
     assert _wrong_way_samples(plan.poses, entry) == 0
     assert plan.metrics["length_m"] > free.metrics["length_m"]
     assert check_plan(MapTruth(ruled), plan, goal) == []
+
+
+def test_vda5050_edges_inside_a_speed_zone_carry_its_limit():
+    import jsonschema
+
+    from trailerplan.planner.document import plan_to_dict
+    from trailerplan.vda5050.orders import load_schema, order_from_plan
+
+    long_slow = _box(12, 2, 32, 8, role="speed_limit", max_speed_mps=0.4, name="line side")
+    train = make_train("off_axle", n=2)
+    plan = Planner(_layout(long_slow), train, seed=2, time_limit=10).plan(START, GOAL)
+    doc = plan_to_dict(plan)
+    inside = _overlaps(plan.poses, train, long_slow)
+    tractor = plan.poses[:, 0, :2]
+    for version in ("2.1.0", "3.0.0"):
+        order = order_from_plan(doc, version)
+        jsonschema.validate(order, load_schema(version))
+        held = 0
+        for i, e in enumerate(order["edges"]):
+            ends = [order["nodes"][i]["nodePosition"], order["nodes"][i + 1]["nodePosition"]]
+            a, b = sorted(int(np.argmin(np.hypot(*(tractor - [p["x"], p["y"]]).T))) for p in ends)
+            if b - a > 2 and inside[a + 1 : b].all():
+                held += 1
+                assert e["maxSpeed"] <= 0.4 + 1e-3
+            else:
+                assert e["maxSpeed"] <= train.tractor.drive.max_speed + 1e-9
+        assert held >= 1  # at least one edge lies wholly in the zone
