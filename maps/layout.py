@@ -2,7 +2,10 @@
 
 A FeatureCollection of Polygon/MultiPolygon features. ``properties.role`` is
 ``obstacle`` (the default), ``keepout`` (blocks like an obstacle) or
-``boundary`` (at most one: the free space lies inside it). Without a
+``boundary`` (at most one: the free space lies inside it). ``Point`` features
+with ``"role": "station"`` are the map's stations (:mod:`trailerplan.maps.stations`):
+they block nothing and are left out of the content hash, so adding stations to
+a layout changes neither its cells nor the hash its plans and caches key on. Without a
 boundary the free space is the features' bounding box grown by
 ``LAYOUT_MARGIN``. Rings must be closed, have four or more points and not
 cross themselves: a self-intersecting ring is rejected, not repaired, since a
@@ -30,6 +33,7 @@ from trailerplan.maps.model import (
     as_finite,
     cell_half_diagonal,
 )
+from trailerplan.maps.stations import Station, check_unique, station_from_feature
 
 __all__ = ["LAYOUT_MARGIN", "layout_from_bytes", "layout_from_geojson", "load_layout", "rasterize"]
 
@@ -155,6 +159,8 @@ def layout_from_geojson(
     named: list[tuple[str, str, shapely.Geometry]] = []
     boundary: shapely.Geometry | None = None
     vertices = 0
+    stations: list[Station] = []
+    station_index: list[int] = []
     for i, f in enumerate(feats):
         where = f"features[{i}]"
         if not isinstance(f, dict) or f.get("type") != "Feature":
@@ -163,9 +169,13 @@ def layout_from_geojson(
         if not isinstance(props, dict):
             raise InvalidMapError("properties must be an object", field=where, source=src)
         role = props.get("role", "obstacle")
+        if role == "station":
+            stations.append(station_from_feature(props, f.get("geometry"), where, src))
+            station_index.append(i)
+            continue
         if role not in _ROLES:
             raise InvalidMapError(
-                f"role must be one of {', '.join(_ROLES)}, got {shown(role)}",
+                f"role must be one of {', '.join(_ROLES)} or station, got {shown(role)}",
                 field=f"{where}.properties.role",
                 source=src,
             )
@@ -234,7 +244,11 @@ def layout_from_geojson(
         blocked_geom = shapely.union(blocked_geom, shapely.difference(frame, boundary))
     blocked_geom = shapely.intersection(blocked_geom, frame)
     outer, inner = rasterize(blocked_geom, (x0, y0), res, (h, w))
-    canonical = json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+    # Stations block nothing: the hash covers the rest of the document, so that the
+    # caches, plans and batch records keyed on it stay valid when stations change.
+    skip = set(station_index)
+    blocking_doc = {**doc, "features": [f for i, f in enumerate(feats) if i not in skip]} if skip else doc
+    canonical = json.dumps(blocking_doc, sort_keys=True, separators=(",", ":")).encode()
     return GridMap(
         name=name,
         source=src,
@@ -245,8 +259,9 @@ def layout_from_geojson(
         blocked_inner=inner,
         content_hash=hashlib.sha256(canonical + f"|{res}".encode()).hexdigest(),
         obstacles=blocked_geom,
-        feature_count=len(feats),
+        feature_count=len(feats) - len(stations),
         features=tuple(named),
+        stations=check_unique(stations, src),
     )
 
 

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
+from trailerplan.maps.stations import Station
+
 __all__ = [
     "DEFAULT_LIMITS",
     "MAX_COORDINATE",
@@ -91,6 +93,8 @@ class GridMap:
             error messages that name what a pose hits (empty for rasters).
         unknown: (H, W) bool, a raster's unknown cells (a subset of ``blocked``),
             or ``None``; pictures draw them apart from obstacles.
+        stations: The map's named stations (:mod:`trailerplan.maps.stations`); they are
+            not part of ``content_hash``, which covers only what blocks.
     """
 
     name: str
@@ -105,6 +109,7 @@ class GridMap:
     feature_count: int = field(default=0)
     features: tuple[tuple[str, str, shapely.Geometry], ...] = ()
     unknown: np.ndarray | None = None
+    stations: tuple[Station, ...] = ()
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -25,6 +25,7 @@ from trailerplan.maps.model import (
     MapLimits,
     as_finite,
 )
+from trailerplan.maps.stations import load_stations_file, stations_file
 
 __all__ = ["load_ros_map", "occupancy_from_image", "ros_map_from_bytes"]
 
@@ -106,7 +107,14 @@ def load_ros_map(
         return (folder / fname).resolve().read_bytes()
 
     raw = read_bytes(yaml_path, InvalidMapError)
-    return ros_map_from_bytes(raw, image, limits, name=name or yaml_path.stem, source=str(yaml_path))
+    loaded = ros_map_from_bytes(raw, image, limits, name=name or yaml_path.stem, source=str(yaml_path))
+    # A raster has no place for named points: its stations live in a YAML beside it.
+    beside = stations_file(yaml_path)
+    if beside.exists():
+        from dataclasses import replace
+
+        loaded = replace(loaded, stations=load_stations_file(beside))
+    return loaded
 
 
 def ros_map_from_bytes(
