@@ -197,6 +197,123 @@ def _cmd_maps_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_maps_stations(args: argparse.Namespace) -> int:
+    from trailerplan.maps.bundled import load_map
+    from trailerplan.maps.stations import stations_to_list
+
+    m = load_map(args.map)
+    _write_json({"map": m.name, "stations": stations_to_list(m.stations)}, None)
+    return 0
+
+
+def _runner(workers: int | None, cluster: str | None) -> Any:
+    from trailerplan.fleet.batch import dask_runner, local_runner
+
+    if workers is not None and not 1 <= workers <= 256:
+        raise InvalidRequestError(f"must lie in 1..256, got {workers}", field="--workers")
+    return dask_runner(cluster) if cluster else local_runner(workers or os.cpu_count() or 1)
+
+
+def _matrix_cache(folder: str | None) -> Any:
+    from trailerplan.fleet.matrix import MatrixCache
+
+    if folder is None:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        folder = str(Path(base) / "trailerplan" / "matrix")
+    check_output_dir(folder, "--cache-dir")
+    return MatrixCache(Path(folder))
+
+
+def _cmd_tour(args: argparse.Namespace) -> int:
+    from trailerplan.fleet.milkrun import load_tour_file, order_tour, run_tour_job
+
+    check_output_dir(args.out, "--out")
+    job, grid_map = load_tour_file(args.tour)
+    report = None
+    if job.tour.order == "optimise":
+        job, report = order_tour(
+            job, grid_map, _runner(args.workers, args.cluster), _matrix_cache(args.cache_dir)
+        )
+    outcome = run_tour_job(job)
+    if outcome.error is not None:
+        raise InvalidRequestError(outcome.error.problem, field=outcome.error.field, source=args.tour)
+    if outcome.document is None:
+        print(f"trailerplan tour: no path: {outcome.reason}", file=sys.stderr)
+        return 1
+    doc = outcome.document
+    if report is not None:
+        report["planned_length_m"] = doc["metrics"]["length_m"]
+        doc["tour"]["order"] = report
+    _write_json(doc, str(Path(args.out) / "tour.json"))
+    summary = {
+        "status": doc["status"],
+        "length_m": doc["metrics"]["length_m"],
+        "duration_s": doc["metrics"]["duration_s"],
+        "stops": [
+            {k: st[k] for k in ("station", "vehicle", "arrive_s", "depart_s", "align_error_m")}
+            for st in doc["tour"]["stops"]
+        ],
+        "order": report,
+        "out": str(Path(args.out) / "tour.json"),
+    }
+    _write_json(summary, None)
+    return 0
+
+
+def _cmd_matrix(args: argparse.Namespace) -> int:
+    from trailerplan.fleet.matrix import compute_matrix, station_points
+    from trailerplan.kinematics.train import load_train
+    from trailerplan.maps.bundled import BUNDLED, load_map, route_graph_path
+    from trailerplan.maps.refs import BundledMap, MapFile
+    from trailerplan.maps.stations import find_station, stations_from_route_graph
+    from trailerplan.planner.problem import PlanOptions
+
+    check_output_file(args.out, "--out")
+    grid_map = load_map(args.map)
+    ref = (
+        BundledMap(args.map)
+        if any(b.name == args.map for b in BUNDLED)
+        else MapFile(str(Path(args.map).resolve()))
+    )
+    train = load_train(args.train)
+    stations = grid_map.stations
+    if args.route_graph_nodes:
+        graph = route_graph_path(args.map) if args.map in {b.name for b in BUNDLED} else None
+        if graph is None:
+            raise InvalidRequestError("the map has no bundled route graph", field="--route-graph-nodes")
+        ids = [int(v) for v in parse_pose(args.route_graph_nodes, "--route-graph-nodes", None)]
+        stations = stations_from_route_graph(json.loads(graph.read_text()), str(graph), ids)
+    if args.stations:
+        stations = tuple(find_station(stations, n, "--stations") for n in args.stations.split(","))
+    align = 0 if args.align == "tractor" else int(args.align)
+    points = station_points(train, stations, align)
+    options = PlanOptions(seed=args.seed, time_limit=args.time_limit, restarts=args.restarts)
+
+    def progress(done: int, total: int) -> None:
+        if done == total or done % 10 == 0:
+            print(f"matrix: {done}/{total} pairs", file=sys.stderr)
+
+    matrix = compute_matrix(
+        ref,
+        grid_map.content_hash,
+        train,
+        points,
+        options,
+        _runner(args.workers, args.cluster),
+        cache=None if args.no_cache else _matrix_cache(args.cache_dir),
+        progress=progress,
+    )
+    if args.format == "csv":
+        text = matrix.to_csv()
+        if args.out:
+            _atomic_write(Path(args.out), text)
+        else:
+            sys.stdout.write(text)
+    else:
+        _write_json(matrix.to_dict(), args.out)
+    return 0
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     from trailerplan.kinematics.train import load_train
     from trailerplan.maps.bundled import load_map
@@ -495,6 +612,36 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_batch)
 
+    p = command("tour", "plan a milk run: stops at stations, each with a vehicle aligned, as one drive")
+    p.add_argument("tour", help="tour file (YAML or JSON): map, train, start, stops")
+    p.add_argument("--out", required=True, help="output folder (tour.json)")
+    p.add_argument("--workers", type=int, help="local worker processes for the optimiser's matrix")
+    p.add_argument("--cluster", help="Dask scheduler address for the optimiser's matrix")
+    p.add_argument("--cache-dir", help="matrix cache folder (default ~/.cache/trailerplan/matrix)")
+    p.set_defaults(func=_cmd_tour)
+
+    p = command("matrix", "drivable lengths, durations and lower bounds between every two stations")
+    p.add_argument("map", help="a bundled name or a .yaml/.geojson path")
+    p.add_argument("--train", required=True, help="train spec file")
+    p.add_argument("--stations", help="comma-separated station names (default: all of the map's)")
+    p.add_argument("--route-graph-nodes", metavar="IDS", help="stations from the bundled route graph's nodes")
+    p.add_argument(
+        "--align",
+        default="tractor",
+        choices=["tractor", "1", "2", "3", "4", "5", "6"],
+        help="the vehicle standing at each station",
+    )
+    p.add_argument("--seed", type=int, default=1, help="the same seed gives the same matrix")
+    p.add_argument("--time-limit", type=float, default=5.0, help="search time limit per pair (s)")
+    p.add_argument("--restarts", type=int, default=1, help="new searches per pair for a shorter route")
+    p.add_argument("--format", choices=["json", "csv"], default="json", help="output format")
+    p.add_argument("--out", help="file to write (default: standard output)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    p.add_argument("--cluster", help="Dask scheduler address")
+    p.add_argument("--cache-dir", help="matrix cache folder (default ~/.cache/trailerplan/matrix)")
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    p.set_defaults(func=_cmd_matrix)
+
     export = command("export", "hand plans to dispatch systems").add_subparsers(
         dest="export_command", required=True, metavar="FORMAT"
     )
@@ -554,6 +701,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("map", help="a bundled name or a .yaml/.geojson path")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.set_defaults(func=_cmd_maps_render)
+    p = maps.add_parser("stations", help="a map's stations: name, x, y, yaw, side")
+    p.add_argument("map", help="a bundled name or a .yaml/.geojson path")
+    p.set_defaults(func=_cmd_maps_stations)
 
     p = command("completion", 'print a shell completion script (e.g. eval "$(trailerplan completion bash)")')
     p.add_argument("shell", choices=["bash", "zsh", "tcsh"], help="the shell")
