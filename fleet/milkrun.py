@@ -7,6 +7,7 @@ runner and reorders them; :func:`load_tour_file` reads and validates a tour file
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -20,9 +21,19 @@ from trailerplan.fleet.tours import Tour, plan_tour, tour_from_doc
 from trailerplan.kinematics.train import Train, as_train
 from trailerplan.maps.model import DEFAULT_LIMITS, GridMap
 from trailerplan.maps.refs import BundledMap, MapFile, MapRef, load_map_ref, ref_to_dict
+from trailerplan.maps.stations import Station
 from trailerplan.planner.problem import PlanOptions
 
-__all__ = ["TourJob", "TourOutcome", "load_tour_file", "order_tour", "run_tour_job"]
+__all__ = [
+    "MapStations",
+    "TourJob",
+    "TourOutcome",
+    "load_tour_file",
+    "map_stations_job",
+    "order_tour",
+    "run_tour_job",
+    "tour_job_from_doc",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,21 +71,37 @@ def run_tour_job(job: TourJob) -> TourOutcome:
     return TourOutcome("solved", result.document)
 
 
+@dataclass(frozen=True, slots=True)
+class MapStations:
+    """A map's content hash and stations (what the server needs of a map to set up a tour or matrix)."""
+
+    content_hash: str
+    stations: tuple[Station, ...] = ()
+    error: ErrorInfo | None = None
+
+
+def map_stations_job(ref: MapRef) -> MapStations:
+    """Load a map in a worker and return its hash and stations (or the error)."""
+    try:
+        m = load_map_ref(ref, worker_state().limits)
+    except InvalidInputError as exc:
+        return MapStations("", error=error_info(exc))
+    return MapStations(m.content_hash, m.stations)
+
+
 def order_tour(
-    job: TourJob, grid_map: GridMap, runner: MissionRunner, cache: MatrixCache | None = None
+    job: TourJob, map_hash: str, runner: MissionRunner, cache: MatrixCache | None = None
 ) -> tuple[TourJob, dict[str, Any]]:
     """The job with its stops in the best order by the train-aware matrix (for ``order: optimise``)."""
     points = tour_points(job.train, job.tour)
-    matrix = compute_matrix(
-        job.map, grid_map.content_hash, job.train, points, job.options, runner, cache=cache
-    )
+    matrix = compute_matrix(job.map, map_hash, job.train, points, job.options, runner, cache=cache)
     tour, report = optimise_tour(job.tour, matrix)
     return TourJob(job.map, job.train, tour, job.options), report
 
 
-def tour_job_from_doc(doc: Any, map_ref: MapRef, grid_map: GridMap, train: Train) -> TourJob:
-    """The job of a tour document whose map and train are already resolved."""
-    tour, settings = tour_from_doc(doc, grid_map.stations, train)
+def tour_job_from_doc(doc: Any, map_ref: MapRef, stations: Sequence[Station], train: Train) -> TourJob:
+    """The job of a tour document whose map (its stations) and train are already resolved."""
+    tour, settings = tour_from_doc(doc, stations, train)
     return TourJob(map_ref, train, tour, PlanOptions(**settings))
 
 
@@ -108,7 +135,7 @@ def load_tour_file(path: str | Path) -> tuple[TourJob, GridMap]:
         if isinstance(raw_train, str):
             raw_train = base / raw_train if not Path(raw_train).is_absolute() else Path(raw_train)
         train = as_train(raw_train)
-        return tour_job_from_doc(doc, ref, grid_map, train), grid_map
+        return tour_job_from_doc(doc, ref, grid_map.stations, train), grid_map
     except InvalidInputError as exc:
         if exc.source is None:
             exc.source = src

@@ -22,7 +22,7 @@ from trailerplan.service.deps import Runtime, require_api_key
 from trailerplan.service.errors import install_handlers
 from trailerplan.service.guards import guard_writes
 from trailerplan.service.middleware import AccessLog, BodyLimit, SecurityHeaders
-from trailerplan.service.routes import batches, health, jobs, maps, plans, trains, web
+from trailerplan.service.routes import batches, health, jobs, maps, plans, tours, trains, web
 from trailerplan.service.schemas import ERROR_RESPONSES
 from trailerplan.service.settings import Settings
 
@@ -64,7 +64,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(AccessLog)
     # Last added is outermost: the 413 and every early answer get the headers too.
     app.add_middleware(SecurityHeaders)
-    for module in (health, plans, jobs, batches, maps, trains, web):
+    for module in (health, plans, jobs, batches, maps, trains, tours, web):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
     if hide_docs:

@@ -18,6 +18,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from trailerplan.errors import InvalidRequestError, InvalidTrainError
 from trailerplan.fleet.jobs import PlanJob
+from trailerplan.fleet.matrix import MatrixCache
 from trailerplan.kinematics.train import Train, train_from_mapping
 from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED, load_map
@@ -69,6 +70,8 @@ class Runtime:
         self.tasks = TaskRegistry(settings.max_jobs)
         self._key = settings.api_key.encode() if settings.api_key is not None else None
         self._bundled: list[dict[str, Any]] | None = None
+        # Distance matrices by map hash, train, stations and options (fleet/matrix.py).
+        self.matrices = MatrixCache(None, capacity=32)
 
     def bundled_summaries(self) -> list[dict[str, Any]]:
         """Summaries of the bundled maps (loaded once, on first use)."""

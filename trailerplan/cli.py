@@ -232,7 +232,7 @@ def _cmd_tour(args: argparse.Namespace) -> int:
     report = None
     if job.tour.order == "optimise":
         job, report = order_tour(
-            job, grid_map, _runner(args.workers, args.cluster), _matrix_cache(args.cache_dir)
+            job, grid_map.content_hash, _runner(args.workers, args.cluster), _matrix_cache(args.cache_dir)
         )
     outcome = run_tour_job(job)
     if outcome.error is not None:

@@ -39,7 +39,7 @@ _FLEET_EXAMPLE = {
 }
 
 
-def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event) -> MissionRunner:
+def pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event) -> MissionRunner:
     """Missions on the server's own pool, as many at once as it has workers (run from a thread)."""
 
     async def one(job: PlanJob) -> JobOutcome:
@@ -69,15 +69,13 @@ async def _run(rt: Any, task: BatchTask, fleet: Fleet) -> None:
     """Plan every mission in the pool with the batch runner the CLI uses, the summary growing."""
     task.status = "running"
     stop = threading.Event()
-    runner = _pool_runner(rt, asyncio.get_running_loop(), stop)
+    runner = pool_runner(rt, asyncio.get_running_loop(), stop)
 
     def progress(_line: str) -> None:
         task.done += 1
 
     try:
-        await run_in_threadpool(
-            run_batch, fleet, task.folder, runner, progress=progress, partial=True
-        )
+        await run_in_threadpool(run_batch, fleet, task.folder, runner, progress=progress, partial=True)
         task.status = "done"
     except asyncio.CancelledError:
         stop.set()  # the thread ends once the missions on the workers are back
