@@ -1,0 +1,141 @@
+"""Milk runs on demo-warehouse: stations, stops aligning each vehicle, one drive re-checked whole."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from tests.checks import MapTruth, check_plan
+from trailerplan.errors import GoalInCollision, InvalidRequestError
+from trailerplan.fleet.milkrun import load_tour_file, run_tour_job
+from trailerplan.fleet.tours import Stop, Tour, plan_tour, tour_from_doc
+from trailerplan.kinematics.train import load_train
+from trailerplan.maps.bundled import bundled_dir, load_map
+from trailerplan.maps.layout import layout_from_geojson
+from trailerplan.maps.stations import Station, stations_from_route_graph
+from trailerplan.planner.document import plan_from_dict
+from trailerplan.planner.problem import PlanOptions, Start
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.fixture(scope="module")
+def milk_run():
+    job, grid_map = load_tour_file(EXAMPLES / "milkrun.yaml")
+    outcome = run_tour_job(job)
+    assert outcome.status == "solved", outcome.reason
+    return job, grid_map, outcome.document
+
+
+def test_demo_warehouse_has_a_supermarket_and_five_line_side_stations():
+    m = load_map("demo-warehouse")
+    names = [s.name for s in m.stations]
+    assert names[0] == "supermarket" and len([n for n in names if n.startswith("line-")]) >= 5
+    # Stations block nothing and leave the hash alone: the layout without them is the same map.
+    doc = json.loads((bundled_dir() / "demo-warehouse" / "layout.geojson").read_text())
+    bare = {**doc, "features": [f for f in doc["features"] if f["properties"].get("role") != "station"]}
+    plain = layout_from_geojson(bare, name="demo-warehouse")
+    assert plain.content_hash == m.content_hash
+    assert (plain.blocked == m.blocked).all() and plain.stations == ()
+
+
+def test_the_milk_run_is_one_valid_drive_with_every_vehicle_aligned(milk_run):
+    job, grid_map, doc = milk_run
+    spec = yaml.safe_load((EXAMPLES / "tugger3.yaml").read_text())
+    bodies = [spec["tractor"], *spec["trailers"]]
+    stops, legs = doc["tour"]["stops"], doc["tour"]["legs"]
+    aligned = [s["align"] for s in stops[:-1]]
+    assert set(aligned) == {0, 1, 2, 3}
+    assert all(a != b for a, b in zip(aligned, aligned[1:], strict=False))
+    poses = np.asarray(doc["poses"])
+    t = np.asarray(doc["t"])
+    # The whole tour re-rolled from its first pose (no resets) and checked against the map.
+    plan = plan_from_dict(doc)
+    assert check_plan(MapTruth(grid_map), plan) == []
+    previous_depart = 0.0
+    for k, (stop, leg) in enumerate(zip(stops, legs, strict=True)):
+        if k:  # the leg starts in exactly the state the last one ended in
+            assert np.array_equal(poses[leg["first"]], poses[legs[k - 1]["last"]])
+        end = poses[leg["last"]]
+        v = stop["align"]
+        body = bodies[v]
+        centre = end[v, :2] + (body["front"] - body["rear"]) / 2 * np.array(
+            [math.cos(end[v, 2]), math.sin(end[v, 2])]
+        )
+        station = next(s for s in grid_map.stations if s.name == stop["station"])
+        assert math.dist(centre, (station.x, station.y)) <= 0.1, stop
+        hitch = np.abs((np.diff(end[:, 2]) + math.pi) % (2 * math.pi) - math.pi)
+        assert hitch.max() <= 0.1, stop
+        drive = t[leg["last"]] - t[leg["first"]]
+        assert stop["arrive_s"] == pytest.approx(previous_depart + drive, abs=2e-3)
+        assert stop["depart_s"] == pytest.approx(stop["arrive_s"] + stop["dwell_s"], abs=1e-6)
+        previous_depart = stop["depart_s"]
+    assert stops[-1]["station"] == "supermarket" and stops[-1]["return"]
+
+
+def test_a_stop_that_cannot_be_aligned_is_named():
+    m = load_map("demo-warehouse")
+    train = load_train(EXAMPLES / "tugger3.yaml")
+    # Trailer 1 at a station just north of rack A, facing north: trailers 2 and 3 would stand in the rack.
+    wall = Station("by-the-rack", 10.0, 12.9, math.pi / 2)
+    tour = Tour(Start(8.2, 2.6, 0.0), (Stop(wall, 1),), return_to_start=False)
+    with pytest.raises(GoalInCollision) as err:
+        plan_tour(m, train, tour, PlanOptions(time_limit=2))
+    assert (
+        err.value.field == "stops[0]"
+        and "'by-the-rack'" in str(err.value)
+        and "trailer 1 aligned" in str(err.value)
+    )
+
+
+def test_tours_of_no_stops_or_too_many_and_unknown_stations_are_refused(tmp_path):
+    m = load_map("demo-warehouse")
+    train = load_train(EXAMPLES / "tugger3.yaml")
+    with pytest.raises(InvalidRequestError, match="at least one stop"):
+        tour_from_doc({"start": "supermarket", "stops": []}, m.stations, train)
+    with pytest.raises(InvalidRequestError, match="200 stops, over the limit"):
+        tour_from_doc({"start": "supermarket", "stops": ["line-1"] * 200}, m.stations, train)
+    with pytest.raises(InvalidRequestError, match="closest: line-1") as err:
+        tour_from_doc({"start": "supermarket", "stops": [{"station": "lin-1"}]}, m.stations, train)
+    assert err.value.field == "stops[0].station"
+    with pytest.raises(InvalidRequestError, match="trailer's number 1 to 3"):
+        tour_from_doc(
+            {"start": "supermarket", "stops": [{"station": "line-1", "align": 4}]}, m.stations, train
+        )
+    bad = tmp_path / "tour.yaml"
+    bad.write_text(
+        yaml.safe_dump(
+            {
+                "map": "demo-warehouse",
+                "train": str(EXAMPLES / "tugger3.yaml"),
+                "start": "supermarket",
+                "stops": [],
+            }
+        )
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "trailerplan.cli", "tour", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (
+        proc.returncode == 2
+        and proc.stderr.count("\n") == 1
+        and "stops: a tour needs at least one stop" in proc.stderr
+    )
+
+
+def test_route_graph_nodes_become_stations_heading_along_their_first_edge():
+    doc = json.loads((bundled_dir() / "nav2-warehouse" / "graph.geojson").read_text())
+    (node0,) = stations_from_route_graph(doc, "graph", [0])
+    # Node 0 at (2.0, -19.65); its first edge runs to node 1 at (2.0, -23.5): due south.
+    assert (node0.name, node0.x, node0.y) == ("node-0", 2.0, -19.65)
+    assert node0.yaw == pytest.approx(-math.pi / 2)
