@@ -15,8 +15,8 @@ import numpy as np
 from common import benchmark_train, emit
 
 from trailerplan.fleet.batch import local_runner
-from trailerplan.kinematics.rollout import chain_positions
 from trailerplan.fleet.matrix import MatrixCache, compute_matrix, station_points
+from trailerplan.kinematics.rollout import chain_positions
 from trailerplan.maps.bundled import load_map, route_graph_path
 from trailerplan.maps.geometry import build_geometry
 from trailerplan.maps.refs import BundledMap

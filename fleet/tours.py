@@ -390,7 +390,7 @@ def _tour_document(
         "samples": len(all_poses),
         "legs": len(legs),
         "total_time_s": round(elapsed, 4),
-        "max_align_error_m": max(r["align_error_m"] for r in stop_rows),
+        "max_align_error_m": max(float(r["align_error_m"]) for r in stop_rows)  # type: ignore[arg-type],
     }
     whole = Plan(
         "solved",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import subprocess
@@ -47,13 +48,13 @@ def test_demo_warehouse_has_a_supermarket_and_five_line_side_stations():
 
 
 def test_the_milk_run_is_one_valid_drive_with_every_vehicle_aligned(milk_run):
-    job, grid_map, doc = milk_run
+    _job, grid_map, doc = milk_run
     spec = yaml.safe_load((EXAMPLES / "tugger3.yaml").read_text())
     bodies = [spec["tractor"], *spec["trailers"]]
     stops, legs = doc["tour"]["stops"], doc["tour"]["legs"]
     aligned = [s["align"] for s in stops[:-1]]
     assert set(aligned) == {0, 1, 2, 3}
-    assert all(a != b for a, b in zip(aligned, aligned[1:], strict=False))
+    assert all(a != b for a, b in itertools.pairwise(aligned))
     poses = np.asarray(doc["poses"])
     t = np.asarray(doc["t"])
     # The whole tour re-rolled from its first pose (no resets) and checked against the map.
