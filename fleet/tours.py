@@ -312,7 +312,8 @@ def _tour_document(
 ) -> dict[str, Any]:
     """One plan document for the whole tour, its legs and stops under ``tour``."""
     poses, s, t, v, kappa, left, right = [], [], [], [], [], [], []
-    leg_rows, stop_rows = [], []
+    leg_rows: list[dict[str, Any]] = []
+    stop_rows: list[dict[str, Any]] = []
     s_off = 0.0
     clock = 0.0
     first = 0
@@ -390,7 +391,7 @@ def _tour_document(
         "samples": len(all_poses),
         "legs": len(legs),
         "total_time_s": round(elapsed, 4),
-        "max_align_error_m": max(float(r["align_error_m"]) for r in stop_rows)  # type: ignore[arg-type],
+        "max_align_error_m": max(float(r["align_error_m"]) for r in stop_rows),
     }
     whole = Plan(
         "solved",
