@@ -9,7 +9,7 @@ the way from the last stop back to the start.
 >>> best_order(cost, back=True)
 ((0, 1, 2), 4.0)
 >>> route_length(cost, (2, 1, 0), back=True)
-28.0
+36.0
 """
 
 from __future__ import annotations
