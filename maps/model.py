@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
+from trailerplan.maps.stations import Station
+
 __all__ = [
     "DEFAULT_LIMITS",
     "MAX_COORDINATE",
@@ -139,6 +141,8 @@ class GridMap:
         unknown: (H, W) bool, a raster's unknown cells (a subset of ``blocked``),
             or ``None``; pictures draw them apart from obstacles.
         zones: Traffic rules: one-way zones and speed limits (:class:`Zone`).
+        stations: The map's named stations (:mod:`trailerplan.maps.stations`); they are
+            not part of ``content_hash``, which covers only what blocks.
     """
 
     name: str
@@ -154,6 +158,7 @@ class GridMap:
     features: tuple[tuple[str, str, shapely.Geometry], ...] = ()
     unknown: np.ndarray | None = None
     zones: tuple[Zone, ...] = ()
+    stations: tuple[Station, ...] = ()
 
     @property
     def shape(self) -> tuple[int, int]:
