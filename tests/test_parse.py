@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from trailerplan._parse import parse_text
+from trailerplan._parse import MAX_YAML_VALUES, parse_text
 from trailerplan.errors import InvalidMapError, InvalidTrainError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -26,38 +26,35 @@ def _refusal(text: str, **kw) -> InvalidMapError:
     return info.value
 
 
-def test_billion_laughs_is_refused_at_its_first_alias_and_fast():
+def test_billion_laughs_is_refused_from_its_expanded_size_and_fast():
     text = f"image: m.pgm\nmode: {laughs()}\n"
     assert len(text) < 400  # 43 million leaves
     t0 = time.process_time()
     err = _refusal(text)
     assert time.process_time() - t0 < 0.5
-    assert err.field == "mode[1][0]"
-    assert str(err) == "m.yaml: mode[1][0]: YAML aliases (*l0) are not allowed (line 2, column 55)"
+    assert str(err) == f"m.yaml: its YAML aliases (*name) expand it to over {MAX_YAML_VALUES} values"
     assert "lol" not in str(err)
+    err = _refusal(text, field="body")
+    assert err.field == "body"
 
 
-@pytest.mark.parametrize(
-    ("text", "field"),
-    [
-        ("a: &x 1\nb: *x\n", "b"),  # a plain value
-        ("a: &x {k: 1}\nb:\n  <<: *x\n", "b.<<"),  # a merge key is an alias too
-        ("trailers:\n  - &t {hitch: on_axle}\n  - *t\n", "trailers[1]"),
-        ("*x\n", None),  # the whole document (and an undefined anchor: refused all the same)
-        ("? &k [a]\n: 1\n? *k\n: 2\n", None),  # a key: the path is its mapping's
-    ],
-)
-def test_an_alias_anywhere_is_refused_naming_its_place(text, field):
-    err = _refusal(text)
-    assert err.field == field
-    assert "YAML aliases (*" in err.problem and "are not allowed (line" in err.problem
+def test_aliases_within_the_budget_read_as_copies():
+    # yaml.dump writes anchors and aliases for shared lists: such files must still load.
+    import yaml
 
-
-def test_the_callers_field_comes_first_and_long_names_are_cut():
-    anchor = "a" * 500
-    err = _refusal(f"x: &{anchor} 1\n{'k' * 300}: *{anchor}\n", field="body")
-    assert err.field is not None and err.field.startswith("body.'kkk") and len(err.field) < 60
-    assert len(str(err)) < 200
+    pose = [6.0, 4.0, 0.0]
+    doc = {"missions": [{"id": "a", "start": pose}, {"id": "b", "start": pose}]}
+    text = yaml.safe_dump(doc)
+    assert "&id001" in text and "*id001" in text
+    assert parse_text(text, "yaml", InvalidMapError, source=None) == doc
+    assert parse_text("a: &x {k: 1}\nb:\n  <<: *x\n", "yaml", InvalidMapError, source=None) == {
+        "a": {"k": 1},
+        "b": {"k": 1},
+    }
+    # Just over the budget, in a file of a few hundred bytes: refused.
+    assert len(laughs(6)) < 300  # 9**6 = 531441 leaves
+    _refusal(laughs(6))
+    assert parse_text(laughs(5), "yaml", InvalidMapError, source=None)[-1] is not None  # 59049
 
 
 def test_anchors_without_aliases_and_plain_yaml_read_as_before():

@@ -5,12 +5,14 @@ all come through here, so every one of them reports an unreadable file, bad
 UTF-8, a syntax error (with line and column), an over-long integer or absurd
 nesting in the same words, as the caller's own error class.
 
-YAML aliases (``*name``) are refused: an alias shares a node instead of
-copying it, so a file of a few hundred bytes can stand for a tree of billions
-of leaves ("billion laughs"). Loading it is cheap, but anything that walks
-the result (a message showing a value, a comparison, JSON encoding) expands
-it: one such ``mode:`` in a map YAML held a worker for over a minute and
-4 GB. None of our formats needs anchors or aliases.
+YAML aliases (``*name``) share a node instead of copying it, so a file of a
+few hundred bytes can stand for a tree of billions of leaves ("billion
+laughs"). Loading it is cheap, but anything that walks the result (a message
+showing a value, a comparison, JSON encoding) expands it: one such ``mode:``
+in a map YAML held a worker for over a minute and 4 GB. So a document may use
+aliases (``yaml.dump`` writes them for shared lists) only while it stands for
+at most :data:`MAX_YAML_VALUES` values with every alias copied out; the count
+costs each shared node once, so it is as cheap as the load.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-from trailerplan.errors import InvalidInputError, shown, yaml_problem
+from trailerplan.errors import InvalidInputError, yaml_problem
 
 __all__ = ["parse_text", "read_bytes"]
 
@@ -72,68 +74,67 @@ def parse_text(
 
     try:
         return yaml.load(text, Loader=_loader())
-    except _AliasRefused as exc:
-        where = exc.mark
-        at = f" (line {where.line + 1}, column {where.column + 1})" if where is not None else ""
+    except _TooLarge:
         raise error(
-            f"YAML aliases (*{exc.anchor}) are not allowed{at}",
+            f"its YAML aliases (*name) expand it to over {MAX_YAML_VALUES} values",
             source=source,
-            field=_join(field, exc.path),
+            field=field,
         ) from None
     except (yaml.YAMLError, ValueError, RecursionError) as exc:
         raise error(f"is not valid {name} ({yaml_problem(exc)})", source=source, field=field) from None
 
 
-class _AliasRefused(Exception):
-    """An alias met while composing: its anchor's name, where it stands, and the dotted path to it."""
-
-    def __init__(self, anchor: str, mark: Any, path: str | None):
-        # Anchor names are printable and unspaced, but of any length.
-        self.anchor = anchor if len(anchor) <= 40 else anchor[:37] + "..."
-        self.mark = mark
-        self.path = path
-        super().__init__(self.anchor)
+# Most values a YAML document may stand for once its aliases are expanded: far more than any
+# train, fleet or map file of ours holds, far less than a "billion laughs" expands to.
+MAX_YAML_VALUES = 200_000
 
 
-def _join(*parts: str | None) -> str | None:
-    out = ""
-    for part in parts:
-        if part:
-            out += part if part.startswith("[") or not out else "." + part
-    return out or None
+class _TooLarge(Exception):
+    """A document whose aliases expand past :data:`MAX_YAML_VALUES` values."""
 
 
 @functools.cache
 def _loader() -> type:
-    """PyYAML's safe loader, refusing aliases and keeping the path to each node for the message.
+    """PyYAML's safe loader, refusing a document whose aliases expand it past a budget.
 
     Built on first use, like the ``import yaml`` above, so that importing this module does not
     import PyYAML.
     """
     import yaml
-    from yaml.nodes import Node, ScalarNode
+    from yaml.nodes import MappingNode, Node, SequenceNode
 
     class Loader(yaml.SafeLoader):
-        def __init__(self, stream: str) -> None:
-            super().__init__(stream)
-            self.path: list[str] = []
-
-        def compose_node(self, parent: Node | None, index: Any) -> Node | None:
-            # ``index`` is a sequence item's position, a mapping value's key node, or
-            # None for a key itself and for the document.
-            if isinstance(index, int):
-                self.path.append(f"[{index}]")
-            elif isinstance(index, ScalarNode):
-                key = str(index.value)
-                self.path.append(key if len(key) <= 40 and key.isprintable() else shown(key))
-            else:
-                self.path.append("?" if isinstance(index, Node) else "")
-            try:
-                if self.check_event(yaml.AliasEvent):
-                    event = self.peek_event()
-                    raise _AliasRefused(str(event.anchor), event.start_mark, _join(*self.path))
-                return super().compose_node(parent, index)
-            finally:
-                self.path.pop()
+        def get_single_node(self) -> Node | None:
+            node = super().get_single_node()
+            if node is not None and _expanded(node, MappingNode, SequenceNode) > MAX_YAML_VALUES:
+                raise _TooLarge
+            return node
 
     return Loader
+
+
+def _expanded(root: Any, mapping: type, sequence: type) -> int:
+    """How many values a node graph stands for with every alias copied out (a shared node costed once)."""
+    size: dict[int, int] = {}
+    stack: list[tuple[Any, bool]] = [(root, False)]
+    node: Any
+    while stack:
+        node, done = stack.pop()
+        if id(node) in size:
+            continue
+        value: Any = node.value  # every node has one: a scalar's text, or its children
+        if isinstance(node, mapping):
+            children = [c for pair in value for c in pair]
+        elif isinstance(node, sequence):
+            children = list(value)
+        else:
+            size[id(node)] = 1
+            continue
+        if done:
+            size[id(node)] = min(1 + sum(size[id(c)] for c in children), MAX_YAML_VALUES + 1)
+        elif any(id(c) not in size for c in children):
+            stack.append((node, True))
+            stack.extend((c, False) for c in children if id(c) not in size)
+        else:
+            size[id(node)] = min(1 + sum(size[id(c)] for c in children), MAX_YAML_VALUES + 1)
+    return size[id(root)]

@@ -230,11 +230,7 @@ def test_billion_laughs_map_yaml_is_refused_at_once(server, field):
     r = _ros_upload(server, text, PGM, timeout=10)
     assert r.status_code == 422 and time.monotonic() - t0 < 2, (r.status_code, r.text[:300])
     detail = r.json()["detail"]
-    assert detail["field"] == f"{field}[1][0]"
-    assert (
-        detail["message"]
-        == f"yaml: {field}[1][0]: YAML aliases (*a) are not allowed (line 6, column {len(field) + 49})"
-    )
+    assert detail["message"] == "yaml: its YAML aliases (*name) expand it to over 200000 values"
     assert len(r.content) < 500 and "lol" not in r.text
 
 
