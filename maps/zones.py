@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import shapely
+import shapely.geometry
 
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidMapError, shown
@@ -50,6 +51,7 @@ __all__ = [
     "with_keepout_mask",
     "with_overlay",
     "with_speed_mask",
+    "zones_to_geojson",
 ]
 
 # Nav2's filter_info types: 0 keepout, 1 speed limit in percent, 2 speed limit in m/s.
@@ -241,3 +243,18 @@ def load_filter_info(path: str | Path) -> tuple[int, float, float]:
     if not isinstance(doc, dict) or "type" not in doc:
         raise InvalidMapError("must be a mapping with type, base, multiplier", source=str(path))
     return doc["type"], doc.get("base", 0.0), doc.get("multiplier", 1.0)
+
+
+def zones_to_geojson(zones: tuple[Zone, ...]) -> dict[str, Any]:
+    """Zones as a GeoJSON FeatureCollection in the map frame, as ``GET /maps/{id}/zones`` serves them."""
+    from trailerplan.planner.document import COORDINATE_SYSTEM
+
+    features = []
+    for z in zones:
+        props: dict[str, Any] = {"role": z.kind, "name": z.name}
+        for key in ("yaw", "max_speed_mps", "max_speed_percent"):
+            if getattr(z, key) is not None:
+                props[key] = round(float(getattr(z, key)), 6)
+        geometry = shapely.geometry.mapping(z.area)
+        features.append({"type": "Feature", "properties": props, "geometry": geometry})
+    return {"type": "FeatureCollection", "coordinate_system": COORDINATE_SYSTEM, "features": features}

@@ -31,6 +31,7 @@ from trailerplan.errors import ErrorInfo, InvalidInputError, InvalidMapError, er
 from trailerplan.fleet.jobs import worker_state
 from trailerplan.maps.geometry import build_geometry
 from trailerplan.maps.layout import layout_from_bytes
+from trailerplan.maps.model import Zone
 from trailerplan.maps.refs import MapRef, load_map_ref
 from trailerplan.maps.ros import ros_map_from_bytes
 from trailerplan.maps.summary import map_summary
@@ -40,6 +41,7 @@ __all__ = [
     "UploadedMap",
     "geojson_upload_job",
     "map_image_job",
+    "map_zones_job",
     "render_plan_job",
     "ros_upload_job",
 ]
@@ -202,6 +204,11 @@ def render_plan_job(ref: MapRef, doc: dict[str, Any]) -> bytes:
     buf = io.BytesIO()
     render_plan(load_map_ref(ref, worker_state().limits), plan_from_dict(doc), buf)
     return buf.getvalue()
+
+
+def map_zones_job(ref: MapRef) -> tuple[Zone, ...]:
+    """The map's traffic rules (in a worker: a stored scan takes a decode)."""
+    return load_map_ref(ref, worker_state().limits).zones
 
 
 def map_image_job(ref: MapRef) -> bytes:

@@ -86,6 +86,46 @@
     });
   }
 
+  var ONE_WAY_COLOUR = "#1f6fd1", SPEED_COLOUR = "#d97b00";
+
+  /* A map's traffic rules (GET /maps/{id}/zones): one-way zones with arrows along their
+   * direction of travel, speed zones with their limit; names reach the page as text. */
+  function zonesLayer(geojson) {
+    var group = L.layerGroup();
+    (geojson.features || []).forEach(function (f) {
+      var p = f.properties || {}, oneWay = p.role === "one_way";
+      var colour = oneWay ? ONE_WAY_COLOUR : SPEED_COLOUR;
+      var shape = L.geoJSON(f, {
+        interactive: true,
+        style: function () { return { color: colour, weight: 2, dashArray: "6 4", fillOpacity: 0.12 }; }
+      });
+      var label = oneWay ? "one way: " + p.name
+        : p.name + ": " + (p.max_speed_mps != null ? p.max_speed_mps + " m/s" : p.max_speed_percent + " %");
+      shape.bindTooltip(text(label, "tp-zone-label"), { sticky: true });
+      group.addLayer(shape);
+      var b = shape.getBounds(), c = b.getCenter();
+      if (oneWay) {
+        var span = Math.min(b.getNorth() - b.getSouth(), b.getEast() - b.getWest());
+        var len = Math.max(0.8, Math.min(3, span * 0.6));
+        // Arrows at the zone's centre and a third of the way to its ends, along its direction.
+        [-1, 0, 1].forEach(function (k) {
+          var d = k * (b.getEast() - b.getWest()) / 3 * Math.abs(Math.cos(p.yaw))
+            + k * (b.getNorth() - b.getSouth()) / 3 * Math.abs(Math.sin(p.yaw));
+          var x = c.lng + d * Math.cos(p.yaw), y = c.lat + d * Math.sin(p.yaw);
+          if (b.contains(L.latLng(y, x))) group.addLayer(arrow({ x: x - len / 2 * Math.cos(p.yaw), y: y - len / 2 * Math.sin(p.yaw), yaw: p.yaw }, colour, len));
+        });
+      } else {
+        group.addLayer(L.marker(c, {
+          interactive: false,
+          icon: L.divIcon({ className: "tp-speed-sign", html: "", iconSize: [44, 20] })
+        }).on("add", function (e) {
+          e.target.getElement().replaceChildren(text(p.max_speed_mps != null ? p.max_speed_mps + " m/s" : p.max_speed_percent + " %"));
+        }));
+      }
+    });
+    return group;
+  }
+
   /* An arrow for a pose {x, y, yaw}: shaft and head, `len` metres long. */
   function arrow(pose, colour, len) {
     var c = Math.cos(pose.yaw), s = Math.sin(pose.yaw);
@@ -350,7 +390,7 @@
   }
 
   global.TP = {
-    ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow,
+    ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow, zonesLayer: zonesLayer,
     planLayers: planLayers, legend: legend, mapKey: mapKey, swatch: swatch, text: text, metricRows: metricRows, fillTable: fillTable,
     Train: Train, Player: Player, vehicleColour: vehicleColour, missionColour: missionColour,
     PATH_COLOUR: PATH_COLOUR, START_COLOUR: START_COLOUR, GOAL_COLOUR: GOAL_COLOUR

@@ -81,6 +81,17 @@
     state.mapLayer = img.layer;
     await img.loaded;
     if (fit) leaf.fitBounds(img.bounds);
+    await showZones(id);
+  }
+
+  /* The map's one-way and speed zones over its picture. */
+  async function showZones(id) {
+    if (state.zonesLayer) leaf.removeLayer(state.zonesLayer);
+    state.zonesLayer = null;
+    var zones = await getJSON("/maps/" + encodeURIComponent(id) + "/zones");
+    if (state.mapId !== id || !zones.features.length) return;  // another map was chosen meanwhile
+    state.zonesLayer = TP.zonesLayer(zones).addTo(leaf);
+    document.body.dataset.zones = String(zones.features.length);
   }
 
   function showLayout(geojson) {

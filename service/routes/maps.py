@@ -13,10 +13,12 @@ from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.train import MAX_NAME
 from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED
+from trailerplan.maps.zones import zones_to_geojson
 from trailerplan.service.deps import RuntimeDep, require_api_key
 from trailerplan.service.errors import ReadOnly, input_error_body, request_id
-from trailerplan.service.schemas import MapListOut, MapOut
-from trailerplan.service.work import geojson_upload_job, map_image_job, ros_upload_job
+from trailerplan.service.routes.plans import GeoJSONResponse
+from trailerplan.service.schemas import FeatureCollectionOut, MapListOut, MapOut
+from trailerplan.service.work import geojson_upload_job, map_image_job, map_zones_job, ros_upload_job
 
 router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[Depends(require_api_key)])
 
@@ -117,6 +119,27 @@ async def get_map_image(map_id: str, rt: RuntimeDep) -> Response:
     png = await rt.pool.run(map_image_job, ref)
     # Ids are never reused and maps never change, so a browser may keep the picture.
     return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
+
+
+@router.get(
+    "/{map_id}/zones",
+    response_model=FeatureCollectionOut,
+    response_class=GeoJSONResponse,
+    summary="The map's traffic rules: one-way and speed zones (GeoJSON, local metres)",
+)
+async def get_map_zones(map_id: str, rt: RuntimeDep) -> Any:
+    """Each zone as a Polygon feature, with its ``role``, ``name`` and rule.
+
+    ``role`` is ``one_way`` (with ``yaw``, rad, the direction of travel) or ``speed_limit``
+    (with ``max_speed_mps``, or ``max_speed_percent`` for a Nav2 percent mask).
+    """
+    ref: maprefs.MapRef
+    if any(b.name == map_id for b in BUNDLED):
+        ref = maprefs.BundledMap(map_id)
+    else:
+        ref = await run_in_threadpool(rt.stored_map, map_id)
+    zones = await rt.pool.run(map_zones_job, ref)
+    return zones_to_geojson(zones)
 
 
 @router.delete("/{map_id}", status_code=204, response_class=Response, summary="Delete a stored map")

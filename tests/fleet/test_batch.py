@@ -321,3 +321,35 @@ def test_writes_of_one_file_from_many_threads_at_once_all_land(tmp_path):
     assert errors == []
     assert target.read_text() in texts  # one writer's whole text, never a mix
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]  # no temporary left behind
+
+
+def test_conflicts_in_time_use_the_speed_zones_slowed_times(tmp_path):
+    # The main aisle with and without a 0.3 m/s zone; westbound leaves when eastbound has
+    # long arrived at full speed, but not when the zone holds eastbound back.
+    from trailerplan.maps.bundled import bundled_dir
+
+    layout = json.loads((bundled_dir() / "demo-warehouse" / "layout.geojson").read_text())
+    ring = [[12, 6.5], [28, 6.5], [28, 9.9], [12, 9.9], [12, 6.5]]
+    zone = {
+        "type": "Feature",
+        "properties": {"role": "speed_limit", "max_speed_mps": 0.3, "name": "aisle"},
+        "geometry": {"type": "Polygon", "coordinates": [ring]},
+    }
+    results = {}
+    for name, features in (("free", layout["features"]), ("slow", [*layout["features"], zone])):
+        (tmp_path / f"{name}.geojson").write_text(json.dumps({**layout, "features": features}))
+    free = run_batch(
+        load_fleet(fleet_file(tmp_path, HEAD_ON[:1], map="free.geojson")), tmp_path / "f", workers=2
+    )
+    east_free = free["missions"][0]["duration_s"]
+    timed = [HEAD_ON[0], {**HEAD_ON[1], "depart_at": round(east_free + 8, 1)}]
+    for name in ("free", "slow"):
+        results[name] = run_batch(
+            load_fleet(fleet_file(tmp_path, timed, map=f"{name}.geojson")), tmp_path / name, workers=2
+        )
+    fast, slow = results["free"], results["slow"]
+    east_slow = slow["missions"][0]["duration_s"]
+    assert east_slow > east_free + 30  # 16 m at 0.3 m/s instead of about 1.5
+    assert slow["missions"][0]["arrive_at"] == pytest.approx(east_slow, abs=0.01)
+    assert fast["conflicts"] == []
+    assert [c["missions"] for c in slow["conflicts"]] == [["eastbound", "westbound"]]

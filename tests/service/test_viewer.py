@@ -417,3 +417,41 @@ def test_the_page_follows_the_jobs_events_and_can_cancel(server, page):
     assert httpx.get(f"{server.url}/jobs/{job_id}").json()["status"] == "cancelled"
     assert page.page.inner_text("#plan-button") == "Plan"
     assert page.errors == []
+
+
+def test_the_viewer_draws_a_maps_zones_with_their_rules(server, page):
+    def box(x0, y0, x1, y1, **props):
+        ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]
+        return {
+            "type": "Feature",
+            "properties": props,
+            "geometry": {"type": "Polygon", "coordinates": [ring]},
+        }
+
+    layout = {
+        "type": "FeatureCollection",
+        "features": [
+            box(0, 0, 30, 20, role="boundary"),
+            box(8, 8, 22, 12, name="rack"),
+            box(8, 2, 22, 7, role="one_way", yaw=0.0, name="<b>lower</b> aisle"),
+            box(8, 13, 22, 18, role="speed_limit", max_speed_mps=0.5, name="crossing"),
+        ],
+    }
+    r = httpx.post(server.url + "/maps", json=layout, timeout=60)
+    assert r.status_code == 201, r.text
+    ident = r.json()["id"]
+    zones = httpx.get(f"{server.url}/maps/{ident}/zones", timeout=30).json()
+    assert [(f["properties"]["role"], f["properties"].get("yaw")) for f in zones["features"]] == [
+        ("one_way", 0.0),
+        ("speed_limit", None),
+    ]
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    page.page.select_option("#map-select", ident)
+    page.page.wait_for_selector("body[data-zones='2']", state="attached", timeout=15000)
+    assert page.page.inner_text(".tp-speed-sign") == "0.5 m/s"
+    # Near the zone's corner, away from its arrows.
+    page.page.hover(".leaflet-overlay-pane path.leaflet-interactive >> nth=0", position={"x": 8, "y": 8})
+    tip = page.page.wait_for_selector(".tp-zone-label", timeout=5000)
+    assert tip is not None and tip.inner_text() in ("one way: <b>lower</b> aisle", "crossing: 0.5 m/s")
+    assert page.errors == []
