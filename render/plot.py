@@ -16,7 +16,7 @@ from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.train import Train
 
-__all__ = ["render_map", "render_plan", "render_simulation"]
+__all__ = ["render_map", "render_plan", "render_simulation", "render_speed"]
 
 
 def _pyplot() -> Any:
@@ -170,6 +170,37 @@ def render_simulation(poses: np.ndarray, train: Train, out: str | Path) -> None:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     fig.savefig(out, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+ZONE_COLOUR = "#d97b00"
+
+
+def render_speed(plan: Any, out: str | Path | BinaryIO) -> None:
+    """The plan's speed profile over its path: speed against distance, where speed zones held it.
+
+    Stretches where a zone's limit held the train (``plan.zone_limit`` finite) are shaded
+    and the limit drawn over them, so a slowdown reads as the rule that made it.
+    """
+    plt = _pyplot()
+    if not plan.solved or not len(plan.v):
+        raise InvalidRequestError("has no speed profile to draw (status is not solved)", field="plan.status")
+    fig, ax = plt.subplots(figsize=(8, 3))
+    s, v = np.asarray(plan.s), np.asarray(plan.v)
+    ax.plot(s, v, color=PATH_COLOUR, lw=1.5, label="speed")
+    if plan.zone_limit is not None:
+        limit = np.asarray(plan.zone_limit, dtype=float)
+        held = np.isfinite(limit)
+        ax.fill_between(
+            s, 0, np.nanmax(v) * 1.05, where=held, color=ZONE_COLOUR, alpha=0.2, lw=0, label="in a speed zone"
+        )
+        ax.plot(s, np.where(held, limit, np.nan), color=ZONE_COLOUR, lw=1.5, ls="--", label="zone limit")
+    ax.set_xlabel("distance along the path (m)")
+    ax.set_ylabel("speed (m/s)")
+    ax.set_xlim(0, float(s[-1]))
+    ax.set_ylim(0, None)
+    ax.legend(loc="upper right", fontsize="small", frameon=False)
+    fig.savefig(out, dpi=100, bbox_inches="tight")
     plt.close(fig)
 
 

@@ -323,6 +323,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     check_output_file(args.out, "--out")
     check_output_file(args.png, "--png")
+    check_output_file(args.speed_png, "--speed-png")
     start = parse_pose(args.start, "--start")
     goal = parse_pose(args.goal, "--goal")
     settings = _settings(args)
@@ -355,6 +356,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         from trailerplan.render.plot import render_plan
 
         render_plan(grid_map, result, args.png)
+    if args.speed_png and result.solved:
+        from trailerplan.render.plot import render_speed
+
+        render_speed(result, args.speed_png)
     doc = plan_to_dict(result)
     if args.out:
         _write_json(doc, args.out)
@@ -611,6 +616,7 @@ def _build_parser() -> argparse.ArgumentParser:
     _setting_flags(p)
     p.add_argument("--out", help="write the plan JSON here (stdout gets a summary)")
     p.add_argument("--png", help="draw the plan to this PNG")
+    p.add_argument("--speed-png", help="draw the speed profile (and where zones held the train) to this PNG")
     p.set_defaults(func=_cmd_plan)
 
     p = command("batch", "plan every mission of a fleet file")

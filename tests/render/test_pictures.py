@@ -120,3 +120,21 @@ def test_no_path_png_still_shows_start_and_goal(tmp_path):
     img = np.asarray(Image.open(out).convert("RGB"))
     assert _share(img, _rgb(plot.START_COLOUR), tol=12) > 1e-4
     assert _share(img, _rgb(plot.GOAL_COLOUR), tol=12) > 1e-4
+
+
+def test_the_speed_picture_shades_where_a_zone_held_the_train(tmp_path):
+    from tests.planner.test_traffic import GOAL, SLOW, START, _layout
+    from tests.scenes import make_train
+    from trailerplan.planner.planner import Planner
+    from trailerplan.render.plot import render_speed
+
+    orange = np.array([0xD9, 0x7B, 0x00])
+    counts = {}
+    for name, extra in (("free", ()), ("slow", (SLOW,))):
+        plan = Planner(_layout(*extra), make_train("off_axle", n=2), seed=2, time_limit=10).plan(START, GOAL)
+        render_speed(plan, tmp_path / f"{name}.png")
+        with Image.open(tmp_path / f"{name}.png") as img:
+            px = np.asarray(img.convert("RGB")).astype(int)
+        # The limit's dashed line is drawn in the zone colour itself; the shading is a pale tint of it.
+        counts[name] = int((np.abs(px - orange).max(axis=2) <= 30).sum())
+    assert counts["free"] == 0 and counts["slow"] > 100
