@@ -85,14 +85,18 @@ def load_map_ref(ref: MapRef, limits: MapLimits) -> GridMap:
         return layout_from_geojson(dict(ref.doc), limits, name=ref.name, source="inline")
     if ref.kind == "geojson":
         return layout_from_bytes(ref.files["layout.geojson"], limits, name=ref.name, source=ref.source)
-    return ros_map_from_bytes(
+    m = ros_map_from_bytes(
         ref.files["map.yaml"].encode(), _stored_image(ref.files), limits, name=ref.name, source=ref.source
     )
+    from trailerplan.maps.zones import MapRules
+
+    rules = MapRules.from_files(ref.files)
+    return m if rules is None else rules.apply(m, limits)
 
 
 def _stored_image(files: Mapping[str, str]) -> Callable[[str], bytes]:
     """The image reader of a stored map_server map: its one image, whatever the YAML calls it."""
-    images = [data for fname, data in files.items() if fname != "map.yaml"]
+    images = [data for fname, data in files.items() if fname != "map.yaml" and not fname.startswith("rules/")]
 
     def read(_: str) -> bytes:
         if len(images) != 1:

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +46,7 @@ from trailerplan.maps.ros import ros_map_from_bytes
 
 __all__ = [
     "FILTER_TYPES",
+    "MapRules",
     "load_filter_info",
     "mask_values",
     "with_keepout_mask",
@@ -113,16 +114,14 @@ def mask_values(path: str | Path, limits: MapLimits = DEFAULT_LIMITS) -> tuple[G
         InvalidMapError: an unreadable or invalid mask (naming the field).
     """
     path = Path(path)
-    raw = read_bytes(path, InvalidMapError)
-    grey: list[tuple[np.ndarray, bool, float, float, str]] = []
-    mask = ros_map_from_bytes(
-        raw,
-        lambda name: (path.parent / name).read_bytes(),
-        limits,
-        name=path.stem,
-        source=str(path),
-        grey_out=grey,
+    return _mask_values(
+        read_bytes(path, InvalidMapError), lambda name: (path.parent / name).read_bytes(), limits, str(path)
     )
+
+
+def _mask_values(raw: bytes, image: Any, limits: MapLimits, source: str) -> tuple[GridMap, np.ndarray]:
+    grey: list[tuple[np.ndarray, bool, float, float, str]] = []
+    mask = ros_map_from_bytes(raw, image, limits, name="mask", source=source, grey_out=grey)
     pixels, negate, occ_th, free_th, mode = grey[0]
     shade = pixels.astype(float)[::-1] / 255.0
     occ = shade if negate else 1.0 - shade
@@ -165,7 +164,28 @@ def with_speed_mask(
     for name, v in (("base", base), ("multiplier", multiplier)):
         if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
             raise InvalidMapError(f"must be a finite number, got {shown(v)}", field=f"filter_info.{name}")
-    mask, values = mask_values(path, limits)
+    return _speed_zones(
+        m,
+        mask_values(path, limits),
+        str(path),
+        read_bytes(path, InvalidMapError),
+        filter_type,
+        base,
+        multiplier,
+    )
+
+
+def _speed_zones(
+    m: GridMap,
+    mask_and_values: tuple[GridMap, np.ndarray],
+    source: str,
+    defining: bytes,
+    filter_type: int,
+    base: float,
+    multiplier: float,
+) -> GridMap:
+    path = source
+    mask, values = mask_and_values
     levels = sorted(int(v) for v in np.unique(values) if 1 <= v <= 100)
     if len(levels) > MAX_MASK_VALUES:
         raise InvalidMapError(f"uses {len(levels)} values, over {MAX_MASK_VALUES}", source=str(path))
@@ -186,8 +206,7 @@ def with_speed_mask(
             zones.append(Zone("speed_limit", name, area, max_speed_percent=limit))
         else:
             zones.append(Zone("speed_limit", name, area, max_speed_mps=limit))
-    digest = read_bytes(path, InvalidMapError) + f"|{filter_type}|{base}|{multiplier}".encode()
-    return _with_zones(m, tuple(zones), digest)
+    return _with_zones(m, tuple(zones), defining + f"|{filter_type}|{base}|{multiplier}".encode())
 
 
 def with_keepout_mask(m: GridMap, path: str | Path, limits: MapLimits = DEFAULT_LIMITS) -> GridMap:
@@ -196,9 +215,13 @@ def with_keepout_mask(m: GridMap, path: str | Path, limits: MapLimits = DEFAULT_
     Raises:
         InvalidMapError: a bad mask (naming the field).
     """
-    mask, values = mask_values(path, limits)
+    return _keepout(m, mask_values(path, limits), read_bytes(path, InvalidMapError))
+
+
+def _keepout(m: GridMap, mask_and_values: tuple[GridMap, np.ndarray], defining: bytes) -> GridMap:
+    mask, values = mask_and_values
     out = _with_keepout(m, _cells_polygon(values == 100, mask))
-    digest = hashlib.sha256(m.content_hash.encode() + read_bytes(path, InvalidMapError)).hexdigest()
+    digest = hashlib.sha256(m.content_hash.encode() + defining).hexdigest()
     return replace(out, content_hash=digest)
 
 
@@ -258,3 +281,67 @@ def zones_to_geojson(zones: tuple[Zone, ...]) -> dict[str, Any]:
         geometry = shapely.geometry.mapping(z.area)
         features.append({"type": "Feature", "properties": props, "geometry": geometry})
     return {"type": "FeatureCollection", "coordinate_system": COORDINATE_SYSTEM, "features": features}
+
+
+@dataclass(frozen=True, slots=True)
+class MapRules:
+    """Traffic rules stored with a map_server map: a zone overlay and Nav2 filter masks, as sent.
+
+    Attributes:
+        zones: A GeoJSON overlay's text (one_way, speed_limit, keepout features).
+        speed_mask: A speed mask's map_server YAML and image bytes.
+        speed_filter: Its ``filter_info``: type (1 percent, 2 m/s), base, multiplier.
+        keepout_mask: A keepout mask's map_server YAML and image bytes.
+    """
+
+    zones: str | None = None
+    speed_mask: tuple[bytes, bytes] | None = None
+    speed_filter: tuple[int, float, float] = (2, 0.0, 0.01)
+    keepout_mask: tuple[bytes, bytes] | None = None
+
+    def apply(self, m: GridMap, limits: MapLimits = DEFAULT_LIMITS) -> GridMap:
+        """``m`` with these rules (messages name ``zones``, ``speed_mask`` or ``keepout_mask``)."""
+        if self.zones is not None:
+            doc = parse_text(self.zones, "json", InvalidMapError, source="zones")
+            m = with_overlay(m, doc, source="zones")
+        if self.speed_mask is not None:
+            raw, image = self.speed_mask
+            found = _mask_values(raw, lambda _: image, limits, "speed_mask")
+            m = _speed_zones(m, found, "speed_mask", raw + image, *self.speed_filter)
+        if self.keepout_mask is not None:
+            raw, image = self.keepout_mask
+            m = _keepout(m, _mask_values(raw, lambda _: image, limits, "keepout_mask"), raw + image)
+        return m
+
+    def to_files(self) -> dict[str, str]:
+        """The rules as a stored map's extra files (under ``rules/``; images base64)."""
+        import base64
+
+        files: dict[str, str] = {}
+        if self.zones is not None:
+            files["rules/zones.geojson"] = self.zones
+        for key, mask in (("speed_mask", self.speed_mask), ("keepout_mask", self.keepout_mask)):
+            if mask is not None:
+                files[f"rules/{key}.yaml"] = mask[0].decode("utf-8")
+                files[f"rules/{key}.image"] = base64.b64encode(mask[1]).decode()
+        if self.speed_mask is not None:
+            files["rules/speed_filter.json"] = json.dumps(list(self.speed_filter))
+        return files
+
+    @staticmethod
+    def from_files(files: Any) -> MapRules | None:
+        """The rules a stored map's files hold, or ``None`` when it has none."""
+        import base64
+
+        if not any(str(k).startswith("rules/") for k in files):
+            return None
+
+        def mask(key: str) -> tuple[bytes, bytes] | None:
+            if f"rules/{key}.yaml" not in files:
+                return None
+            return files[f"rules/{key}.yaml"].encode(), base64.b64decode(files[f"rules/{key}.image"])
+
+        kind, base, mult = json.loads(files.get("rules/speed_filter.json", "[2, 0.0, 0.01]"))
+        return MapRules(
+            files.get("rules/zones.geojson"), mask("speed_mask"), (kind, base, mult), mask("keepout_mask")
+        )

@@ -35,6 +35,7 @@ from trailerplan.maps.model import Zone
 from trailerplan.maps.refs import MapRef, load_map_ref
 from trailerplan.maps.ros import ros_map_from_bytes
 from trailerplan.maps.summary import map_summary
+from trailerplan.maps.zones import MapRules
 
 __all__ = [
     "UploadOutcome",
@@ -168,7 +169,12 @@ def _image_name(given: str | None, data: bytes) -> str:
 
 
 def ros_upload_job(
-    yaml_bytes: bytes, image_bytes: bytes, image_name: str | None, name: str, cpu_s: float | None = None
+    yaml_bytes: bytes,
+    image_bytes: bytes,
+    image_name: str | None,
+    name: str,
+    cpu_s: float | None = None,
+    rules: MapRules | None = None,
 ) -> UploadOutcome:
     """Decode and validate an uploaded map_server YAML and image (in a worker), within ``cpu_s`` of CPU.
 
@@ -185,9 +191,12 @@ def ros_upload_job(
         # The upload's image is the map's image, whatever file name the YAML gives.
         limits = worker_state().limits
         m = ros_map_from_bytes(yaml_bytes, lambda _: image_bytes, limits, name=name, source="yaml")
+        if rules is not None:
+            m = rules.apply(m, limits)  # checked now, so that a stored map always loads
         summary = {**map_summary(m, build_geometry(m)), "source": "upload"}
         image = _image_name(image_name, image_bytes)
         files = {"map.yaml": yaml_bytes.decode("utf-8"), image: base64.b64encode(image_bytes).decode()}
+        files.update(rules.to_files() if rules is not None else {})
         return UploadedMap(summary, files)
 
     # The YAML is small (above), so a spent budget is the image's doing.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,7 @@ from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.train import MAX_NAME
 from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED
-from trailerplan.maps.zones import zones_to_geojson
+from trailerplan.maps.zones import MapRules, zones_to_geojson
 from trailerplan.service.deps import RuntimeDep, require_api_key
 from trailerplan.service.errors import ReadOnly, input_error_body, request_id
 from trailerplan.service.routes.plans import GeoJSONResponse
@@ -38,12 +39,61 @@ _UPLOAD_BODY = {
                         "yaml": {"type": "string", "format": "binary"},
                         "image": {"type": "string", "format": "binary"},
                         "name": {"type": "string", "maxLength": MAX_NAME},
+                        "zones": {"type": "string", "format": "binary", "description": "GeoJSON overlay"},
+                        "speed_mask": {"type": "string", "format": "binary"},
+                        "speed_mask_image": {"type": "string", "format": "binary"},
+                        "speed_filter": {"type": "string", "maxLength": 100, "description": "TYPE,BASE,MULT"},
+                        "keepout_mask": {"type": "string", "format": "binary"},
+                        "keepout_mask_image": {"type": "string", "format": "binary"},
                     },
                 }
             },
         }
     }
 }
+
+
+async def _file(form: Any, key: str) -> bytes | None:
+    part = form.get(key)
+    if part is None:
+        return None
+    if not hasattr(part, "read"):
+        raise InvalidRequestError("must be a file field", field=key)
+    data: bytes = await part.read()
+    return data
+
+
+async def _rules(form: Any) -> MapRules | None:
+    """A map_server upload's traffic rules, from its optional file fields.
+
+    ``zones`` (a GeoJSON overlay), ``speed_mask`` + ``speed_mask_image`` with ``speed_filter``
+    (``TYPE,BASE,MULT``, Nav2's filter_info), ``keepout_mask`` + ``keepout_mask_image``.
+    """
+    zones = await _file(form, "zones")
+    masks = {}
+    for key in ("speed_mask", "keepout_mask"):
+        raw, image = await _file(form, key), await _file(form, f"{key}_image")
+        if (raw is None) != (image is None):
+            raise InvalidRequestError(f"give {key} and {key}_image together", field=key)
+        masks[key] = (raw, image) if raw is not None and image is not None else None
+    filt = str(form.get("speed_filter") or "2,0,0.01")
+    try:
+        kind, base, mult = (float(v) for v in filt.split(","))
+    except ValueError:
+        raise InvalidRequestError("must be TYPE,BASE,MULTIPLIER (numbers)", field="speed_filter") from None
+    if kind not in (1, 2) or not all(math.isfinite(v) for v in (base, mult)):
+        raise InvalidRequestError(
+            "type is 1 (percent) or 2 (m/s); base and multiplier finite", field="speed_filter"
+        )
+    if zones is None and masks["speed_mask"] is None and masks["keepout_mask"] is None:
+        return None
+    if zones is not None and len(zones) > 2_000_000:
+        raise InvalidRequestError("is over 2 MB", field="zones")
+    try:
+        text = zones.decode("utf-8") if zones is not None else None
+    except UnicodeDecodeError:
+        raise InvalidRequestError("is not UTF-8 text", field="zones") from None
+    return MapRules(text, masks["speed_mask"], (int(kind), base, mult), masks["keepout_mask"])
 
 
 def _map_name(raw: Any) -> str:
@@ -69,8 +119,9 @@ async def post_map(request: Request, rt: RuntimeDep) -> Any:
         image_bytes = await image_part.read()  # type: ignore[union-attr]
         name = _map_name(form.get("name") or Path(str(getattr(yaml_part, "filename", "") or "map")).stem)
         image_name = getattr(image_part, "filename", None)
+        rules = await _rules(form)
         result = await rt.pool.run(
-            ros_upload_job, yaml_bytes, image_bytes, image_name, name, rt.settings.upload_cpu_s
+            ros_upload_job, yaml_bytes, image_bytes, image_name, name, rt.settings.upload_cpu_s, rules
         )
     else:
         result = await rt.pool.run(geojson_upload_job, await request.body(), rt.settings.upload_cpu_s)
