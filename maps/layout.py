@@ -147,19 +147,16 @@ def _zone(role: str, label: str, shape: shapely.Geometry, props: dict, where: st
     if role == "one_way":
         yaw = props.get("yaw")
         v = as_finite(yaw)
-        if v is None:
-            raise InvalidMapError(
-                f"a one-way zone needs a finite yaw (rad, the direction of travel), got {shown(yaw)}",
-                field=f"{where}.properties.yaw",
-                source=src,
-            )
-        if abs(v) > 2 * math.pi:
-            raise InvalidMapError(
-                f"yaw is in radians and must lie within [-2π, 2π], got {v:g}"
-                f" (if that was degrees: {math.radians(v):.4f} rad)",
-                field=f"{where}.properties.yaw",
-                source=src,
-            )
+        problem = (
+            f"a one-way zone needs a finite yaw (rad, the direction of travel), got {shown(yaw)}"
+            if v is None
+            else f"yaw is in radians and must lie within [-2π, 2π], got {v:g}"
+            f" (if that was degrees: {math.radians(v):.4f} rad)"
+            if abs(v) > 2 * math.pi
+            else None
+        )
+        if problem is not None or v is None:
+            raise InvalidMapError(str(problem), field=f"{where}.properties.yaw", source=src)
         return Zone("one_way", label, shape, yaw=v)
     limit = props.get("max_speed_mps")
     v = as_finite(limit)

@@ -96,6 +96,14 @@ async def _rules(form: Any) -> MapRules | None:
     return MapRules(text, masks["speed_mask"], (int(kind), base, mult), masks["keepout_mask"])
 
 
+async def _ref(map_id: str, rt: Any) -> maprefs.MapRef:
+    """The reference of a bundled map by name or a stored one by id (NotFound if neither)."""
+    if any(b.name == map_id for b in BUNDLED):
+        return maprefs.BundledMap(map_id)
+    stored: maprefs.MapRef = await run_in_threadpool(rt.stored_map, map_id)
+    return stored
+
+
 def _map_name(raw: Any) -> str:
     name = str(raw)
     if not 0 < len(name) <= MAX_NAME or not name.isprintable():
@@ -162,12 +170,7 @@ async def get_map_image(map_id: str, rt: RuntimeDep) -> Response:
     zones pink, and floor outside a layout's boundary mid grey. Drawn in the
     worker pool: a big scan is CPU work.
     """
-    ref: maprefs.MapRef
-    if any(b.name == map_id for b in BUNDLED):
-        ref = maprefs.BundledMap(map_id)
-    else:
-        ref = await run_in_threadpool(rt.stored_map, map_id)
-    png = await rt.pool.run(map_image_job, ref)
+    png = await rt.pool.run(map_image_job, await _ref(map_id, rt))
     # Ids are never reused and maps never change, so a browser may keep the picture.
     return Response(png, media_type="image/png", headers={"Cache-Control": "private, max-age=3600"})
 
@@ -184,12 +187,7 @@ async def get_map_zones(map_id: str, rt: RuntimeDep) -> Any:
     ``role`` is ``one_way`` (with ``yaw``, rad, the direction of travel) or ``speed_limit``
     (with ``max_speed_mps``, or ``max_speed_percent`` for a Nav2 percent mask).
     """
-    ref: maprefs.MapRef
-    if any(b.name == map_id for b in BUNDLED):
-        ref = maprefs.BundledMap(map_id)
-    else:
-        ref = await run_in_threadpool(rt.stored_map, map_id)
-    zones = await rt.pool.run(map_zones_job, ref)
+    zones = await rt.pool.run(map_zones_job, await _ref(map_id, rt))
     return zones_to_geojson(zones)
 
 

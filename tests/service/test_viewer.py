@@ -54,21 +54,6 @@ def _chromium() -> str | None:
 
 
 @pytest.fixture(scope="module")
-def browser():
-    exe = _chromium()
-    if exe is None:
-        if os.environ.get("TRAILERPLAN_REQUIRE_BROWSER"):
-            pytest.fail("TRAILERPLAN_REQUIRE_BROWSER is set but no chromium is installed")
-        pytest.skip("no Chromium found (apt-get install -y chromium, or set TRAILERPLAN_CHROMIUM)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=exe, args=CHROMIUM_FLAGS)
-        yield b
-        b.close()
-
-
-@pytest.fixture(scope="module")
 def server(tmp_path_factory):
     srv = Server(tmp_path_factory.mktemp("viewer"), workers=2, max_time_limit="30").start()
     yield srv
@@ -106,13 +91,6 @@ class Page:
 
     def close(self) -> None:
         self.page.close()
-
-
-@pytest.fixture
-def page(browser):
-    p = Page(browser)
-    yield p
-    p.close()
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ import yaml
 from tests.scenes import WALLED_ROOM, WALLED_START
 from tests.service.server import Server, free_port
 from tests.service.test_hostile import PGM, YAML
-from tests.service.test_viewer import CHROMIUM_FLAGS, Page, _chromium
+from tests.service.test_viewer import Page
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -58,30 +58,6 @@ OPEN_TOOLTIPS = """() => {
   });
   return Array.from(document.querySelectorAll('.leaflet-tooltip')).map(t => t.textContent);
 }"""
-
-
-@pytest.fixture(scope="module")
-def browser():
-    exe = _chromium()
-    if exe is None:
-        import os
-
-        if os.environ.get("TRAILERPLAN_REQUIRE_BROWSER"):
-            pytest.fail("TRAILERPLAN_REQUIRE_BROWSER is set but no chromium is installed")
-        pytest.skip("no Chromium found (apt-get install -y chromium, or set TRAILERPLAN_CHROMIUM)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=exe, args=CHROMIUM_FLAGS)
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def page(browser):
-    p = Page(browser)
-    yield p
-    p.close()
 
 
 @pytest.fixture(scope="module")
@@ -295,7 +271,8 @@ def test_our_scripts_never_hand_text_to_the_browser_as_html():
         for sink in ("innerHTML", "outerHTML", "insertAdjacentHTML", "document.write", "DOMParser"):
             assert sink not in code, (name, sink)
         for arg in re.findall(r"\.(?:bindTooltip|bindPopup|setContent|setTooltipContent)\(([^,)]*)", code):
-            assert arg.startswith("TP.text("), (name, arg)
+            # draw.js defines the helper itself, so there it is plain text(...).
+            assert arg.startswith("TP.text(") or (name == "draw.js" and arg.startswith("text(")), (name, arg)
             calls += 1
     assert calls >= 3  # the report's mission labels, shared floor and conflicts
 
