@@ -276,6 +276,61 @@ class PlanOut(BaseModel):
     id: str
 
 
+class StationOut(BaseModel):
+    """A station: where a vehicle stands to hand over a cart."""
+
+    name: str
+    x: float
+    y: float
+    yaw: float = Field(description="direction of travel past it (rad)")
+    side: Literal["left", "right"] | None = None
+
+
+class StationListOut(BaseModel):
+    """A map's stations."""
+
+    map: str
+    stations: list[StationOut]
+
+
+class TourMetricsOut(MetricsOut):
+    """A tour's figures: a plan's, and its legs, driving and dwelling time, worst alignment."""
+
+    legs: int | None = None
+    drive_s: float | None = Field(None, description="time spent driving (s)")
+    dwell_s: float | None = Field(None, description="time spent standing at stops (s)")
+    max_align_error_m: float | None = Field(None, description="worst aligned vehicle centre off its station")
+
+
+class TourOut(PlanOut):
+    """A milk run: one plan document for the whole drive, with its legs and stops under ``tour``."""
+
+    id: str | None = None  # type: ignore[assignment]
+    metrics: TourMetricsOut
+    tour: dict[str, Any] = Field(description="legs (index ranges), stops (arrive_s, depart_s, alignment)")
+
+
+class TourNoPathOut(BaseModel):
+    """A tour with a leg that could not be planned: which stop, and why."""
+
+    status: Literal["no_path"]
+    failed_stop: Any = Field(description="the stop whose leg has no path")
+    reason: str | None = None
+
+
+class MatrixOut(BaseModel):
+    """Every ordered pair of stations: ``length_m[i][j]`` from station i to j, null where no path."""
+
+    stations: list[str]
+    length_m: list[list[float | None]]
+    duration_s: list[list[float | None]]
+    lower_bound_m: list[list[float | None]]
+    reasons: list[list[str]]
+    key: str = Field(description="the cache key: map, train, stations and options")
+    elapsed_s: float
+    cached: bool
+
+
 class PlanSummaryOut(BaseModel):
     """One stored plan in a list."""
 

@@ -33,7 +33,14 @@ from trailerplan.planner.problem import split_settings
 from trailerplan.service.deps import RuntimeDep, require_api_key
 from trailerplan.service.errors import input_error_body, request_id
 from trailerplan.service.routes.batches import pool_runner
-from trailerplan.service.schemas import MapRef
+from trailerplan.service.schemas import (
+    ERROR_RESPONSES,
+    MapRef,
+    MatrixOut,
+    StationListOut,
+    TourNoPathOut,
+    TourOut,
+)
 
 router = APIRouter(tags=["tours"], dependencies=[Depends(require_api_key)])
 
@@ -67,7 +74,9 @@ async def _stations(rt: Any, ref: maprefs.MapRef, request: Request) -> MapStatio
     return found
 
 
-@router.get("/maps/{map_id}/stations", summary="A map's stations", tags=["maps"])
+@router.get(
+    "/maps/{map_id}/stations", response_model=StationListOut, summary="A map's stations", tags=["maps"]
+)
 async def get_stations(map_id: str, request: Request, rt: RuntimeDep) -> Any:
     """The map's named stations: ``name``, ``x``, ``y``, ``yaw`` (rad), ``side``."""
     ref: maprefs.MapRef
@@ -81,7 +90,12 @@ async def get_stations(map_id: str, request: Request, rt: RuntimeDep) -> Any:
     return {"map": map_id, "stations": stations_to_list(found.stations)}
 
 
-@router.post("/tours", summary="Plan a milk run as one drive")
+@router.post(
+    "/tours",
+    response_model=TourOut | TourNoPathOut,
+    summary="Plan a milk run as one drive",
+    responses=ERROR_RESPONSES,
+)
 async def post_tour(req: TourRequest, request: Request, rt: RuntimeDep) -> Any:
     """Plan the tour in a worker; ``order: optimise`` first plans the matrix over its stops on the pool.
 
@@ -121,7 +135,12 @@ def _never() -> Any:
     return threading.Event()
 
 
-@router.post("/matrix", summary="Drivable lengths and times between stations, for this train")
+@router.post(
+    "/matrix",
+    response_model=MatrixOut,
+    summary="Drivable lengths and times between stations, for this train",
+    responses={**ERROR_RESPONSES, 200: {"content": {"text/csv": {}}}},
+)
 async def post_matrix(req: MatrixRequest, request: Request, rt: RuntimeDep) -> Any:
     """Every ordered pair planned on the pool (cached by map hash, train, stations and options).
 
