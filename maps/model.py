@@ -22,6 +22,7 @@ import shapely
 from trailerplan.maps.stations import Station
 
 __all__ = [
+    "COORDINATE_SYSTEM",
     "DEFAULT_LIMITS",
     "MAX_COORDINATE",
     "MAX_RESOLUTION",
@@ -32,6 +33,14 @@ __all__ = [
     "as_finite",
     "cell_half_diagonal",
 ]
+
+# How every GeoJSON we write says what its numbers are (plans, footprints, zones).
+COORDINATE_SYSTEM = {
+    "frame": "map",
+    "units": "m",
+    "description": "local planar coordinates in metres in the map's frame (x east, y north), "
+    "not WGS 84 longitude/latitude",
+}
 
 # Ranges every map obeys: coordinates within a kilometre-scale plant, cells of 1 mm to 10 m.
 MAX_COORDINATE = 1.0e6

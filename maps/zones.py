@@ -41,7 +41,7 @@ from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidMapError, shown
 from trailerplan.maps.geometry import merge_rectangles
 from trailerplan.maps.layout import rasterize
-from trailerplan.maps.model import DEFAULT_LIMITS, MAX_ZONE_SPEED, GridMap, MapLimits, Zone
+from trailerplan.maps.model import COORDINATE_SYSTEM, DEFAULT_LIMITS, MAX_ZONE_SPEED, GridMap, MapLimits, Zone
 from trailerplan.maps.ros import ros_map_from_bytes
 
 __all__ = [
@@ -270,8 +270,6 @@ def load_filter_info(path: str | Path) -> tuple[int, float, float]:
 
 def zones_to_geojson(zones: tuple[Zone, ...]) -> dict[str, Any]:
     """Zones as a GeoJSON FeatureCollection in the map frame, as ``GET /maps/{id}/zones`` serves them."""
-    from trailerplan.planner.document import COORDINATE_SYSTEM
-
     features = []
     for z in zones:
         props: dict[str, Any] = {"role": z.kind, "name": z.name}

@@ -22,6 +22,7 @@ import shapely.geometry
 
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidRequestError
+from trailerplan.maps.model import COORDINATE_SYSTEM
 
 __all__ = [
     "COORDINATE_SYSTEM",
@@ -36,12 +37,6 @@ __all__ = [
     "unwrap_plan",
 ]
 
-COORDINATE_SYSTEM = {
-    "frame": "map",
-    "units": "m",
-    "description": "local planar coordinates in metres in the map's frame (x east, y north), "
-    "not WGS 84 longitude/latitude",
-}
 _FRAME_PROPS = {"frame": "map", "units": "m"}
 _PLAN_KEYS = {"status", "poses", "s", "corridor", "inputs"}
 

@@ -106,9 +106,9 @@ def test_the_wheel_holds_one_top_level_name_and_every_data_file(tmp_path):
     assert not [w for w in wanted if w not in names]
     assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE") for n in names)
     # The example trains are links to the bundled ones: one copy of each.
-    for link in (REPO / "examples").glob("*.yaml"):
-        if link.name != "fleet.yaml":
-            assert link.is_symlink() and link.resolve().parent == REPO / "service" / "trains", link
+    for train in (REPO / "service" / "trains").glob("*.yaml"):
+        link = REPO / "examples" / train.name
+        assert link.is_symlink() and link.resolve() == train.resolve(), link
 
 
 def test_doctests_pass(tmp_path):
