@@ -23,6 +23,7 @@ from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.summary import map_summary
+from trailerplan.service.dispatch import Dispatcher
 from trailerplan.service.errors import Conflict, QueueFull, Unauthorized
 from trailerplan.service.pool import ClusterPool, PlanningPool
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
@@ -69,6 +70,18 @@ class Runtime:
         self.tasks = TaskRegistry(settings.max_jobs)
         self._key = settings.api_key.encode() if settings.api_key is not None else None
         self._bundled: list[dict[str, Any]] | None = None
+        # The vehicles' side: one MQTT link for the server, when a broker is configured.
+        self.dispatcher = Dispatcher(settings, self.store) if settings.mqtt_url else None
+
+    def vehicles(self) -> Dispatcher:
+        """The dispatcher.
+
+        Raises:
+            Conflict: no broker is configured.
+        """
+        if self.dispatcher is None:
+            raise Conflict("no MQTT broker is configured: set TRAILERPLAN_MQTT_URL=mqtt://host:port")
+        return self.dispatcher
 
     def bundled_summaries(self) -> list[dict[str, Any]]:
         """Summaries of the bundled maps (loaded once, on first use)."""
@@ -153,6 +166,8 @@ class Runtime:
     def close(self) -> None:
         """Stop the background work and the workers, and close the database."""
         self.tasks.cancel_all()
+        if self.dispatcher is not None:
+            self.dispatcher.close()
         self.pool.shutdown()
         self.manager.shutdown()
         self.store.close()

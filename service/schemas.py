@@ -47,6 +47,11 @@ __all__ = [
     "StartIn",
     "TrainListOut",
     "TrainOut",
+    "VehicleListOut",
+    "VehicleOrderOut",
+    "VehicleOut",
+    "VehiclePlanIn",
+    "VehiclePlanOut",
     "to_job",
 ]
 
@@ -189,11 +194,28 @@ class PoolOut(BaseModel):
     queue_size: int
 
 
+class LinkOut(BaseModel):
+    """The server's MQTT link to its vehicles."""
+
+    configured: bool
+    connected: bool
+    connects: int = 0
+    disconnects: int = 0
+    received: int = 0
+    dropped: int = Field(0, description="messages dropped: oversized, malformed or not a followed vehicle's")
+    dropped_oversized: int = 0
+    dropped_malformed: int = 0
+    dropped_foreign: int = 0
+    listener_errors: int = 0
+    followed: int = 0
+
+
 class HealthOut(BaseModel):
     """``ok``, or ``degraded`` (with status 503) while the pool is rebuilt."""
 
     status: Literal["ok", "degraded"]
     pool: PoolOut
+    vehicle_link: LinkOut | None = Field(None, description="the MQTT link to vehicles, when a broker is set")
 
 
 class CorridorOut(BaseModel):
@@ -324,22 +346,173 @@ class BatchOut(BaseModel):
     )
 
 
+_VDA_NAME = r"^[A-Za-z0-9_.:-]+$"
+VdaVersion = Literal["2.0.0", "2.1.0", "3.0.0"]
+
+
 class DispatchIn(BaseModel):
     """Which vehicle gets the plan's order, and in which VDA 5050 version."""
 
     model_config = _STRICT
-    manufacturer: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.:-]+$")
-    serialNumber: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.:-]+$")
-    version: Literal["2.1.0", "3.0.0"] = "2.1.0"
+    manufacturer: str = Field(min_length=1, max_length=100, pattern=_VDA_NAME)
+    serialNumber: str = Field(min_length=1, max_length=100, pattern=_VDA_NAME)
+    version: VdaVersion | None = Field(
+        None,
+        description="unset: the version TRAILERPLAN_VEHICLES names for the vehicle, else its factsheet's, "
+        "else its state's, else the server's vda_version",
+    )
+    force: bool = Field(
+        False, description="send a new order even if this plan went to this vehicle within the window"
+    )
 
 
-class DispatchOut(BaseModel):
-    """What was published."""
+class VehicleErrorOut(BaseModel):
+    """A vehicle's error, verbatim (VDA 5050 field names)."""
 
+    errorType: str
+    errorLevel: str
+    errorDescription: str
+    errorReferences: list[dict[str, str]]
+
+
+class OrderEventOut(BaseModel):
+    """One step of an order's life."""
+
+    status: str
+    at: float = Field(description="Unix time (s)")
+
+
+class VehicleOrderOut(BaseModel):
+    """An order sent to a vehicle, and where it stands by the vehicle's own states."""
+
+    id: str = Field(description="the orderId")
+    status: Literal[
+        "sent", "accepted", "rejected", "running", "finished", "cancelled", "failed", "unacknowledged"
+    ]
+    manufacturer: str
+    serialNumber: str
+    version: VdaVersion
+    plan_id: str
     topic: str
     orderId: str
     headerId: int
+    timestamp: str = Field(description="the order's timestamp (ISO 8601 UTC)")
+    sent_at: float = Field(description="when it was published (Unix s)")
+    updated: float = Field(description="when it last changed (Unix s)")
+    nodes_done: int
+    nodes_total: int
+    last_node_id: str = Field(description="the vehicle's lastNodeId while on this order")
+    cancel_requested: bool
+    error: VehicleErrorOut | None = Field(
+        None, description="the vehicle's error that rejected or failed the order, verbatim"
+    )
+    reason: str | None = Field(None, description="why it failed, when no error of the vehicle's says")
+    history: list[OrderEventOut]
+    url: str
+    events_url: str
+
+
+class OrderListOut(BaseModel):
+    """A page of orders, newest first."""
+
+    orders: list[VehicleOrderOut]
+    total: int
+    limit: int
+    offset: int
+    next_offset: int | None
+
+
+class PositionOut(BaseModel):
+    """A vehicle's reported agvPosition."""
+
+    x: float
+    y: float
+    theta: float
+    mapId: str
+    positionInitialized: bool
+
+
+class ConnectionOut(BaseModel):
+    """A vehicle's last connection message."""
+
+    state: Literal["ONLINE", "OFFLINE", "CONNECTIONBROKEN", "HIBERNATING"]
     timestamp: str
+    received_at: float | None
+
+
+class VehicleVersionOut(BaseModel):
+    """The VDA 5050 version the server speaks to a vehicle, and who said so."""
+
+    version: VdaVersion
+    source: Literal["request", "settings", "factsheet", "state", "default"]
+
+
+class VehicleOut(BaseModel):
+    """A vehicle as its last messages describe it."""
+
+    manufacturer: str
+    serialNumber: str
+    followed: bool
+    version: VehicleVersionOut
+    connection: ConnectionOut | None
+    position: PositionOut | None
+    driving: bool | None
+    paused: bool | None
+    order_id: str | None = Field(description="the orderId its last state carries")
+    last_node_id: str | None
+    current_order: VehicleOrderOut | None = Field(description="that order, when it is one of this server's")
+    errors: list[VehicleErrorOut]
+    state: dict[str, Any] | None = Field(description="its last state message, verbatim")
+    state_received_at: float | None
+    messages: int = Field(description="well-formed messages from it since the server started")
+    url: str
+
+
+class VehicleListOut(BaseModel):
+    """Every vehicle followed or heard from, and the link."""
+
+    vehicles: list[VehicleOut]
+    link: LinkOut
+
+
+class VehiclePlanIn(BaseModel):
+    """``POST /vehicles/{m}/{s}/plan``: a goal; the start is the vehicle.
+
+    ``map`` and ``train`` default to those of the plan the vehicle is (or last was) executing.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    goal: GoalIn
+    map: MapRef | None = None
+    train: dict[str, Any] | None = None
+    options: OptionsIn = OptionsIn()
+
+
+class VehicleStartOut(BaseModel):
+    """Where the re-plan started."""
+
+    x: float
+    y: float
+    yaw: float
+    mapId: str
+    trailer_yaws: list[float] | None
+    trailer_yaws_from: Literal["plan", "straight"] = Field(
+        description="plan: the executing plan at the vehicle's progress; straight: no such plan"
+    )
+    order_id: str | None
+    plan_id: str | None
+    progress_s: float | None = Field(description="how far along the executing plan the vehicle was (m)")
+    off_plan_m: float | None = Field(description="how far the vehicle was from that plan's path (m)")
+    reason: str | None
+
+
+class VehiclePlanOut(BaseModel):
+    """The new plan, from where the vehicle is."""
+
+    start: VehicleStartOut
+    plan: PlanOut
+    plan_url: str
+    dispatch_url: str
 
 
 class MapOut(BaseModel):

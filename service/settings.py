@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings"]
+
+# A VDA 5050 name: manufacturer and serial number are one topic level each, of these characters.
+_NAME = r"[A-Za-z0-9_.:-]{1,100}"
+_VEHICLE = re.compile(rf"^{_NAME}/{_NAME}(@(2\.0\.0|2\.1\.0|3\.0\.0))?$")
 
 
 class Settings(BaseSettings):
@@ -55,7 +61,39 @@ class Settings(BaseSettings):
     mqtt_url: str | None = Field(
         None, description="mqtt://[USER:PASSWORD@]HOST[:PORT] of the broker that carries VDA 5050 orders"
     )
-    mqtt_interface: str = Field("uagv", min_length=1, max_length=100, description="VDA 5050 interfaceName")
+    mqtt_interface: str = Field(
+        "uagv", min_length=1, max_length=100, pattern=r"^[^/#+]+$", description="VDA 5050 interfaceName"
+    )
+    vda_version: Literal["2.0.0", "2.1.0", "3.0.0"] = Field(
+        "2.1.0",
+        description="VDA 5050 version for a vehicle when neither the dispatch, `vehicles`, its factsheet "
+        "nor its state says",
+    )
+    vehicles: str = Field(
+        "",
+        max_length=100_000,
+        description="vehicles to follow from start-up, comma-separated MANUFACTURER/SERIAL[@VERSION] "
+        "(e.g. acme/tug-7@2.0.0,acme/tug-8)",
+    )
+    order_ack_timeout_s: float = Field(
+        10.0, gt=0, le=3600, description="an order no state mentions within this is unacknowledged (s)"
+    )
+    dispatch_window_s: float = Field(
+        60.0,
+        ge=0,
+        le=86_400,
+        description="the same plan dispatched to the same vehicle within this gives the first order back "
+        "(s; 0: never)",
+    )
+    mqtt_max_message_bytes: int = Field(
+        256 * 1024, ge=1024, le=16 * 1024 * 1024, description="a vehicle's message over this is dropped"
+    )
+    mqtt_reconnect_max_s: int = Field(
+        10, ge=1, le=300, description="longest wait between two reconnects to the broker (s)"
+    )
+    vehicle_persist_s: float = Field(
+        1.0, ge=0, le=3600, description="a vehicle's state is stored at most this often (s); orders always"
+    )
 
     @field_validator("api_key")
     @classmethod
@@ -64,6 +102,38 @@ class Settings(BaseSettings):
         if v is not None and not v.strip():
             raise ValueError("TRAILERPLAN_API_KEY is set but empty; unset it or give a key")
         return v
+
+    @field_validator("mqtt_url")
+    @classmethod
+    def _broker_url(cls, v: str | None) -> str | None:
+        # A wrong URL fails at start-up, not at the first dispatch.
+        if v is not None:
+            from trailerplan.vda5050.mqtt import parse_broker
+
+            try:
+                parse_broker(v)
+            except ValueError as exc:
+                raise ValueError(str(exc)) from None
+        return v
+
+    @field_validator("vehicles")
+    @classmethod
+    def _vehicles_well_formed(cls, v: str) -> str:
+        for item in filter(None, (p.strip() for p in v.split(","))):
+            if not _VEHICLE.match(item):
+                raise ValueError(
+                    f"TRAILERPLAN_VEHICLES: {item!r} is not MANUFACTURER/SERIAL[@2.0.0|@2.1.0|@3.0.0]"
+                )
+        return v
+
+    def followed_vehicles(self) -> list[tuple[str, str, str | None]]:
+        """``(manufacturer, serial, version or None)`` of every vehicle ``vehicles`` names."""
+        out = []
+        for item in filter(None, (p.strip() for p in self.vehicles.split(","))):
+            name, _, version = item.partition("@")
+            manufacturer, serial = name.split("/")
+            out.append((manufacturer, serial, version or None))
+        return out
 
     @field_validator("worker_memory_mb", mode="before")
     @classmethod

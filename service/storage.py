@@ -1,4 +1,6 @@
-"""SQLite storage of maps, trains and plans (WAL mode: a killed server loses nothing it confirmed).
+"""SQLite storage of maps, trains, plans, vehicle orders and vehicle states.
+
+WAL mode: a killed server loses nothing it confirmed.
 
 Every write commits before the request that caused it is answered.
 """
@@ -32,6 +34,14 @@ CREATE TABLE IF NOT EXISTS idempotency (
 );
 CREATE TABLE IF NOT EXISTS vehicle_headers (
     vehicle TEXT PRIMARY KEY, header_id INTEGER NOT NULL
+);
+CREATE TABLE IF NOT EXISTS orders (
+    id TEXT PRIMARY KEY, vehicle TEXT NOT NULL, plan_id TEXT NOT NULL, created REAL NOT NULL,
+    status TEXT NOT NULL, doc TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS orders_by_vehicle ON orders (vehicle, created);
+CREATE TABLE IF NOT EXISTS vehicles (
+    id TEXT PRIMARY KEY, updated REAL NOT NULL, doc TEXT NOT NULL
 );
 """
 
@@ -236,6 +246,64 @@ class Store:
                 "SELECT header_id FROM vehicle_headers WHERE vehicle = ?", (vehicle,)
             ).fetchone()
             return int(row[0])
+
+    # -- vehicle orders -----------------------------------------------------------
+    def save_order(self, doc: dict[str, Any]) -> None:
+        """Insert or replace an order record (``order_id``, ``manufacturer``, ``serial``, ... ``status``)."""
+        vehicle = f"{doc['manufacturer']}/{doc['serial']}"
+        self._write(
+            "INSERT INTO orders VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT(id) DO UPDATE SET "
+            "status = excluded.status, doc = excluded.doc",
+            (doc["order_id"], vehicle, doc["plan_id"], doc["sent_at"], doc["status"], json.dumps(doc)),
+        )
+
+    def order(self, ident: str) -> dict[str, Any]:
+        """An order record."""
+        row = self._one("SELECT doc FROM orders WHERE id = ?", (ident,))
+        if row is None:
+            raise NotFound("order", ident)
+        doc: dict[str, Any] = json.loads(row[0])
+        return doc
+
+    def list_orders(self, vehicle: str | None, limit: int, offset: int) -> tuple[int, list[dict[str, Any]]]:
+        """``(total, page)`` of order records, newest first, of one vehicle (``m/s``) or all."""
+        where, args = ("WHERE vehicle = ?", (vehicle,)) if vehicle is not None else ("", ())
+        rows = self._all(
+            f"SELECT doc FROM orders {where} ORDER BY created DESC, id LIMIT ? OFFSET ?",
+            (*args, limit, offset),
+        )
+        total = int(self._all(f"SELECT COUNT(*) FROM orders {where}", args)[0][0])
+        return total, [json.loads(r[0]) for r in rows]
+
+    def open_orders(self, final: frozenset[str]) -> list[dict[str, Any]]:
+        """Every order record whose status is not in ``final``, oldest first."""
+        marks = ", ".join("?" * len(final))
+        rows = self._all(
+            f"SELECT doc FROM orders WHERE status NOT IN ({marks}) ORDER BY created", tuple(final)
+        )
+        return [json.loads(r[0]) for r in rows]
+
+    def recent_order(self, vehicle: str, plan_id: str, since: float) -> dict[str, Any] | None:
+        """The newest order of a plan to a vehicle sent at or after ``since``, if any."""
+        row = self._one(
+            "SELECT doc FROM orders WHERE vehicle = ? AND plan_id = ? AND created >= ? "
+            "ORDER BY created DESC LIMIT 1",
+            (vehicle, plan_id, since),
+        )
+        return json.loads(row[0]) if row is not None else None
+
+    # -- vehicles ---------------------------------------------------------------
+    def save_vehicle(self, vehicle: str, doc: dict[str, Any]) -> None:
+        """Insert or replace what is known of a vehicle (``m/s``): its last state, connection, ..."""
+        self._write(
+            "INSERT INTO vehicles VALUES (?, ?, ?) ON CONFLICT(id) DO UPDATE SET "
+            "updated = excluded.updated, doc = excluded.doc",
+            (vehicle, time.time(), json.dumps(doc)),
+        )
+
+    def vehicles(self) -> list[tuple[str, dict[str, Any]]]:
+        """Every stored vehicle: ``(m/s, doc)``."""
+        return [(i, json.loads(d)) for i, d in self._all("SELECT id, doc FROM vehicles ORDER BY id")]
 
     def counts(self) -> dict[str, int]:
         """How many maps, trains and plans are stored."""

@@ -470,7 +470,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "--vda5050",
         nargs="?",
         const="2.1.0",
-        choices=["2.1.0", "3.0.0"],
+        choices=["2.0.0", "2.1.0", "3.0.0"],
         help="also write each solved mission's VDA 5050 order to OUT/orders/ID.json (version 2.1.0 "
         "if none is given)",
     )
@@ -497,7 +497,9 @@ def _build_parser() -> argparse.ArgumentParser:
         # Both exports address one vehicle in one protocol version.
         q = export.add_parser(name, help=help_, description=help_, formatter_class=_Formatter)
         q.add_argument(what, help=what_help)
-        q.add_argument("--version", default="2.1.0", choices=["2.1.0", "3.0.0"], help="VDA 5050 version")
+        q.add_argument(
+            "--version", default="2.1.0", choices=["2.0.0", "2.1.0", "3.0.0"], help="VDA 5050 version"
+        )
         q.add_argument("--manufacturer", default="trailerplan", help="the vehicle's manufacturer")
         q.add_argument("--serial", default="tugger-1", help="the vehicle's serial number")
         q.add_argument("--out", help=f"write the {name.replace('vda5050', 'order')} here instead of stdout")

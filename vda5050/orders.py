@@ -23,21 +23,48 @@ from scipy.interpolate import make_interp_spline
 
 from trailerplan.errors import InvalidRequestError
 
-__all__ = ["FIT_TOLERANCE", "VERSIONS", "load_schema", "order_from_plan", "split_edges"]
+__all__ = [
+    "FIT_TOLERANCE",
+    "TOPICS",
+    "VERSIONS",
+    "load_schema",
+    "node_samples",
+    "now_stamp",
+    "order_from_plan",
+    "progress_sample",
+    "split_edges",
+]
 
-VERSIONS = ("2.1.0", "3.0.0")
+# The protocol versions orders are written in. 2.0.0 is still common in the field; its
+# messages differ from 2.1.0 in field names (``allowedDeviationXy``) and lack corridors.
+VERSIONS = ("2.0.0", "2.1.0", "3.0.0")
+# The official schemas shipped for every version (the 2.0.0 factsheet schema too).
+TOPICS = ("order", "instantActions", "state", "connection", "factsheet")
 FIT_TOLERANCE = 0.02  # m, largest distance of an edge's NURBS from the planned tractor path
 _MIN_EDGE = 0.3  # m: shorter pieces (the odd sample at a joint) merge into a neighbour
 _STRAIGHT = 1e-3  # 1/m: curvature below this is straight
 
 
-def load_schema(version: str) -> dict[str, Any]:
-    """The official order schema of a VDA 5050 version (shipped with the package, MIT)."""
+def load_schema(version: str, topic: str = "order") -> dict[str, Any]:
+    """The official schema of a VDA 5050 version's topic (shipped with the package, MIT).
+
+    Examples:
+        >>> load_schema("2.0.0")["properties"]["nodes"]["items"]["properties"]["nodePosition"][
+        ...     "properties"]["allowedDeviationXy"]["type"]
+        'number'
+
+    Raises:
+        InvalidRequestError: an unknown version or topic.
+    """
     import json
 
+    if version not in VERSIONS:
+        raise InvalidRequestError(f"must be one of {', '.join(VERSIONS)}, got {version!r}", field="version")
+    if topic not in TOPICS:
+        raise InvalidRequestError(f"must be one of {', '.join(TOPICS)}, got {topic!r}", field="topic")
     text = (
         resources.files("trailerplan.vda5050")
-        .joinpath(f"schemas/{version}/order.schema.json")
+        .joinpath(f"schemas/{version}/{topic}.schema.json")
         .read_text()
     )
     schema: dict[str, Any] = json.loads(text)
@@ -89,6 +116,32 @@ def _nurbs(xy: np.ndarray, s: np.ndarray) -> dict[str, Any]:
     }
 
 
+def node_samples(plan: dict[str, Any]) -> list[int]:
+    """The sample index of every node of a solved plan's order: the start, then each edge's end.
+
+    The order's node ``{orderId}-n{i}`` stands at ``plan["poses"][node_samples(plan)[i]]``.
+    """
+    poses = np.asarray(plan["poses"], dtype=float)
+    s = np.asarray(plan["s"], dtype=float)
+    return [0] + [b for _, b in split_edges(poses[:, 0], s)]
+
+
+def progress_sample(plan: dict[str, Any], last_node: int, x: float, y: float) -> tuple[int, float]:
+    """Where along a plan a vehicle is: ``(sample, distance_m)``.
+
+    The vehicle has passed node ``last_node`` of the plan's order, so it stands
+    on the edge after it (or at the last node): the sample of that stretch
+    nearest to its reported ``(x, y)``, and how far from it the vehicle is.
+    """
+    at = node_samples(plan)
+    a = at[max(0, min(last_node, len(at) - 1))]
+    b = at[min(last_node + 1, len(at) - 1)]
+    xy = np.asarray(plan["poses"], dtype=float)[a : b + 1, 0, :2]
+    d = np.hypot(xy[:, 0] - x, xy[:, 1] - y)
+    k = int(np.argmin(d))
+    return a + k, float(d[k])
+
+
 def order_from_plan(
     plan: dict[str, Any],
     version: str = "2.1.0",
@@ -101,7 +154,10 @@ def order_from_plan(
     """A VDA 5050 order for a solved plan document (the JSON ``plan`` writes).
 
     ``header_id`` is the message counter of the vehicle's order topic (the
-    sender counts up per vehicle).
+    sender counts up per vehicle). Each version gets its own field names:
+    2.0.0 spells ``allowedDeviationXy`` and has no corridors, 2.1.0 spells
+    ``allowedDeviationXY`` and ``corridorRefPoint``, 3.0.0 gives the deviation
+    as an ellipse, names ``corridorReferencePoint`` and drops the edges' node ids.
 
     Raises:
         InvalidRequestError: an unknown version, or a plan without a path.
@@ -119,6 +175,7 @@ def order_from_plan(
     map_id = str(plan["inputs"]["map"]["name"])
     order_id = order_id or str(plan.get("id") or "trailerplan-order")
     v3 = version.startswith("3.")
+    v20 = version == "2.0.0"
     edges_idx = split_edges(tractor, s)
     node_at = [0] + [b for _, b in edges_idx]
     nodes = []
@@ -136,7 +193,8 @@ def order_from_plan(
                     "x": round(float(tractor[k, 0]), 6),
                     "y": round(float(tractor[k, 1]), 6),
                     "theta": round(float(tractor[k, 2]), 6),
-                    "allowedDeviationXY": dev_xy,
+                    # 2.0.0's released schema spells it with a small y, and 2.0 vehicles read that.
+                    "allowedDeviationXy" if v20 else "allowedDeviationXY": dev_xy,
                     "allowedDeviationTheta": float(goal["tolerance_yaw"]) if last else 0.1,
                     "mapId": map_id,
                 },
@@ -146,11 +204,6 @@ def order_from_plan(
     speed = np.asarray(plan["v"], dtype=float) if plan.get("v") else None
     edges = []
     for i, (a, b) in enumerate(edges_idx):
-        corridor: dict[str, Any] = {
-            "leftWidth": round(float(left[a : b + 1].max()) + 1e-3, 4),
-            "rightWidth": round(float(right[a : b + 1].max()) + 1e-3, 4),
-        }
-        corridor["corridorReferencePoint" if v3 else "corridorRefPoint"] = "CONTOUR"
         edge: dict[str, Any] = {
             "edgeId": f"{order_id}-e{i}",
             "sequenceId": 2 * i + 1,
@@ -159,9 +212,16 @@ def order_from_plan(
             "orientationType": "TANGENTIAL",
             "length": round(float(s[b] - s[a]), 6),
             "trajectory": _nurbs(tractor[a : b + 1, :2], s[a : b + 1]),
-            "corridor": corridor,
             "actions": [],
         }
+        if not v20:
+            # Corridors came with 2.1: a 2.0 vehicle has no field for them.
+            corridor: dict[str, Any] = {
+                "leftWidth": round(float(left[a : b + 1].max()) + 1e-3, 4),
+                "rightWidth": round(float(right[a : b + 1].max()) + 1e-3, 4),
+            }
+            corridor["corridorReferencePoint" if v3 else "corridorRefPoint"] = "CONTOUR"
+            edge["corridor"] = corridor
         if speed is not None:
             # The speed profile's top speed on this edge: what the vehicle may drive there.
             edge["maxSpeed"] = round(float(speed[a : b + 1].max()), 3)
@@ -170,7 +230,7 @@ def order_from_plan(
             edge["endNodeId"] = nodes[i + 1]["nodeId"]
             edge["rotationAllowed"] = False
         edges.append(edge)
-    stamp = timestamp or dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    stamp = timestamp or now_stamp()
     return {
         "headerId": header_id,
         "timestamp": stamp,
@@ -184,17 +244,14 @@ def order_from_plan(
     }
 
 
+def now_stamp() -> str:
+    """Now as VDA 5050 writes time: ISO 8601 UTC to the millisecond, ``Z`` at the end."""
+    return dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+
+
 def load_factsheet_schema(version: str) -> dict[str, Any]:
     """The official factsheet schema of a VDA 5050 version."""
-    import json
-
-    text = (
-        resources.files("trailerplan.vda5050")
-        .joinpath(f"schemas/{version}/factsheet.schema.json")
-        .read_text()
-    )
-    schema: dict[str, Any] = json.loads(text)
-    return schema
+    return load_schema(version, "factsheet")
 
 
 def _envelopes(train: Any) -> list[tuple[str, str, list[tuple[float, float]]]]:
@@ -239,7 +296,8 @@ def factsheet(
     length = round(outline[1][0] - outline[0][0], 4)
     width = round(outline[2][1] - outline[0][1], 4)
     diff = train.tractor.kind == "differential"
-    if version == "2.1.0":
+    if version in ("2.0.0", "2.1.0"):
+        # 2.0 and 2.1 share the factsheet's layout (2.0.0's schema has no header either).
         return {
             "version": version,
             "manufacturer": manufacturer,
@@ -283,7 +341,7 @@ def factsheet(
             "loadSpecification": {},
         }
     kinematic = "DIFFERENTIAL" if diff else "THREE_WHEEL"
-    stamp = timestamp or dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    stamp = timestamp or now_stamp()
     return {
         "headerId": 0,
         "timestamp": stamp,

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import datetime as dt
-import json
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
@@ -14,10 +12,9 @@ from fastapi.responses import JSONResponse
 from trailerplan.fleet.jobs import JobOutcome, run_plan_job
 from trailerplan.maps import refs as maprefs
 from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
-from trailerplan.service.errors import Conflict, error_body, input_error_body, request_id
+from trailerplan.service.errors import error_body, input_error_body, request_id
 from trailerplan.service.schemas import (
     DispatchIn,
-    DispatchOut,
     ErrorBody,
     FeatureCollectionOut,
     OrderOut,
@@ -25,6 +22,7 @@ from trailerplan.service.schemas import (
     PlanOut,
     PlanRequest,
     PlanSummaryOut,
+    VehicleOrderOut,
 )
 from trailerplan.service.work import render_plan_job
 
@@ -142,29 +140,33 @@ async def get_png(plan_id: str, rt: RuntimeDep) -> Response:
 
 @router.post(
     "/plans/{plan_id}/dispatch",
-    response_model=DispatchOut,
-    summary="Send the plan's VDA 5050 order to a vehicle over MQTT",
-    responses={409: {"model": ErrorBody, "description": "no MQTT broker is configured"}},
+    status_code=202,
+    response_model=VehicleOrderOut,
+    summary="Send the plan's VDA 5050 order to a vehicle over MQTT, and follow it",
+    responses={
+        200: {"model": VehicleOrderOut, "description": "this plan went to this vehicle within the window"},
+        202: {"headers": {"Location": {"description": "/orders/{order_id}", "schema": {"type": "string"}}}},
+        409: {"model": ErrorBody, "description": "no MQTT broker is configured"},
+    },
 )
-async def dispatch(plan_id: str, target: DispatchIn, rt: RuntimeDep) -> DispatchOut:
-    """Publish the order on ``{interfaceName}/{majorVersion}/{manufacturer}/{serialNumber}/order`` at QoS 0.
+async def dispatch(plan_id: str, target: DispatchIn, rt: RuntimeDep) -> JSONResponse:
+    """Publish the order at QoS 0 and follow it on the vehicle's ``state``: 202, ``Location: /orders/{id}``.
 
-    ``headerId`` counts up per vehicle (kept in SQLite); ``timestamp`` is ISO 8601 UTC.
+    The topic is ``{interfaceName}/{majorVersion}/{manufacturer}/{serialNumber}/order``.
+
+    ``headerId`` counts up per vehicle (kept in SQLite); ``timestamp`` is ISO 8601 UTC. The
+    same plan to the same vehicle within ``dispatch_window_s`` gives the first order back (200),
+    unless ``force``.
     """
-    from trailerplan.vda5050.mqtt import order_topic, parse_broker, publish
-    from trailerplan.vda5050.orders import order_from_plan
+    from trailerplan.service.routes.orders import order_view
+    from trailerplan.vda5050.link import VehicleId
 
-    url = rt.settings.mqtt_url
-    if url is None:
-        raise Conflict("no MQTT broker is configured: set TRAILERPLAN_MQTT_URL=mqtt://host:port")
-    broker = parse_broker(url)
+    dispatcher = rt.vehicles()
     doc = await run_in_threadpool(rt.store.plan, plan_id)
-    vehicle = f"{target.manufacturer}/{target.serialNumber}"
-    header = await run_in_threadpool(rt.store.next_header_id, vehicle)
-    stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
-    order = order_from_plan(
-        doc, target.version, target.manufacturer, target.serialNumber, f"{plan_id}-{header}", stamp, header
+    vehicle = VehicleId(target.manufacturer, target.serialNumber)
+    order, created = await run_in_threadpool(dispatcher.dispatch, doc, vehicle, target.version, target.force)
+    return JSONResponse(
+        order_view(order).model_dump(mode="json"),
+        status_code=202 if created else 200,
+        headers={"Location": f"/orders/{order.order_id}"},
     )
-    topic = order_topic(rt.settings.mqtt_interface, target.version, target.manufacturer, target.serialNumber)
-    await run_in_threadpool(publish, broker, topic, json.dumps(order).encode())
-    return DispatchOut(topic=topic, orderId=order["orderId"], headerId=header, timestamp=stamp)
