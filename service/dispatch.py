@@ -7,11 +7,15 @@ order is stored at once, a vehicle's last state at most every
 ``vehicle_persist_s``, so both survive a restart. A timer thread marks
 orders no state mentioned in time ``unacknowledged`` and writes the states
 still waiting. The link's callbacks run on its network thread, the routes'
-calls in the thread pool: one lock guards the open orders.
+calls in the thread pool, the timer on its own: one lock guards the open
+orders, and an order is written to the store under it, in the same step as
+it changes, so that two threads' writes never land in the wrong order (a
+route's "sent" after the vehicle's "rejected" would hide the rejection).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -155,71 +159,64 @@ class Dispatcher:
     def on_state(self, vehicle: VehicleId, state: VehicleState, seen: VehicleSeen) -> None:
         """Move the vehicle's open orders on; store the state (at most every ``vehicle_persist_s``)."""
         now = time.time()
-        changed = []
         with self._lock:
-            for oid, order in list(self._open.items()):
+            changed = False
+            for order in list(self._open.values()):
                 if order.manufacturer != vehicle.manufacturer or order.serial != vehicle.serial:
                     continue
                 new = advance(order, state, now)
                 if new is not order:
-                    changed.append(new)
-                    if new.final:
-                        del self._open[oid]
-                    else:
-                        self._open[oid] = new
+                    changed = True
+                    self._keep(new)
             self._dirty[vehicle] = seen
-        for order in changed:
-            self.store.save_order(order.as_dict())
-        if changed:
-            self._flush_one(vehicle)  # a state that moved an order is worth keeping at once
-        elif now - self._stored_at.get(vehicle, 0.0) >= self.settings.vehicle_persist_s:
-            self._flush_one(vehicle)
+            # A state that moved an order is worth keeping at once; the others every so often.
+            if changed or now - self._stored_at.get(vehicle, 0.0) >= self.settings.vehicle_persist_s:
+                self._flush_one(vehicle)
 
     def on_connection(self, vehicle: VehicleId, connection: Connection, seen: VehicleSeen) -> None:
         """Keep the connection (stored at once: it changes seldom, and says a lot)."""
         log.info("vehicle %s is %s", vehicle, connection.state)
         with self._lock:
             self._dirty[vehicle] = seen
-        self._flush_one(vehicle)
+            self._flush_one(vehicle)
 
     def on_factsheet(self, vehicle: VehicleId, version: str, seen: VehicleSeen) -> None:
         """Keep the factsheet's version."""
         with self._lock:
             self._dirty[vehicle] = seen
-        self._flush_one(vehicle)
+            self._flush_one(vehicle)
+
+    def _keep(self, order: TrackedOrder) -> None:
+        # Under self._lock: the order as it now stands, in memory and in the store alike.
+        if order.final:
+            self._open.pop(order.order_id, None)
+        else:
+            self._open[order.order_id] = order
+        self.store.save_order(order.as_dict())
 
     def _flush_one(self, vehicle: VehicleId) -> None:
-        with self._lock:
-            seen = self._dirty.pop(vehicle, None)
-            if seen is None:
-                return
+        # Under self._lock.
+        seen = self._dirty.pop(vehicle, None)
+        if seen is not None:
             self._stored_at[vehicle] = time.time()
-        self.store.save_vehicle(str(vehicle), _seen_to_doc(vehicle, seen))
+            self.store.save_vehicle(str(vehicle), _seen_to_doc(vehicle, seen))
 
     def _flush(self, force: bool = False) -> None:
         now = time.time()
         with self._lock:
-            due = [
-                v
-                for v in self._dirty
-                if force or now - self._stored_at.get(v, 0.0) >= self.settings.vehicle_persist_s
-            ]
-        for vehicle in due:
-            self._flush_one(vehicle)
+            for vehicle in list(self._dirty):
+                if force or now - self._stored_at.get(vehicle, 0.0) >= self.settings.vehicle_persist_s:
+                    self._flush_one(vehicle)
 
     def _tick(self) -> None:
         while not self._stop.wait(TICK_S):
             try:
                 now = time.time()
                 with self._lock:
-                    silent = []
-                    for oid, order in self._open.items():
+                    for order in list(self._open.values()):
                         new = expire(order, now, self.settings.order_ack_timeout_s)
                         if new is not order:
-                            self._open[oid] = new
-                            silent.append(new)
-                for order in silent:
-                    self.store.save_order(order.as_dict())
+                            self._keep(new)
                 self._flush()
             except Exception:  # the timer outlives a bad moment of the database
                 log.exception("the vehicle timer failed; it goes on")
@@ -280,7 +277,8 @@ class Dispatcher:
             chosen, _ = self.version_for(vehicle, version)
             header = self.store.next_header_id(str(vehicle))
             stamp = now_stamp()
-            order_id = f"{plan_id}-{header}"
+            # Unique across vehicles (header ids count per vehicle), and across restarts.
+            order_id = uuid.uuid4().hex
             message = order_from_plan(
                 plan, chosen, vehicle.manufacturer, vehicle.serial, order_id, stamp, header
             )
@@ -297,20 +295,17 @@ class Dispatcher:
                 header_id=header,
                 timestamp=stamp,
             )
-            # Open before it is out: the vehicle's answer can come back within a millisecond.
+            # Kept before it is out: the vehicle's answer can come back within a millisecond.
             with self._lock:
-                self._open[order_id] = tracked
+                self._keep(tracked)
             try:
                 self.link.publish(topic, json.dumps(message).encode())
             except BaseException:
                 with self._lock:
                     self._open.pop(order_id, None)
+                    self.store.delete_order(order_id)  # it never went out
                 raise
-            with self._lock:
-                # A state may have moved it on already.
-                tracked = self._open.get(order_id, tracked)
-            self.store.save_order(tracked.as_dict())
-            return tracked, True
+            return self.order(order_id), True
 
     def order(self, order_id: str) -> TrackedOrder:
         """An order as it stands now.
@@ -346,21 +341,19 @@ class Dispatcher:
         message = cancel_order(order.version, order.manufacturer, order.serial, action_id, header)
         topic = f"{self.settings.mqtt_interface}/v{order.version.split('.')[0]}/{vehicle}/instantActions"
         with self._lock:
-            live = self._open.get(order_id, order)
-            self._open[order_id] = cancel_requested(live, action_id, time.time())
+            live = self._open.get(order_id)
+            if live is None:  # it ended a moment ago
+                raise Conflict(f"order {order_id!r} has ended already: there is nothing to cancel")
+            self._keep(cancel_requested(live, action_id, time.time()))
         try:
             self.link.publish(topic, json.dumps(message).encode())
         except BaseException:
             with self._lock:
-                if order_id in self._open:
-                    self._open[order_id] = live
+                current = self._open.get(order_id)
+                if current is not None and current.cancel_action_id == action_id:
+                    self._keep(dataclasses.replace(current, cancel_action_id=live.cancel_action_id))
             raise
-        with self._lock:
-            now_order = self._open.get(order_id)
-        if now_order is None:  # the vehicle answered already and the order ended
-            return self.order(order_id)
-        self.store.save_order(now_order.as_dict())
-        return now_order
+        return self.order(order_id)
 
     def vehicles(self) -> list[tuple[VehicleId, VehicleSeen]]:
         """Every vehicle followed or heard from."""

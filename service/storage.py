@@ -257,6 +257,10 @@ class Store:
             (doc["order_id"], vehicle, doc["plan_id"], doc["sent_at"], doc["status"], json.dumps(doc)),
         )
 
+    def delete_order(self, ident: str) -> None:
+        """Forget an order record (one that never went out)."""
+        self._write("DELETE FROM orders WHERE id = ?", (ident,))
+
     def order(self, ident: str) -> dict[str, Any]:
         """An order record."""
         row = self._one("SELECT doc FROM orders WHERE id = ?", (ident,))

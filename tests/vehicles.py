@@ -24,7 +24,9 @@ def _required(what: str, hint: str) -> None:
 
 
 def mosquitto_exe() -> str:
-    exe = shutil.which("mosquitto") or ("/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None)
+    exe = shutil.which("mosquitto") or (
+        "/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None
+    )
     if exe is None:
         _required("mosquitto", "apt-get install -y mosquitto")
     assert exe is not None
@@ -117,12 +119,14 @@ class VirtualAgv:
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> VirtualAgv:
-        err = self.log.open("wb") if self.log is not None else subprocess.DEVNULL
-        self.proc = subprocess.Popen(
-            self.args, cwd=AGV_DIR, stdout=subprocess.PIPE, stderr=err, start_new_session=True
-        )
+        log = self.log or Path(os.devnull)
+        with log.open("wb") as err:  # the child keeps its own descriptor
+            self.proc = subprocess.Popen(
+                self.args, cwd=AGV_DIR, stdout=subprocess.PIPE, stderr=err, start_new_session=True
+            )
         assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()  # "ready", once it is connected and ONLINE
+        with self.proc.stdout:
+            line = self.proc.stdout.readline()  # "ready", once it is connected and ONLINE
         if line.strip() != b"ready":
             raise RuntimeError(f"the virtual AGV did not start: {line!r}")
         return self

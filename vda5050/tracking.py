@@ -189,9 +189,12 @@ def advance(order: TrackedOrder, state: VehicleState, now: float) -> TrackedOrde
             return order.to("cancelled", now)
         return order.to("failed", now, reason=f"the vehicle moved on to order {state.order_id!r}")
     order = _accepted(order, now)
-    ids = set(order.node_ids)
-    left = sum(1 for n in state.node_ids if n in ids)
-    done = order.nodes_total - left
+    # Passed: up to the vehicle's lastNodeId; before it passes one of ours, those not left to do.
+    if state.last_node_id in order.node_ids:
+        done = order.node_ids.index(state.last_node_id) + 1
+    else:
+        ids = set(order.node_ids)
+        done = order.nodes_total - sum(1 for n in state.node_ids if n in ids)
     changes: dict[str, Any] = {"nodes_done": done, "last_node_id": state.last_node_id}
     stopping = next((e for e in state.errors if e.level in STOPPING_LEVELS), None)
     if stopping is not None:

@@ -19,7 +19,8 @@ from trailerplan.maps.bundled import load_map
 from trailerplan.planner.document import plan_to_dict
 from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
-from trailerplan.vda5050.orders import FIT_TOLERANCE, load_schema, order_from_plan
+from trailerplan.vda5050.actions import cancel_order
+from trailerplan.vda5050.orders import FIT_TOLERANCE, VERSIONS, load_schema, order_from_plan
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -86,10 +87,11 @@ def plan_doc(geometry_cache):
     return plan_to_dict(result), result
 
 
-@pytest.mark.parametrize("version", ["2.1.0", "3.0.0"])
+@pytest.mark.parametrize("version", VERSIONS)
 def test_orders_validate_against_official_schemas(plan_doc, version):
     order = order_from_plan(plan_doc[0], version, order_id="o-1")
     jsonschema.validate(order, load_schema(version))
+    assert order["version"] == version
     assert len(order["nodes"]) == len(order["edges"]) + 1 >= 2
     assert [n["sequenceId"] for n in order["nodes"]] == list(range(0, 2 * len(order["nodes"]), 2))
     last = order["nodes"][-1]["nodePosition"]
@@ -171,7 +173,7 @@ def test_cli_export_and_errors(tmp_path, plan_doc):
     assert proc.returncode == 2 and "cannot read file" in proc.stderr
 
 
-@pytest.mark.parametrize("version", ["2.1.0", "3.0.0"])
+@pytest.mark.parametrize("version", VERSIONS)
 def test_factsheet_validates_and_carries_the_envelopes(tmp_path, version):
     from trailerplan.vda5050.orders import load_factsheet_schema
 
@@ -204,7 +206,7 @@ def test_factsheet_validates_and_carries_the_envelopes(tmp_path, version):
     geometry = sheet.get("agvGeometry") or sheet["mobileRobotGeometry"]
     envs = geometry["envelopes2d"]
     assert len(envs) == 5  # tractor, three trailers, the train's outline
-    key = "polygonPoints" if version == "2.1.0" else "vertices"
+    key = "vertices" if version == "3.0.0" else "polygonPoints"
     areas = [shapely.Polygon([(p["x"], p["y"]) for p in e[key]]).area for e in envs]
     assert areas[:4] == pytest.approx([0.8 * 0.6, 0.65 * 0.6, 0.65 * 0.6, 0.65 * 0.6])
     assert areas[4] == pytest.approx(3.95 * 0.6)  # front of the tractor to the last trailer's rear
@@ -231,3 +233,55 @@ def test_every_edge_carries_the_speed_profiles_top_speed(plan_doc):
     # The fastest edge is as fast as the profile gets, and no edge claims more than it.
     assert seen == pytest.approx(v.max(), abs=1e-3)
     assert len(s) == len(v)
+
+
+def _keys(doc, found=None):
+    """Every key anywhere in a JSON document."""
+    found = set() if found is None else found
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            found.add(k)
+            _keys(v, found)
+    elif isinstance(doc, list):
+        for v in doc:
+            _keys(v, found)
+    return found
+
+
+def test_each_version_has_its_own_field_names(plan_doc):
+    v20, v21, v30 = (order_from_plan(plan_doc[0], v, order_id="o-1") for v in VERSIONS)
+    # 2.0.0's released schema spells the deviation with a small y and knows no corridors.
+    assert "allowedDeviationXy" in _keys(v20) and "allowedDeviationXY" not in _keys(v20)
+    assert "corridor" not in _keys(v20)
+    assert "allowedDeviationXY" in _keys(v21) and "corridorRefPoint" in _keys(v21)
+    assert "corridorReferencePoint" in _keys(v30) and "startNodeId" not in _keys(v30)
+    schema20 = load_schema("2.0.0")["properties"]["nodes"]["items"]["properties"]["nodePosition"]
+    assert "allowedDeviationXy" in schema20["properties"]
+    # The same path in all three: the same nodes at the same places.
+    for other in (v21, v30):
+        assert [n["nodePosition"]["x"] for n in v20["nodes"]] == [n["nodePosition"]["x"] for n in other["nodes"]]
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_cancel_messages_validate_against_official_schemas(version):
+    msg = cancel_order(version, "acme", "tug-7", "cancel-1", 7)
+    jsonschema.validate(msg, load_schema(version, "instantActions"))
+    (action,) = msg["actions"]
+    assert action["actionType"] == "cancelOrder" and action["actionId"] == "cancel-1"
+    assert msg["headerId"] == 7 and msg["version"] == version and msg["timestamp"].endswith("Z")
+    if version == "2.0.0":
+        # The released 2.0.0 schema names it actionName; 2.0 vehicles on the 1.1 layout read
+        # instantActions/actionType. Both are there, and the released schema holds them to it.
+        assert action["actionName"] == "cancelOrder" and msg["instantActions"] == msg["actions"]
+        broken = {**msg, "actions": [{k: v for k, v in action.items() if k != "actionName"}]}
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(broken, load_schema(version, "instantActions"))
+
+
+def test_unknown_versions_and_topics_are_named():
+    from trailerplan.errors import InvalidRequestError
+
+    with pytest.raises(InvalidRequestError, match="version"):
+        load_schema("1.1.0")
+    with pytest.raises(InvalidRequestError, match="topic"):
+        load_schema("2.0.0", "../order")
