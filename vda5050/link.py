@@ -173,6 +173,7 @@ class VehicleLink:
         self._client.on_message = self._on_message
         self._client.on_subscribe = self._on_subscribe
         self._started = False
+        self._stopping = False
 
     # -- life -------------------------------------------------------------------
     def start(self) -> None:
@@ -184,6 +185,7 @@ class VehicleLink:
     def stop(self) -> None:
         """Disconnect and stop the network thread."""
         if self._started:
+            self._stopping = True
             self._client.disconnect()
             self._client.loop_stop()
             self._started = False
@@ -302,7 +304,7 @@ class VehicleLink:
     def _on_disconnect(self, client: Any, userdata: Any, flags: Any, reason: Any, properties: Any) -> None:
         was = self._connected.is_set()
         self._connected.clear()
-        if was:
+        if was and not self._stopping:
             with self._lock:
                 self._counts["disconnects"] += 1
             log.warning("vehicle link lost the MQTT broker (%s); reconnecting", reason)

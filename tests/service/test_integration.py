@@ -214,7 +214,7 @@ def test_dispatch_publishes_a_valid_order_on_the_vehicles_topic(tmp_path, broker
     sub = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2)
     sub.on_message = lambda c, u, msg: got.append((msg.topic, json.loads(msg.payload)))
     sub.connect("127.0.0.1", broker)
-    sub.subscribe("uagv/#", qos=0)
+    sub.subscribe("uagv/+/+/+/order", qos=0)
     sub.loop_start()
     srv = Server(tmp_path / "data", workers=1, mqtt_url=f"mqtt://127.0.0.1:{broker}").start()
     try:
@@ -222,21 +222,34 @@ def test_dispatch_publishes_a_valid_order_on_the_vehicles_topic(tmp_path, broker
         plan_id = httpx.post(srv.url + "/plan", json=DEMO, timeout=60).json()["id"]
         target = {"manufacturer": "acme", "serialNumber": "tug-7", "version": "2.1.0"}
         first = httpx.post(f"{srv.url}/plans/{plan_id}/dispatch", json=target, timeout=30)
-        second = httpx.post(f"{srv.url}/plans/{plan_id}/dispatch", json=target, timeout=30)
-        assert first.status_code == 200, first.text
+        # The same plan to the same vehicle again is the same order; forced, a new one.
+        again = httpx.post(f"{srv.url}/plans/{plan_id}/dispatch", json=target, timeout=30)
+        second = httpx.post(f"{srv.url}/plans/{plan_id}/dispatch", json={**target, "force": True}, timeout=30)
+        assert first.status_code == 202, first.text
         out = first.json()
+        assert first.headers["location"] == f"/orders/{out['id']}" and out["status"] == "sent"
         assert out["topic"] == "uagv/v2/acme/tug-7/order"
-        assert second.json()["headerId"] == out["headerId"] + 1
+        assert again.status_code == 200 and again.json()["id"] == out["id"]
+        assert second.status_code == 202 and second.json()["headerId"] == out["headerId"] + 1
+        # Other versions go out on their own topics, in their own field names.
+        url = f"{srv.url}/plans/{plan_id}/dispatch"
+        v3 = httpx.post(url, json={**target, "serialNumber": "tug-8", "version": "3.0.0"}, timeout=30)
+        v20 = httpx.post(url, json={**target, "serialNumber": "tug-9", "version": "2.0.0"}, timeout=30)
+        assert v3.json()["topic"] == "uagv/v3/acme/tug-8/order" and v20.json()["version"] == "2.0.0"
         deadline = time.monotonic() + 10
-        while len(got) < 2 and time.monotonic() < deadline:
+        while len(got) < 4 and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert [t for t, _ in got] == [out["topic"]] * 2
+        assert [t for t, _ in got] == [out["topic"]] * 2 + [v3.json()["topic"], "uagv/v2/acme/tug-9/order"]
         order = got[0][1]
         jsonschema.validate(order, load_schema("2.1.0"))
+        jsonschema.validate(got[2][1], load_schema("3.0.0"))
+        jsonschema.validate(got[3][1], load_schema("2.0.0"))
         assert order["orderId"] == out["orderId"] and order["headerId"] == out["headerId"]
         assert order["manufacturer"] == "acme" and order["serialNumber"] == "tug-7"
         assert order["timestamp"] == out["timestamp"] and order["timestamp"].endswith("Z")
         assert all(e["maxSpeed"] > 0 for e in order["edges"])
+        # Nobody answers: unacknowledged after the (default 10 s) timeout, visible meanwhile as sent.
+        assert httpx.get(srv.url + first.headers["location"]).json()["status"] == "sent"
         bad = httpx.post(f"{srv.url}/plans/{plan_id}/dispatch", json={**target, "serialNumber": "a/b"})
         assert bad.status_code == 422 and "serialNumber" in bad.text
     finally:

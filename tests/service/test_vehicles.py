@@ -16,6 +16,7 @@ import sqlite3
 import statistics
 import threading
 import time
+from pathlib import Path
 
 import httpx
 import jsonschema
@@ -127,6 +128,10 @@ def _events(url: str, into: list) -> threading.Thread:
     t = threading.Thread(target=read, daemon=True)
     t.start()
     return t
+
+
+def test_the_readmes_request_is_the_demo():
+    assert json.loads((Path(__file__).parents[2] / "examples" / "demo-request.json").read_text()) == DEMO
 
 
 def test_the_vehicle_is_followed_from_start_up(parts):
