@@ -258,8 +258,9 @@ def test_each_version_has_its_own_field_names(plan_doc):
     schema20 = load_schema("2.0.0")["properties"]["nodes"]["items"]["properties"]["nodePosition"]
     assert "allowedDeviationXy" in schema20["properties"]
     # The same path in all three: the same nodes at the same places.
+    xs = [n["nodePosition"]["x"] for n in v20["nodes"]]
     for other in (v21, v30):
-        assert [n["nodePosition"]["x"] for n in v20["nodes"]] == [n["nodePosition"]["x"] for n in other["nodes"]]
+        assert xs == [n["nodePosition"]["x"] for n in other["nodes"]]
 
 
 @pytest.mark.parametrize("version", VERSIONS)
