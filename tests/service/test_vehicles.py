@@ -12,8 +12,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sqlite3
 import statistics
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -394,3 +397,45 @@ def test_orders_and_vehicle_states_survive_a_server_restart(parts):
     ]
     v = _vehicle(srv)
     assert v["position"] is not None and v["connection"] is not None
+
+
+def test_hostile_or_unknown_vehicle_requests_are_clear_4xx(parts):
+    srv = parts["srv"]
+    assert httpx.get(srv.url + "/vehicles/acme/nobody").status_code == 404
+    assert httpx.get(srv.url + "/orders/nope").status_code == 404
+    assert httpx.delete(srv.url + "/orders/nope").status_code == 404
+    assert httpx.get(srv.url + "/orders/nope/events").status_code == 404
+    bad = httpx.get(srv.url + "/vehicles/acme/tug%207")
+    assert bad.status_code == 422 and "serialNumber" in bad.text
+    far = httpx.get(srv.url + "/orders", params={"limit": 10_000})
+    assert far.status_code == 422 and "limit" in far.text
+    # A vehicle on no order of ours: the map and train must be given, and it must have a position.
+    r = httpx.post(srv.url + "/vehicles/acme/ghost/plan", json={"goal": SECOND_GOAL})
+    assert r.status_code == 422 and r.json()["detail"]["field"] == "map"
+    r = httpx.post(
+        srv.url + "/vehicles/acme/ghost/plan",
+        json={"goal": SECOND_GOAL, "map": DEMO["map"], "train": DEMO["train"]},
+    )
+    assert r.status_code == 409 and "no position" in r.json()["detail"]["message"]
+    r = httpx.post(srv.url + "/vehicles/acme/ghost/plan", json={"goal": SECOND_GOAL, "map": DEMO["map"]})
+    assert r.status_code == 422 and r.json()["detail"]["field"] == "train"
+    r = httpx.post(srv.url + "/vehicles/acme/nobody/plan", json={"goal": SECOND_GOAL})
+    assert r.status_code == 404 and "nobody" in r.json()["detail"]["message"]
+    r = httpx.post(f"{srv.url}/plans/nope/dispatch", json=VEHICLE)
+    assert r.status_code == 404
+    r = httpx.post(f"{srv.url}/plans/nope/dispatch", json={**VEHICLE, "version": "1.1.0"})
+    assert r.status_code == 422 and "version" in r.text
+
+
+def test_a_wrong_vehicles_setting_stops_the_server_with_one_line(tmp_path):
+    env = {**os.environ, "TRAILERPLAN_VEHICLES": "acme/tug-7@9.9.9"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "trailerplan.cli", "serve", "--data-dir", str(tmp_path)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "TRAILERPLAN_VEHICLES" in proc.stderr and "acme/tug-7@9.9.9" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
