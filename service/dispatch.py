@@ -30,10 +30,10 @@ from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store
 from trailerplan.vda5050.actions import cancel_order
 from trailerplan.vda5050.link import LinkStats, VehicleId, VehicleLink, VehicleSeen
-from trailerplan.vda5050.mqtt import parse_broker
-from trailerplan.vda5050.orders import VERSIONS, now_stamp, order_from_plan, progress_sample
+from trailerplan.vda5050.mqtt import BrokerUnreachable, parse_broker
+from trailerplan.vda5050.orders import VERSIONS, node_samples, now_stamp, order_from_plan, progress_sample
 from trailerplan.vda5050.state import Connection, MalformedMessage, VehicleState, parse_state
-from trailerplan.vda5050.tracking import FINAL, TrackedOrder, advance, cancel_requested, expire
+from trailerplan.vda5050.tracking import FINAL, TrackedOrder, advance, cancel_requested, expire, next_release
 
 __all__ = ["Dispatcher", "VehicleStart", "VersionSource"]
 
@@ -120,6 +120,8 @@ class Dispatcher:
         self._lock = threading.Lock()
         self._dispatching = threading.Lock()
         self._open: dict[str, TrackedOrder] = {}
+        # The plans of open orders still being released, kept so updates need not read them again.
+        self._plans: dict[str, dict[str, Any]] = {}
         self._configured: dict[VehicleId, str | None] = {}
         self._stored_at: dict[VehicleId, float] = {}
         self._dirty: dict[VehicleId, VehicleSeen] = {}
@@ -217,9 +219,46 @@ class Dispatcher:
                         new = expire(order, now, self.settings.order_ack_timeout_s)
                         if new is not order:
                             self._keep(new)
+                    due = [(o, n) for o in self._open.values() if (n := next_release(o)) is not None]
+                for order, released in due:
+                    try:
+                        self._release(order, released)
+                    except BrokerUnreachable:
+                        break  # the link is reconnecting: the next tick tries again
                 self._flush()
             except Exception:  # the timer outlives a bad moment of the database
                 log.exception("the vehicle timer failed; it goes on")
+
+    def _release(self, order: TrackedOrder, released: int) -> None:
+        """Send the order update that extends the base to ``released`` nodes (timer thread)."""
+        plan = self._plans.get(order.order_id)
+        if plan is None:
+            plan = self.store.plan(order.plan_id)
+            with self._lock:
+                self._plans[order.order_id] = plan
+        vehicle = VehicleId(order.manufacturer, order.serial)
+        header = self.store.next_header_id(str(vehicle))
+        update = order.order_update_id + 1
+        message = order_from_plan(
+            plan,
+            order.version,
+            order.manufacturer,
+            order.serial,
+            order.order_id,
+            now_stamp(),
+            header,
+            released,
+            # It starts at the last node of the base the vehicle has: that is where it stitches.
+            first_node=order.released - 1,
+            order_update_id=update,
+        )
+        self.link.publish(order.topic, json.dumps(message).encode())
+        with self._lock:
+            live = self._open.get(order.order_id)
+            if live is not None:
+                self._keep(dataclasses.replace(live, released=released, order_update_id=update))
+            if live is None or released >= order.nodes_total:
+                self._plans.pop(order.order_id, None)
 
     # -- what the routes ask -------------------------------------------------------
     def stats(self) -> LinkStats:
@@ -256,11 +295,17 @@ class Dispatcher:
                 time.sleep(0.02)
 
     def dispatch(
-        self, plan: dict[str, Any], vehicle: VehicleId, version: str | None, force: bool
+        self,
+        plan: dict[str, Any],
+        vehicle: VehicleId,
+        version: str | None,
+        force: bool,
+        release_ahead: int | None = None,
     ) -> tuple[TrackedOrder, bool]:
         """Send a plan's order to a vehicle, or give back the same plan's order sent within the window.
 
-        Returns ``(order, created)``.
+        With ``release_ahead``, only the first node and that many after it are released; the timer
+        releases more by order updates as the vehicle passes nodes. Returns ``(order, created)``.
 
         Raises:
             BrokerUnreachable: the link is not connected, or the broker did not take it.
@@ -279,8 +324,10 @@ class Dispatcher:
             stamp = now_stamp()
             # Unique across vehicles (header ids count per vehicle), and across restarts.
             order_id = uuid.uuid4().hex
+            total = len(node_samples(plan)) if plan.get("status") == "solved" and plan.get("poses") else 0
+            released = None if release_ahead is None else min(total, 1 + release_ahead)
             message = order_from_plan(
-                plan, chosen, vehicle.manufacturer, vehicle.serial, order_id, stamp, header
+                plan, chosen, vehicle.manufacturer, vehicle.serial, order_id, stamp, header, released
             )
             topic = f"{self.settings.mqtt_interface}/v{chosen.split('.')[0]}/{vehicle}/order"
             tracked = TrackedOrder.sent(
@@ -294,10 +341,14 @@ class Dispatcher:
                 topic=topic,
                 header_id=header,
                 timestamp=stamp,
+                released=released if released is not None else len(message["nodes"]),
+                release_ahead=release_ahead,
             )
             # Kept before it is out: the vehicle's answer can come back within a millisecond.
             with self._lock:
                 self._keep(tracked)
+                if release_ahead is not None:
+                    self._plans[order_id] = plan
             try:
                 self.link.publish(topic, json.dumps(message).encode())
             except BaseException:

@@ -364,6 +364,13 @@ class DispatchIn(BaseModel):
     force: bool = Field(
         False, description="send a new order even if this plan went to this vehicle within the window"
     )
+    release_ahead: int | None = Field(
+        None,
+        ge=1,
+        le=1000,
+        description="order release: keep only this many nodes ahead of the vehicle released (the base), "
+        "the rest as horizon; order updates (orderUpdateId + 1) extend the base as it passes nodes",
+    )
 
 
 class VehicleErrorOut(BaseModel):
@@ -401,6 +408,9 @@ class VehicleOrderOut(BaseModel):
     updated: float = Field(description="when it last changed (Unix s)")
     nodes_done: int
     nodes_total: int
+    released_nodes: int = Field(description="nodes released to the vehicle so far (the base)")
+    release_ahead: int | None
+    order_update_id: int = Field(description="the orderUpdateId last sent")
     last_node_id: str = Field(description="the vehicle's lastNodeId while on this order")
     cancel_requested: bool
     error: VehicleErrorOut | None = Field(

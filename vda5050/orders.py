@@ -150,11 +150,20 @@ def order_from_plan(
     order_id: str | None = None,
     timestamp: str | None = None,
     header_id: int = 0,
+    released: int | None = None,
+    first_node: int = 0,
+    order_update_id: int = 0,
 ) -> dict[str, Any]:
     """A VDA 5050 order for a solved plan document (the JSON ``plan`` writes).
 
     ``header_id`` is the message counter of the vehicle's order topic (the
-    sender counts up per vehicle). Each version gets its own field names:
+    sender counts up per vehicle).
+
+    Order release: with ``released``, only the first ``released`` nodes (and
+    the edges between them) are the base, the rest the horizon. An order
+    update (``order_update_id`` + 1) starts at ``first_node``, the last node
+    of the base the vehicle has, and releases up to the new ``released``;
+    node and edge ids and sequence ids stay those of the whole order. Each version gets its own field names:
     2.0.0 spells ``allowedDeviationXy`` and has no corridors, 2.1.0 spells
     ``allowedDeviationXY`` and ``corridorRefPoint``, 3.0.0 gives the deviation
     as an ellipse, names ``corridorReferencePoint`` and drops the edges' node ids.
@@ -178,6 +187,11 @@ def order_from_plan(
     v20 = version == "2.0.0"
     edges_idx = split_edges(tractor, s)
     node_at = [0] + [b for _, b in edges_idx]
+    base = len(node_at) if released is None else released
+    if not 0 <= first_node < base <= len(node_at):
+        raise InvalidRequestError(
+            f"must release 1 to {len(node_at)} nodes from node {first_node}, got {base}", field="release"
+        )
     nodes = []
     for i, k in enumerate(node_at):
         last = i == len(node_at) - 1
@@ -188,7 +202,7 @@ def order_from_plan(
             {
                 "nodeId": f"{order_id}-n{i}",
                 "sequenceId": 2 * i,
-                "released": True,
+                "released": i < base,
                 "nodePosition": {
                     "x": round(float(tractor[k, 0]), 6),
                     "y": round(float(tractor[k, 1]), 6),
@@ -207,7 +221,7 @@ def order_from_plan(
         edge: dict[str, Any] = {
             "edgeId": f"{order_id}-e{i}",
             "sequenceId": 2 * i + 1,
-            "released": True,
+            "released": i + 1 < base,
             "orientation": 0.0,
             "orientationType": "TANGENTIAL",
             "length": round(float(s[b] - s[a]), 6),
@@ -238,9 +252,9 @@ def order_from_plan(
         "manufacturer": manufacturer,
         "serialNumber": serial,
         "orderId": order_id,
-        "orderUpdateId": 0,
-        "nodes": nodes,
-        "edges": edges,
+        "orderUpdateId": order_update_id,
+        "nodes": nodes[first_node:],
+        "edges": edges[first_node:],
     }
 
 

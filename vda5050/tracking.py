@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 from trailerplan.vda5050.state import STOPPING_LEVELS, VehicleError, VehicleState
 
-__all__ = ["FINAL", "OrderStatus", "TrackedOrder", "advance", "cancel_requested", "expire"]
+__all__ = ["FINAL", "OrderStatus", "TrackedOrder", "advance", "cancel_requested", "expire", "next_release"]
 
 OrderStatus = Literal[
     "sent", "accepted", "rejected", "running", "finished", "cancelled", "failed", "unacknowledged"
@@ -61,6 +61,9 @@ class TrackedOrder:
         topic: The topic it went out on.
         header_id: Its ``headerId``.
         timestamp: Its ``timestamp``.
+        released: How many of its nodes are released (the base); the rest is the horizon.
+        release_ahead: With order release, how many nodes ahead of the vehicle are kept released.
+        order_update_id: The ``orderUpdateId`` last sent.
     """
 
     order_id: str
@@ -81,6 +84,9 @@ class TrackedOrder:
     topic: str = ""
     header_id: int = 0
     timestamp: str = ""
+    released: int = 0
+    release_ahead: int | None = None
+    order_update_id: int = 0
 
     @classmethod
     def sent(
@@ -153,6 +159,24 @@ class TrackedOrder:
             history=tuple((h["status"], h["at"]) for h in doc["history"]),
             error=error,
         )
+
+
+def next_release(order: TrackedOrder) -> int | None:
+    """How many nodes to release now (an order update), or None: nothing to release yet.
+
+    The base is kept ``release_ahead`` nodes ahead of the last node the vehicle passed.
+
+    >>> o = TrackedOrder.sent("o", "m", "s", "2.0.0", "p", ("a", "b", "c", "d", "e"), 0.0, released=3,
+    ...                       release_ahead=2)
+    >>> next_release(o), next_release(dataclasses.replace(o, status="running", nodes_done=2))
+    (None, 4)
+    """
+    if order.release_ahead is None or order.final or order.cancel_action_id is not None:
+        return None
+    if order.status not in ("accepted", "running") or order.released >= order.nodes_total:
+        return None
+    want = min(order.nodes_total, order.nodes_done + order.release_ahead)
+    return want if want > order.released else None
 
 
 def cancel_requested(order: TrackedOrder, action_id: str, now: float) -> TrackedOrder:

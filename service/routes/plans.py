@@ -164,7 +164,9 @@ async def dispatch(plan_id: str, target: DispatchIn, rt: RuntimeDep) -> JSONResp
     dispatcher = rt.vehicles()
     doc = await run_in_threadpool(rt.store.plan, plan_id)
     vehicle = VehicleId(target.manufacturer, target.serialNumber)
-    order, created = await run_in_threadpool(dispatcher.dispatch, doc, vehicle, target.version, target.force)
+    order, created = await run_in_threadpool(
+        dispatcher.dispatch, doc, vehicle, target.version, target.force, target.release_ahead
+    )
     return JSONResponse(
         order_view(order).model_dump(mode="json"),
         status_code=202 if created else 200,

@@ -10,6 +10,7 @@ of garbage, a broker restart and a server restart.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -251,9 +252,41 @@ def test_a_replan_from_the_vehicle_is_accepted_and_driven(parts):
     parts["plans"]["second"] = plan
 
 
+def test_order_release_extends_the_base_as_the_vehicle_passes_nodes(parts):
+    srv, wire = parts["srv"], parts["wire"]
+    out = httpx.post(srv.url + "/vehicles/acme/tug-7/plan", json={"goal": DEMO["goal"]}, timeout=60).json()
+    assert out["start"]["trailer_yaws_from"] == "plan" and out["plan"]["status"] == "solved"
+    r = httpx.post(srv.url + out["dispatch_url"], json={**VEHICLE, "release_ahead": 2}, timeout=30)
+    assert r.status_code == 202 and r.json()["released_nodes"] == 3
+    order = _until(srv.url + r.headers["location"], {"finished", "rejected", "failed", "cancelled"})
+    assert order["status"] == "finished", order
+    assert order["nodes_done"] == order["released_nodes"] == order["nodes_total"] > 4
+    assert [h["status"] for h in order["history"]] == ["sent", "accepted", "running", "finished"]
+    sent = [m for t, m in wire.got if t.endswith("/order") and m["orderId"] == order["id"]]
+    # The order, then one update per node passed: orderUpdateId 0, 1, 2, ...
+    assert [m["orderUpdateId"] for m in sent] == list(range(len(sent))) and len(sent) >= 3
+    assert order["order_update_id"] == len(sent) - 1
+    assert [n["released"] for n in sent[0]["nodes"]] == [True] * 3 + [False] * (order["nodes_total"] - 3)
+    for before, update in itertools.pairwise(sent):
+        jsonschema.validate(update, load_schema("2.0.0"))
+        base_end = [n for n in before["nodes"] if n["released"]][-1]
+        # Each update starts at the base's last node, same id and sequenceId, and releases more.
+        assert (update["nodes"][0]["nodeId"], update["nodes"][0]["sequenceId"]) == (
+            base_end["nodeId"],
+            base_end["sequenceId"],
+        )
+        assert sum(n["released"] for n in update["nodes"]) >= 2
+        assert update["headerId"] > before["headerId"]
+    assert sent[-1]["nodes"][-1]["released"] is True
+    v = _vehicle(srv)
+    x, y, _ = out["plan"]["poses"][-1][0]
+    assert (v["position"]["x"], v["position"]["y"]) == pytest.approx((x, y), abs=1e-6)
+    assert v["errors"] == []
+
+
 def test_a_cancel_while_driving_stops_the_vehicle(parts):
     srv, wire = parts["srv"], parts["wire"]
-    goal = DEMO["goal"]
+    goal = SECOND_GOAL
     out = httpx.post(srv.url + "/vehicles/acme/tug-7/plan", json={"goal": goal}, timeout=60).json()
     assert out["start"]["trailer_yaws_from"] == "plan"
     r = httpx.post(srv.url + out["dispatch_url"], json=VEHICLE, timeout=30)
@@ -382,8 +415,8 @@ def test_the_link_survives_a_broker_restart(parts):
 def test_orders_and_vehicle_states_survive_a_server_restart(parts):
     srv = parts["srv"]
     orders = httpx.get(srv.url + "/orders", params={"limit": 50}).json()
-    # The first, the forced (rejected), the re-planned, the cancelled and the ghost's.
-    assert orders["total"] == 5, [(o["id"], o["serialNumber"], o["status"]) for o in orders["orders"]]
+    # The first, the forced (rejected), the re-planned, the released, the cancelled and the ghost's.
+    assert orders["total"] == 6, [(o["id"], o["serialNumber"], o["status"]) for o in orders["orders"]]
     srv.stop()
     with sqlite3.connect(srv.data_dir / "trailerplan.db") as db:
         stored = dict(db.execute("SELECT id, status FROM orders").fetchall())
