@@ -30,6 +30,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/planning.py
 	$(BIN)/python bench/trajectory.py
 	$(BIN)/python bench/service.py
+	cd tests/vda5050/agv && npm ci --no-audit --no-fund --loglevel=error
+	$(BIN)/python bench/vehicle_link.py
 
 clean:
 	rm -rf $(VENV)

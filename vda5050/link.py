@@ -328,6 +328,10 @@ class VehicleLink:
         except Exception:  # a listener's bug must not end the network thread
             if self._count("listener_errors") == 1:
                 log.exception("the vehicle listener failed on a message from %s", msg.topic)
+        # Hand the GIL over after every message: under a flood this thread would otherwise keep
+        # it for whole switch intervals (5 ms) at a time, and the server's event loop, which
+        # needs it a dozen times per request, would wait that long each time.
+        time.sleep(0)
 
     def _drop(self, key: str, topic: str, why: str) -> None:
         n = self._count(key)
