@@ -233,7 +233,18 @@ class Dispatcher:
         """Send the order update that extends the base to ``released`` nodes (timer thread)."""
         plan = self._plans.get(order.order_id)
         if plan is None:
-            plan = self.store.plan(order.plan_id)
+            try:
+                plan = self.store.plan(order.plan_id)
+            except NotFound:
+                # Deleted under a running order: what is released stays, nothing more is.
+                log.warning(
+                    "plan %s of order %s is gone: no more of it is released", order.plan_id, order.order_id
+                )
+                with self._lock:
+                    live = self._open.get(order.order_id)
+                    if live is not None:
+                        self._keep(dataclasses.replace(live, release_ahead=None))
+                return
             with self._lock:
                 self._plans[order.order_id] = plan
         vehicle = VehicleId(order.manufacturer, order.serial)

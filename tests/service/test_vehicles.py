@@ -472,3 +472,29 @@ def test_a_wrong_vehicles_setting_stops_the_server_with_one_line(tmp_path):
     assert proc.returncode == 2
     assert "TRAILERPLAN_VEHICLES" in proc.stderr and "acme/tug-7@9.9.9" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_the_vehicle_routes_answer_within_their_published_schemas(parts):
+    from tests.service.test_responses import check
+
+    srv = parts["srv"]
+    spec = httpx.get(srv.url + "/openapi.json").json()
+    orders = httpx.get(srv.url + "/orders", params={"limit": 50}).json()["orders"]
+    done = next(o for o in orders if o["status"] == "finished")
+    dispatch = "/plans/{plan_id}/dispatch"
+    answers = [
+        ("get", "/health", httpx.get(srv.url + "/health")),
+        ("get", "/vehicles", httpx.get(srv.url + "/vehicles")),
+        ("get", "/vehicles/{manufacturer}/{serialNumber}", httpx.get(srv.url + "/vehicles/acme/tug-7")),
+        ("get", "/vehicles/{manufacturer}/{serialNumber}", httpx.get(srv.url + "/vehicles/acme/nobody")),
+        ("get", "/orders", httpx.get(srv.url + "/orders")),
+        ("get", "/orders/{order_id}", httpx.get(srv.url + done["url"])),
+        ("delete", "/orders/{order_id}", httpx.delete(srv.url + done["url"])),
+        # A vehicle nobody drives: sent, then the same again within the window.
+        ("post", dispatch, _dispatch(srv, done["plan_id"], serialNumber="tug-x")),
+        ("post", dispatch, _dispatch(srv, done["plan_id"], serialNumber="tug-x")),
+    ]
+    for method, template, r in answers:
+        check(spec, method, template, r)
+    assert [r.status_code for *_, r in answers] == [200, 200, 200, 404, 200, 200, 409, 202, 200]
+    assert answers[0][2].json()["vehicle_link"]["connected"] is True
