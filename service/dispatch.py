@@ -30,7 +30,7 @@ from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store
 from trailerplan.vda5050.actions import cancel_order
 from trailerplan.vda5050.link import LinkStats, VehicleId, VehicleLink, VehicleSeen
-from trailerplan.vda5050.mqtt import BrokerUnreachable, parse_broker
+from trailerplan.vda5050.mqtt import BrokerUnreachable, order_topic, parse_broker, vehicle_topic
 from trailerplan.vda5050.orders import VERSIONS, node_samples, now_stamp, order_from_plan, progress_sample
 from trailerplan.vda5050.state import Connection, MalformedMessage, VehicleState, parse_state
 from trailerplan.vda5050.tracking import FINAL, TrackedOrder, advance, cancel_requested, expire, next_release
@@ -340,7 +340,7 @@ class Dispatcher:
             message = order_from_plan(
                 plan, chosen, vehicle.manufacturer, vehicle.serial, order_id, stamp, header, released
             )
-            topic = f"{self.settings.mqtt_interface}/v{chosen.split('.')[0]}/{vehicle}/order"
+            topic = order_topic(self.settings.mqtt_interface, chosen, vehicle.manufacturer, vehicle.serial)
             tracked = TrackedOrder.sent(
                 order_id,
                 vehicle.manufacturer,
@@ -401,7 +401,9 @@ class Dispatcher:
         action_id = f"cancel-{uuid.uuid4().hex[:16]}"
         header = self.store.next_header_id(f"{vehicle}#instantActions")
         message = cancel_order(order.version, order.manufacturer, order.serial, action_id, header)
-        topic = f"{self.settings.mqtt_interface}/v{order.version.split('.')[0]}/{vehicle}/instantActions"
+        topic = vehicle_topic(
+            self.settings.mqtt_interface, order.version, order.manufacturer, order.serial, "instantActions"
+        )
         with self._lock:
             live = self._open.get(order_id)
             if live is None:  # it ended a moment ago

@@ -1,7 +1,6 @@
-"""VDA 5050 orders to vehicles over MQTT: the broker URL, the topic, one publish at QoS 0.
+"""VDA 5050 over MQTT: the broker URL and the vehicles' topics.
 
-paho-mqtt (a well-kept client) is imported inside :func:`publish`: only
-dispatching pays for it.
+The connection itself is the long-lived :class:`~trailerplan.vda5050.link.VehicleLink`.
 """
 
 from __future__ import annotations
@@ -11,7 +10,7 @@ from urllib.parse import unquote, urlsplit
 
 from trailerplan.errors import InvalidRequestError
 
-__all__ = ["Broker", "BrokerUnreachable", "order_topic", "parse_broker", "publish"]
+__all__ = ["Broker", "BrokerUnreachable", "order_topic", "parse_broker", "vehicle_topic"]
 
 DEFAULT_PORT = 1883
 DEFAULT_TLS_PORT = 8883
@@ -69,41 +68,21 @@ def parse_broker(url: str) -> Broker:
     )
 
 
+def vehicle_topic(interface: str, version: str, manufacturer: str, serial: str, subtopic: str) -> str:
+    """A vehicle's topic: ``{interfaceName}/{majorVersion}/{manufacturer}/{serialNumber}/{subtopic}``.
+
+    Examples:
+        >>> vehicle_topic("uagv", "2.0.0", "acme", "tug-7", "instantActions")
+        'uagv/v2/acme/tug-7/instantActions'
+    """
+    return f"{interface}/v{version.split('.')[0]}/{manufacturer}/{serial}/{subtopic}"
+
+
 def order_topic(interface: str, version: str, manufacturer: str, serial: str) -> str:
-    """The VDA 5050 order topic: ``{interfaceName}/{majorVersion}/{manufacturer}/{serialNumber}/order``.
+    """The VDA 5050 order topic.
 
     Examples:
         >>> order_topic("uagv", "2.1.0", "acme", "tug-7")
         'uagv/v2/acme/tug-7/order'
     """
-    return f"{interface}/v{version.split('.')[0]}/{manufacturer}/{serial}/order"
-
-
-def publish(broker: Broker, topic: str, payload: bytes, timeout_s: float = 5.0) -> None:
-    """Publish one message at QoS 0 (VDA 5050's choice for orders) and disconnect.
-
-    Raises:
-        BrokerUnreachable: no connection, or the message not sent within ``timeout_s``.
-    """
-    import paho.mqtt.client as mqtt
-
-    client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="", protocol=mqtt.MQTTv311)
-    if broker.username is not None:
-        client.username_pw_set(broker.username, broker.password)
-    if broker.tls:
-        client.tls_set()
-    try:
-        client.connect(broker.host, broker.port, keepalive=10)
-    except (OSError, ValueError) as exc:
-        raise BrokerUnreachable(
-            f"cannot reach the MQTT broker at {broker.host}:{broker.port} ({exc})"
-        ) from None
-    client.loop_start()
-    try:
-        info = client.publish(topic, payload, qos=0)
-        info.wait_for_publish(timeout=timeout_s)
-        if not info.is_published():
-            raise BrokerUnreachable(f"the MQTT broker at {broker.host}:{broker.port} did not take the order")
-    finally:
-        client.disconnect()
-        client.loop_stop()
+    return vehicle_topic(interface, version, manufacturer, serial, "order")

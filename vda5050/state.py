@@ -15,10 +15,11 @@ extras never cost a message. 2.x and 3.0 are both read (3.0 renamed
 ...     b' "agvPosition": {"x": 1.5, "y": 2.0, "theta": 0.1, "mapId": "demo", "positionInitialized": true}}')
 >>> s.order_id, s.node_ids, s.driving, s.position.x, s.version
 ('o-1', ('o-1-n3',), True, 1.5, '2.0.0')
->>> parse_state(b'[1, 2]')
-Traceback (most recent call last):
-...
-trailerplan.vda5050.state.MalformedMessage: a state must be a JSON object
+>>> try:
+...     parse_state(b'[1, 2]')
+... except MalformedMessage as exc:
+...     print(exc)
+a state must be a JSON object
 """
 
 from __future__ import annotations
