@@ -24,6 +24,7 @@ from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.summary import map_summary
+from trailerplan.service.dispatch import Dispatcher
 from trailerplan.service.errors import Conflict, QueueFull, Unauthorized
 from trailerplan.service.pool import ClusterPool, PlanningPool
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
@@ -72,6 +73,18 @@ class Runtime:
         self._bundled: list[dict[str, Any]] | None = None
         # Distance matrices by map hash, train, stations and options (fleet/matrix.py).
         self.matrices = MatrixCache(None, capacity=32)
+        # The vehicles' side: one MQTT link for the server, when a broker is configured.
+        self.dispatcher = Dispatcher(settings, self.store) if settings.mqtt_url else None
+
+    def vehicles(self) -> Dispatcher:
+        """The dispatcher.
+
+        Raises:
+            Conflict: no broker is configured.
+        """
+        if self.dispatcher is None:
+            raise Conflict("no MQTT broker is configured: set TRAILERPLAN_MQTT_URL=mqtt://host:port")
+        return self.dispatcher
 
     def bundled_summaries(self) -> list[dict[str, Any]]:
         """Summaries of the bundled maps (loaded once, on first use)."""
@@ -156,6 +169,8 @@ class Runtime:
     def close(self) -> None:
         """Stop the background work and the workers, and close the database."""
         self.tasks.cancel_all()
+        if self.dispatcher is not None:
+            self.dispatcher.close()
         self.pool.shutdown()
         self.manager.shutdown()
         self.store.close()
