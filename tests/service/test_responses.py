@@ -109,7 +109,7 @@ def test_every_route_answers_within_its_schema(api):
     pid = solved.json()["id"]
     for template in ("/plans/{plan_id}", "/plans/{plan_id}/footprints.geojson", "/plans/{plan_id}/plan.png"):
         assert call("GET", template, template.replace("{plan_id}", pid)).status_code == 200
-    for version in ("2.1.0", "3.0.0"):
+    for version in ("2.0.0", "2.1.0", "3.0.0"):
         r = call("GET", "/plans/{plan_id}/vda5050", f"/plans/{pid}/vda5050", params={"version": version})
         assert r.json()["version"] == version
     # A stored no-path plan draws too (the map and the start and goal, no path).
