@@ -124,4 +124,4 @@ def test_every_route_answers_within_its_schema(api):
         path = template.split("{")[0] + ident
         assert call("DELETE", template, path).status_code == 204
         assert call("GET", template, path).status_code == 404
-    assert checks == 26  # every call above was checked
+    assert checks == 27  # every call above was checked
