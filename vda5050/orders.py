@@ -106,6 +106,11 @@ def split_edges(tractor: np.ndarray, s: np.ndarray, cuts_at: Sequence[int] = ())
 
 def _nurbs(xy: np.ndarray, s: np.ndarray) -> dict[str, Any]:
     """A clamped cubic (or lower, for few points) NURBS through samples of a path piece."""
+    # A tour stands still at a stop: its pose is sampled twice (arrival and departure).
+    moving = np.concatenate([[True], np.diff(s) > 1e-9])
+    xy, s = xy[moving], s[moving]
+    if len(s) < 2:  # a piece that does not move at all: a degenerate line on the spot
+        xy, s = np.vstack([xy, xy]), np.array([s[0], s[0] + 1e-6])
     length = float(s[-1] - s[0])
     # Interpolation points every ~0.1 m keep the cubic within a millimetre of arcs of R >= 1 m.
     n = max(2, min(len(s), math.ceil(length / 0.1) + 1))
@@ -149,6 +154,42 @@ def progress_sample(plan: dict[str, Any], last_node: int, x: float, y: float) ->
     return a + k, float(d[k])
 
 
+def _tour_stops(plan: dict[str, Any]) -> dict[int, dict[str, Any]]:
+    """A tour document's stops by the sample where the tractor stands at each (empty for a plan)."""
+    tour = plan.get("tour")
+    if not isinstance(tour, dict):
+        return {}
+    stops = tour.get("stops") or []
+    out = {}
+    for leg in tour.get("legs") or []:
+        k = leg.get("to_stop")
+        if isinstance(k, int) and 0 <= k < len(stops):
+            out[int(leg["last"])] = stops[k]
+    return out
+
+
+def _stop_actions(stop: dict[str, Any], node_id: str) -> list[dict[str, Any]]:
+    """A stop's actions (``pick``, ``drop``, ...) on its node: HARD, the cart's index as a parameter.
+
+    The cart is the vehicle aligned at the station: 0 the tractor, k the k-th trailer.
+    """
+    align = stop.get("align", 0)
+    cart = 0 if align in (None, "tractor") else int(align)
+    return [
+        {
+            "actionType": str(action),
+            "actionId": f"{node_id}-{j}-{action}",
+            "blockingType": "HARD",
+            "actionParameters": [
+                {"key": "cart", "value": cart},
+                {"key": "station", "value": str(stop["station"])},
+                {"key": "dwell_s", "value": float(stop.get("dwell_s", 0.0))},
+            ],
+        }
+        for j, action in enumerate(stop.get("actions") or [])
+    ]
+
+
 def order_from_plan(
     plan: dict[str, Any],
     version: str = "2.1.0",
@@ -187,7 +228,8 @@ def order_from_plan(
     s = np.asarray(plan["s"], dtype=float)
     left = np.asarray(plan["corridor"]["left_m"], dtype=float)
     right = np.asarray(plan["corridor"]["right_m"], dtype=float)
-    goal = plan["inputs"]["goal"]
+    # A tour has no one goal: each stop's node carries its own tolerances (below).
+    goal = plan["inputs"].get("goal") or {"tolerance_xy": 0.1, "tolerance_yaw": 0.1}
     map_id = str(plan["inputs"]["map"]["name"])
     order_id = order_id or str(plan.get("id") or "trailerplan-order")
     v3 = version.startswith("3.")
@@ -201,7 +243,9 @@ def order_from_plan(
         for i in np.flatnonzero(lim[1:] != lim[:-1]).tolist():
             # Cut on the held side: where a tighter limit begins, or where the last held sample is.
             changes.append(i + 1 if lim[i + 1] < lim[i] else i)
-    edges_idx = split_edges(tractor, s, changes)
+    # A tour's stops are nodes of their own: the sample where each leg ends.
+    stop_at = _tour_stops(plan)
+    edges_idx = split_edges(tractor, s, [*changes, *stop_at])
     node_at = [0] + [b for _, b in edges_idx]
     base = len(node_at) if released is None else released
     if not 0 <= first_node < base <= len(node_at):
@@ -211,12 +255,18 @@ def order_from_plan(
     nodes = []
     for i, k in enumerate(node_at):
         last = i == len(node_at) - 1
+        stop = stop_at.get(k)
         dev = float(goal["tolerance_xy"]) if last else 0.1
+        dev_theta = float(goal["tolerance_yaw"]) if last else 0.1
+        if stop is not None:
+            # The tractor's own tolerances at the stop, that hold the aligned cart to its station.
+            dev = float(stop.get("tolerances", {}).get("xy_m", dev))
+            dev_theta = float(stop.get("tolerances", {}).get("yaw_rad", dev_theta))
         # 3.0 allows an ellipse; a circle of the same radius says the same.
         dev_xy: Any = {"a": dev, "b": dev, "theta": 0.0} if v3 else dev
         nodes.append(
             {
-                "nodeId": f"{order_id}-n{i}",
+                "nodeId": str(stop["station"]) if stop is not None else f"{order_id}-n{i}",
                 "sequenceId": 2 * i,
                 "released": i < base,
                 "nodePosition": {
@@ -225,10 +275,10 @@ def order_from_plan(
                     "theta": round(float(tractor[k, 2]), 6),
                     # 2.0.0's released schema spells it with a small y, and 2.0 vehicles read that.
                     "allowedDeviationXy" if v20 else "allowedDeviationXY": dev_xy,
-                    "allowedDeviationTheta": float(goal["tolerance_yaw"]) if last else 0.1,
+                    "allowedDeviationTheta": dev_theta,
                     "mapId": map_id,
                 },
-                "actions": [],
+                "actions": _stop_actions(stop, f"{order_id}-n{i}") if stop is not None else [],
             }
         )
     speed = np.asarray(plan["v"], dtype=float) if plan.get("v") else None

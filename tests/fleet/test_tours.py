@@ -140,3 +140,30 @@ def test_route_graph_nodes_become_stations_heading_along_their_first_edge():
     # Node 0 at (2.0, -19.65); its first edge runs to node 1 at (2.0, -23.5): due south.
     assert (node0.name, node0.x, node0.y) == ("node-0", 2.0, -19.65)
     assert node0.yaw == pytest.approx(-math.pi / 2)
+
+
+@pytest.mark.parametrize("version", ["2.0.0", "2.1.0", "3.0.0"])
+def test_a_tours_order_carries_each_stop_as_a_node_with_its_actions(milk_run, version):
+    import jsonschema
+
+    from trailerplan.vda5050.orders import load_schema, order_from_plan
+
+    _, _, doc = milk_run
+    order = order_from_plan(doc, version, order_id="milk-1")
+    jsonschema.validate(order, load_schema(version))
+    stops = doc["tour"]["stops"]
+    by_id = [n for n in order["nodes"] if n["actions"]]
+    # Every stop with actions is a node named after its station, at the tractor's stop pose.
+    wanted = [s for s in stops if s.get("actions")]
+    assert [n["nodeId"] for n in by_id] == [s["station"] for s in wanted]
+    tractor = np.asarray(doc["poses"])[:, 0]
+    for node, stop in zip(by_id, wanted, strict=True):
+        at = node["nodePosition"]
+        arrive = next(leg["last"] for leg in doc["tour"]["legs"] if leg.get("to_stop") == stop["index"])
+        assert math.hypot(at["x"] - tractor[arrive, 0], at["y"] - tractor[arrive, 1]) < 1e-5
+        cart = 0 if stop["align"] in (None, "tractor") else stop["align"]
+        assert [a["actionType"] for a in node["actions"]] == stop["actions"]
+        for action in node["actions"]:
+            assert action["blockingType"] == "HARD"
+            assert {"key": "cart", "value": cart} in action["actionParameters"]
+    assert len({n["sequenceId"] for n in order["nodes"]}) == len(order["nodes"])
