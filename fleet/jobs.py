@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
@@ -128,7 +129,9 @@ class WorkerState:
     """Per-process state of a planning worker: its map geometry cache and limits.
 
     One instance lives in each worker process (set by :func:`init_worker`); the
-    server process itself holds none.
+    server process itself holds none. ``worlds`` holds the route audit's loaded
+    maps and collision worlds (:mod:`trailerplan.fleet.audit`), which a worker
+    checks hundreds of moves against.
     """
 
     current: WorkerState | None = None
@@ -137,6 +140,7 @@ class WorkerState:
         self.limits = limits
         self.cache = GeometryCache(capacity=6)
         self.heuristics = HeuristicCache(capacity=6)
+        self.worlds: OrderedDict[Any, Any] = OrderedDict()
 
 
 def init_worker(limits: MapLimits) -> None:

@@ -326,6 +326,88 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _audit_map_ref(name: str) -> Any:
+    """A bundled map by name, else a map file (its path made absolute for the workers)."""
+    from trailerplan.maps.bundled import BUNDLED
+    from trailerplan.maps.refs import BundledMap, MapFile
+
+    if any(b.name == name for b in BUNDLED):
+        return BundledMap(name)
+    return MapFile(str(Path(name).resolve()))
+
+
+def _cmd_audit(args: argparse.Namespace) -> int:
+    from trailerplan.fleet.audit import AuditOptions, run_audit, write_audit
+    from trailerplan.kinematics.train import load_train
+    from trailerplan.maps.bundled import load_map, route_graph_path
+    from trailerplan.maps.routegraph import load_route_graph
+
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise InvalidRequestError(f"must lie in 1..256, got {args.workers}", field="--workers")
+    flags = {"clearance_m": "--clearance", "fallback_time_s": "--fallback-time", "seed": "--seed"}
+    try:
+        options = AuditOptions(
+            clearance_m=args.clearance,
+            fallback_time_s=args.fallback_time if args.fallback_time is not None else (0.0 if args.vary else 2.0),
+            seed=args.seed,
+            reversals=args.reversals,
+        )
+    except InvalidRequestError as exc:
+        raise InvalidRequestError(exc.problem, field=flags.get(exc.field or "", exc.field)) from None
+    vary = None
+    if args.vary:
+        from trailerplan.fleet.sweep import parse_vary
+
+        vary = parse_vary(args.vary)
+    train = load_train(args.train)
+    grid_map = load_map(args.map)
+    graph_path = args.graph or route_graph_path(args.map)
+    if graph_path is None:
+        raise InvalidRequestError(f"{args.map} ships no route graph: give one", field="--graph")
+    graph = load_route_graph(graph_path)
+    check_output_dir(args.out, "--out")
+    out = Path(args.out)
+    map_ref = _audit_map_ref(args.map)
+    if vary is not None:
+        from trailerplan.fleet.batch import print_progress
+        from trailerplan.fleet.sweep import run_sweep, vary_train, write_sweep
+
+        for value in vary.values():  # every variant is a valid train, before any audit runs
+            try:
+                vary_train(train, vary, value)
+            except InvalidInputError as exc:
+                raise InvalidRequestError(f"{vary.key}={value:g}: {exc}", field="--vary") from None
+        sweep = run_sweep(
+            map_ref, train, graph, vary, options, workers=args.workers, cluster=args.cluster, progress=print_progress
+        )
+        doc = write_sweep(sweep, out)
+        _write_json({"sweep": doc["label"], "tightest_turn": doc["tightest_turn"], "rows": doc["rows"]}, None)
+        return 0
+
+    def progress(done: int, total: int) -> None:
+        if done == total or done % 25 == 0:
+            end = "\r" if sys.stderr.isatty() else "\n"
+            sys.stderr.write(f"[{done}/{total}] moves checked{end}")
+            sys.stderr.flush()
+
+    audit = run_audit(
+        map_ref, train, graph, options, workers=args.workers, cluster=args.cluster, progress=progress
+    )
+    doc = write_audit(audit, out, grid_map, png=args.png)
+    summary = {k: v for k, v in doc["summary"].items() if k != "failures"}
+    summary["failures"] = len(doc["summary"]["failures"])
+    summary["out"] = str(out)
+    _write_json(summary, None)
+    if doc["summary"]["failures"]:
+        print(
+            f"trailerplan audit: {summary['failures']} of {summary['moves']} moves not drivable as drawn "
+            f"(see {out / 'report.html'})",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
 def _cmd_export_vda5050(args: argparse.Namespace) -> int:
     from trailerplan.planner.document import read_plan_file
     from trailerplan.vda5050.orders import order_from_plan
@@ -488,6 +570,36 @@ def _build_parser() -> argparse.ArgumentParser:
         "conflict in time; the delays are in the summary",
     )
     p.set_defaults(func=_cmd_batch)
+
+    p = command("audit", "check every edge and turn of a route graph for a train, or sweep a design key")
+    p.add_argument("--map", required=True, help="a bundled map name or a .yaml/.geojson path")
+    p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
+    p.add_argument(
+        "--graph", help="Nav2 route-server GeoJSON (default: the bundled map's own route graph)"
+    )
+    p.add_argument("--out", required=True, help="output folder: audit.json/.csv/.geojson, report.html")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    p.add_argument("--cluster", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--clearance", type=float, default=0.0, metavar="X", help="safety margin around every body (m)")
+    p.add_argument(
+        "--fallback-time",
+        type=float,
+        metavar="S",
+        help="planning time (s) per move that fails as drawn, to learn whether the planner can still "
+        "drive it; 0: do not ask (default 2, and 0 with --vary)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="the planner's seed for those plans")
+    p.add_argument(
+        "--reversals", action="store_true", help="also audit doubling back at a node onto the lane one came"
+    )
+    p.add_argument("--png", action="store_true", help="also draw the map coloured by clearance (audit.png)")
+    p.add_argument(
+        "--vary",
+        metavar="KEY=START:STOP:STEP",
+        help="sweep a design key instead: hitch_offset, link_length, max_hitch_angle (KEY[I]= for "
+        "trailer I only) or trailers (the count); writes sweep.json/.csv/.md/.png",
+    )
+    p.set_defaults(func=_cmd_audit)
 
     export = command("export", "hand plans to dispatch systems").add_subparsers(
         dest="export_command", required=True, metavar="FORMAT"
