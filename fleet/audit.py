@@ -1,4 +1,4 @@
-"""``trailerplan audit``: can this train drive every lane and every turn of a route network?
+"""``trailerplan audit``: whether a train can drive every lane and every turn of a route network.
 
 Two kinds of move are checked on a Nav2 route graph (:mod:`trailerplan.maps.routegraph`):
 
@@ -49,7 +49,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from trailerplan.errors import InvalidInputError, InvalidRequestError
+from trailerplan.errors import InvalidRequestError
 from trailerplan.fleet.batch import atomic_write
 from trailerplan.fleet.jobs import PlanJob, init_worker, run_plan_job, worker_state
 from trailerplan.kinematics.analysis import corridor, extended_path, tracking_errors
@@ -268,7 +268,7 @@ def _doubles_back(into: RouteEdge, out: RouteEdge) -> bool:
 
 
 def _gentlest(out: RouteEdge, candidates: Sequence[RouteEdge]) -> RouteEdge | None:
-    """The in-edge that turns least into ``out`` (none that doubles back); longer, then lower id, wins ties."""
+    """The in-edge turning least into ``out`` (none doubling back); longer, then lower id, wins ties."""
     real = [p for p in candidates if not _doubles_back(p, out)]
     return min(real, key=lambda p: (round(abs(_turn(p, out)), 9), -p.length, p.id), default=None)
 
@@ -276,7 +276,7 @@ def _gentlest(out: RouteEdge, candidates: Sequence[RouteEdge]) -> RouteEdge | No
 def _lead_in(
     first: RouteEdge, ins: dict[int, list[RouteEdge]], lead: float, radius: float, end_turn: float
 ) -> list[tuple[float, float]]:
-    """The way to ``first``'s start: back along the gentlest in-edges, then straight, ``lead`` metres at least.
+    """The way to ``first``'s start: back along the gentlest in-edges, then straight; ``lead`` m at least.
 
     ``end_turn`` is the turn the move makes where ``first`` ends. The way back
     takes an in-edge only where the corner it makes has room for the train's
@@ -327,7 +327,7 @@ def count_moves(graph: RouteGraph, reversals: bool = False) -> tuple[int, int, i
     return len(graph.edges), turns + (skipped if reversals else 0), 0 if reversals else skipped
 
 
-def build_moves(graph: RouteGraph, train: Train, options: AuditOptions = AuditOptions()) -> tuple[Move, ...]:  # noqa: B008
+def build_moves(graph: RouteGraph, train: Train, options: AuditOptions = AuditOptions()) -> tuple[Move, ...]:
     """Every edge and every turn of the graph, edges first, in file order.
 
     Raises:
@@ -394,12 +394,12 @@ def build_moves(graph: RouteGraph, train: Train, options: AuditOptions = AuditOp
 
 
 def _world(task: MoveTask) -> tuple[GridMap, CollisionWorld]:
-    """This worker's map and collision world for the task's map, train and margin (kept for the next moves)."""
+    """The worker's map and collision world for the task's map, train and margin (kept for later moves)."""
     state = worker_state()
     key = (task.map_hash, task.train, task.options.clearance_m)
     if key in state.worlds:
         state.worlds.move_to_end(key)
-        return state.worlds[key]  # type: ignore[no-any-return]
+        return state.worlds[key]
     grid_map = load_map_ref(task.map, state.limits)
     world = CollisionWorld(grid_map, state.cache.get(grid_map), task.train, task.options.clearance_m)
     state.worlds[key] = (grid_map, world)
@@ -455,9 +455,7 @@ def _contact_point(grid_map: GridMap, corners: np.ndarray, axle: np.ndarray) -> 
     return (round(float(near[0]), 3), round(float(near[1]), 3))
 
 
-def _contact(
-    grid_map: GridMap, world: CollisionWorld, train: Train, pose: np.ndarray, s_m: float
-) -> Contact:
+def _contact(grid_map: GridMap, world: CollisionWorld, train: Train, pose: np.ndarray, s_m: float) -> Contact:
     """The finding at a failing pose: a hitch over its limit first, then bodies folding, then the map."""
     from trailerplan.kinematics.geometry import body_corners
 
@@ -486,12 +484,14 @@ def _contact(
 
 
 def _fallback(task: MoveTask, start: np.ndarray, end: np.ndarray, drawn_m: float) -> Fallback:
-    """Ask the planner (the worker function ``trailerplan plan`` uses) to drive from the move's start to its end."""
+    """Ask the planner (``trailerplan plan``'s worker function) to drive from the move's start to its end."""
     options = task.options
     job = PlanJob(
         task.map,
         task.train,
-        Start(float(start[0, 0]), float(start[0, 1]), float(start[0, 2]), tuple(float(v) for v in start[1:, 2])),
+        Start(
+            float(start[0, 0]), float(start[0, 1]), float(start[0, 2]), tuple(float(v) for v in start[1:, 2])
+        ),
         Goal(float(end[0]), float(end[1]), float(end[2])),
         PlanOptions(time_limit=options.fallback_time_s, seed=options.seed, clearance_m=options.clearance_m),
     )
@@ -535,7 +535,8 @@ def check_move(task: MoveTask) -> MoveResult:
         verdict, limit = "limit", "steering"
         reason = (
             f"the corner at ({x:.2f}, {y:.2f}) turns {math.degrees(abs(c.turn)):.0f}°: between the corners "
-            f"beside it its arc has room for a radius of {c.radius:.2f} m, the train needs {task.radius:.2f} m"
+            f"beside it its arc has room for a radius of {c.radius:.2f} m, "
+            f"the train needs {task.radius:.2f} m"
         )
     elif contact is not None:
         verdict = "blocked" if contact.kind == "map" else "limit"
@@ -553,7 +554,9 @@ def check_move(task: MoveTask) -> MoveResult:
         limit=limit,
         reason=reason,
         contact=contact,
-        min_clearance_m=round(world.min_clearance(part), 4) if contact is None or contact.kind != "map" else 0.0,
+        min_clearance_m=round(world.min_clearance(part), 4)
+        if contact is None or contact.kind != "map"
+        else 0.0,
         corridor_left_m=round(reach.left, 4),
         corridor_right_m=round(reach.right, 4),
         max_offtracking_m=round(offtrack, 4),
@@ -565,7 +568,9 @@ def check_move(task: MoveTask) -> MoveResult:
     if verdict == "drivable" or task.options.fallback_time_s <= 0:
         return result
     if contact is not None and contact.s_m == 0.0 and contact.kind == "map":
-        fallback = Fallback("start_blocked", reason=f"the train cannot stand at the move's start: {contact.what}")
+        fallback = Fallback(
+            "start_blocked", reason=f"the train cannot stand at the move's start: {contact.what}"
+        )
     else:
         fallback = _fallback(task, part[0], path.poses[-1], drawn)
     return _with_fallback(result, fallback)
@@ -701,7 +706,10 @@ class Audit:
     def to_dict(self) -> dict[str, Any]:
         """The audit's JSON document (``audit.json``)."""
         return {
-            "map": {"name": self.map_name, "ref": ref_to_dict(self.map_ref) if _small(self.map_ref) else None},
+            "map": {
+                "name": self.map_name,
+                "ref": ref_to_dict(self.map_ref) if _small(self.map_ref) else None,
+            },
             "graph": {
                 "source": self.graph.source,
                 "content_hash": self.graph.content_hash,
@@ -770,7 +778,7 @@ def run_audit(
     map_ref: MapRef,
     train: Train,
     graph: RouteGraph,
-    options: AuditOptions = AuditOptions(),  # noqa: B008 - frozen value
+    options: AuditOptions = AuditOptions(),
     runner: MoveRunner | None = None,
     *,
     workers: int | None = None,
@@ -809,7 +817,9 @@ def run_audit(
         progress(done, len(tasks))
     missing = [moves[k].id for k, r in enumerate(results) if r is None]
     if missing:
-        raise InvalidRequestError(f"{len(missing)} moves were not checked (first {missing[0]})", field="audit")
+        raise InvalidRequestError(
+            f"{len(missing)} moves were not checked (first {missing[0]})", field="audit"
+        )
     return Audit(
         grid_map.name,
         map_ref,
@@ -888,7 +898,7 @@ def audit_csv(doc: dict[str, Any]) -> str:
 
 
 def audit_geojson(doc: dict[str, Any], graph: RouteGraph) -> dict[str, Any]:
-    """Every edge (its drawn line) and turn (the tractor's path through the node) with its verdict and clearance.
+    """Every edge (its drawn line) and turn (the tractor's path round the node), with verdict and clearance.
 
     First contacts are Point features of their own (``"feature": "contact"``).
     """
@@ -910,14 +920,23 @@ def audit_geojson(doc: dict[str, Any], graph: RouteGraph) -> dict[str, Any]:
             "reason": m["reason"],
         }
         feats.append(
-            {"type": "Feature", "properties": props, "geometry": {"type": "LineString", "coordinates": coords}}
+            {
+                "type": "Feature",
+                "properties": props,
+                "geometry": {"type": "LineString", "coordinates": coords},
+            }
         )
         if m["contact"]:
             c = m["contact"]
             feats.append(
                 {
                     "type": "Feature",
-                    "properties": {"feature": "contact", "id": m["id"], "vehicle": c["vehicle_name"], "what": c["what"]},
+                    "properties": {
+                        "feature": "contact",
+                        "id": m["id"],
+                        "vehicle": c["vehicle_name"],
+                        "what": c["what"],
+                    },
                     "geometry": {"type": "Point", "coordinates": list(c["point"])},
                 }
             )
@@ -927,9 +946,11 @@ def audit_geojson(doc: dict[str, Any], graph: RouteGraph) -> dict[str, Any]:
 def write_audit(
     audit: Audit, out: Path, grid_map: GridMap | None = None, *, png: bool = False, stamp: str = ""
 ) -> dict[str, Any]:
-    """Write ``audit.json``, ``audit.csv``, ``audit.geojson`` and ``report.html`` (and ``audit.png``) to ``out``.
+    """Write ``audit.json``, ``audit.csv``, ``audit.geojson``, ``report.html`` (and ``audit.png``) to ``out``.
 
     Args:
+        audit: The finished audit.
+        out: The folder (made if need be).
         grid_map: The audited map, if loaded already (else it is loaded from the audit's reference).
         png: Also draw the map coloured by clearance.
         stamp: Small print for the picture.

@@ -88,14 +88,17 @@ class Vary:
         if self.key not in SWEEP_KEYS:
             from trailerplan.errors import suggest
 
-            raise InvalidRequestError(f"unknown key {self.key!r}{suggest(self.key, SWEEP_KEYS)}", field="vary")
+            raise InvalidRequestError(
+                f"unknown key {self.key!r}{suggest(self.key, SWEEP_KEYS)}", field="vary"
+            )
         for name in ("start", "stop", "step"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise InvalidRequestError(f"{name} must be a finite number, got {v!r}", field="vary")
         if self.step <= 0 or self.stop < self.start:
             raise InvalidRequestError(
-                f"needs START <= STOP and STEP > 0, got {self.start:g}:{self.stop:g}:{self.step:g}", field="vary"
+                f"needs START <= STOP and STEP > 0, got {self.start:g}:{self.stop:g}:{self.step:g}",
+                field="vary",
             )
         count = math.floor((self.stop - self.start) / self.step + 1e-9) + 1
         if count > MAX_VARIANTS:
@@ -113,7 +116,7 @@ class Vary:
     def values(self) -> tuple[float, ...]:
         """The variants' values, rounded to the step's precision."""
         count = math.floor((self.stop - self.start) / self.step + 1e-9) + 1
-        digits = max(0, 9 - int(math.floor(math.log10(self.step))))
+        digits = max(0, 9 - math.floor(math.log10(self.step)))
         return tuple(round(self.start + k * self.step, min(digits, 12)) for k in range(count))
 
     @property
@@ -121,7 +124,11 @@ class Vary:
         """``hitch_offset (every trailer)``, ``link_length of trailers[1]``, ``trailers``."""
         if self.key == "trailers":
             return "trailers (count)"
-        return f"{self.key} of trailers[{self.index}]" if self.index is not None else f"{self.key} (every trailer)"
+        return (
+            f"{self.key} of trailers[{self.index}]"
+            if self.index is not None
+            else f"{self.key} (every trailer)"
+        )
 
 
 def parse_vary(text: str) -> Vary:
@@ -142,7 +149,9 @@ def parse_vary(text: str) -> Vary:
     try:
         start, stop, step = (float(p) for p in parts)
     except ValueError:
-        raise InvalidRequestError(f"expected START:STOP:STEP numbers, got {m['range'][:60]!r}", field="--vary") from None
+        raise InvalidRequestError(
+            f"expected START:STOP:STEP numbers, got {m['range'][:60]!r}", field="--vary"
+        ) from None
     try:
         return Vary(m["key"], start, stop, step, None if m["index"] is None else int(m["index"]))
     except InvalidRequestError as exc:
@@ -176,7 +185,7 @@ def vary_train(train: Train, vary: Vary, value: float) -> Train:
 
 
 def measured_steady_offtracking(train: Train, radius: float) -> float:
-    """The last trailer's off-tracking (m, positive inside) after driving a circle of ``radius`` until it settles.
+    """The last trailer's off-tracking (m, positive inside) once settled on a circle of ``radius``.
 
     The tractor's axle runs on the circle for at least four laps and 20 train
     lengths; the last trailer's distance from the centre is then its steady radius.
@@ -188,7 +197,7 @@ def measured_steady_offtracking(train: Train, radius: float) -> float:
 
 
 def driven_offtracking(move: Move, train: Train, radius: float) -> float:
-    """The last trailer's largest off-tracking through a move as drawn (m; signed, positive inside the turn)."""
+    """The last trailer's largest off-tracking through a move as drawn (m; positive inside the turn)."""
     path = fillet_polyline(move.points, radius)
     poses = rollout(path.poses, train)
     corner = next(c for c in path.corners if c.vertex == move.vertex)
@@ -231,7 +240,7 @@ def _prediction(train: Train, vary: Vary, radius: float | None) -> dict[str, Any
     if radius is None or vary.key not in ("hitch_offset", "link_length"):
         return None
     values = np.linspace(vary.start, vary.stop, 60)
-    formula = []
+    formula: list[float | None] = []
     for v in values:
         try:
             formula.append(round(steady_state(vary_train(train, vary, float(v)), radius)[-1].offtracking, 6))
@@ -239,8 +248,14 @@ def _prediction(train: Train, vary: Vary, radius: float | None) -> dict[str, Any
             formula.append(None)
     off_axle = all(t.hitch == "off_axle" for t in train.trailers)
     optimum = label = None
-    if off_axle and vary.index is None and len({(t.hitch_offset, t.link_length) for t in train.trailers}) <= 1:
-        other = train.trailers[0].link_length if vary.key == "hitch_offset" else train.trailers[0].hitch_offset
+    if (
+        off_axle
+        and vary.index is None
+        and len({(t.hitch_offset, t.link_length) for t in train.trailers}) <= 1
+    ):
+        other = (
+            train.trailers[0].link_length if vary.key == "hitch_offset" else train.trailers[0].hitch_offset
+        )
         if vary.start <= other <= vary.stop:
             optimum = other
             label = f"paper: least at D = L = {other:g} m"
@@ -269,7 +284,16 @@ def run_sweep(
     """Audit every variant of the train; the figures of each, and the paper's prediction.
 
     Args:
+        map_ref: The map, by reference.
+        train: The train whose key is varied.
+        graph: The validated route graph.
+        vary: What to vary, over which range.
+        options: The audits' options (default: no planner for failing moves).
         runner: Makes a fresh runner per variant (default as :func:`run_audit`'s).
+        workers: Local processes for the default runner.
+        cluster: Dask scheduler address for the default runner.
+        progress: Called with a line after every variant.
+        limits: Map limits for loading the map here.
 
     Raises:
         InvalidInputError: a variant that is no valid train (checked for all before any audit runs).
@@ -303,7 +327,10 @@ def run_sweep(
                     "radius_m": audit.results[pick].radius_m,
                 }
         rows.append(_row(value, variant, audit, turn_id))
-        progress(f"[{k + 1}/{len(values)}] {vary.key}={value:g}: {100 * (rows[-1]['share_drivable'] or 0):.1f} % drivable")
+        progress(
+            f"[{k + 1}/{len(values)}] {vary.key}={value:g}: "
+            f"{100 * (rows[-1]['share_drivable'] or 0):.1f} % drivable"
+        )
     radius = turn_info["radius_m"] if turn_info else None
     return Sweep(
         vary,
@@ -382,7 +409,7 @@ def sweep_table(doc: dict[str, Any]) -> str:
 
 
 def write_sweep(sweep: Sweep, out: Path, stamp: str = "") -> dict[str, Any]:
-    """Write ``sweep.json``, ``sweep.csv``, ``sweep.md`` (the table) and ``sweep.png`` (the plot) to ``out``."""
+    """Write ``sweep.json``, ``sweep.csv``, ``sweep.md`` (the table), ``sweep.png`` (the plot) to ``out``."""
     from trailerplan.render.audit_plot import render_sweep
 
     out.mkdir(parents=True, exist_ok=True)

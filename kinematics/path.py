@@ -194,7 +194,7 @@ class FilletedPath:
 
     def index_at(self, s: float) -> int:
         """Index of the first sample at or beyond arc length ``s``."""
-        return int(min(len(self.s) - 1, np.searchsorted(self.s, s - 1e-9)))
+        return min(len(self.s) - 1, int(np.searchsorted(self.s, s - 1e-9)))
 
 
 def fillet_polyline(

@@ -76,7 +76,7 @@ class RouteNode:
 
 @dataclass(frozen=True, slots=True)
 class RouteEdge:
-    """A directed edge, driven from ``start`` to ``end`` through ``points`` (the nodes' positions at its ends)."""
+    """A directed edge, driven from ``start`` to ``end`` through ``points`` (ends at the nodes' positions)."""
 
     id: int
     start: int
@@ -199,7 +199,9 @@ def _line(geom: Mapping[str, Any], where: str, source: str) -> list[tuple[float,
     if geom.get("type") == "MultiLineString":
         if not isinstance(coords, list) or len(coords) != 1:
             raise InvalidRequestError(
-                "a MultiLineString edge must have exactly one line", field=f"{where}.coordinates", source=source
+                "a MultiLineString edge must have exactly one line",
+                field=f"{where}.coordinates",
+                source=source,
             )
         coords, where = coords[0], f"{where}.coordinates[0]"
     else:
@@ -254,7 +256,9 @@ def route_graph_from_doc(doc: Any, source: str) -> RouteGraph:
         ident = _id(props, "id", where, source)
         if ident in where_of:
             raise InvalidRequestError(
-                f"id {ident} is already used by {where_of[ident]}", field=f"{where}.properties.id", source=source
+                f"id {ident} is already used by {where_of[ident]}",
+                field=f"{where}.properties.id",
+                source=source,
             )
         x, y = _point(f["geometry"].get("coordinates"), f"{where}.geometry.coordinates", source)
         nodes[ident] = RouteNode(ident, x, y)
@@ -269,7 +273,9 @@ def route_graph_from_doc(doc: Any, source: str) -> RouteGraph:
         ident = _id(props, "id", where, source)
         if ident in where_of:
             raise InvalidRequestError(
-                f"id {ident} is already used by {where_of[ident]}", field=f"{where}.properties.id", source=source
+                f"id {ident} is already used by {where_of[ident]}",
+                field=f"{where}.properties.id",
+                source=source,
             )
         where_of[ident] = where
         ends = []

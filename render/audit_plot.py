@@ -102,11 +102,19 @@ def render_sweep(doc: Mapping[str, Any], out: str | Path, stamp: str = "") -> No
     ax.set_title("widest swept corridor", fontsize=10)
     ax = axes[1, 1]
     turn = doc.get("tightest_turn") or {}
-    ax.plot(x, col("steady_offtracking_m"), "o", color="tab:red", label="steady state, measured (simulated circle)")
+    ax.plot(
+        x,
+        col("steady_offtracking_m"),
+        "o",
+        color="tab:red",
+        label="steady state, measured (simulated circle)",
+    )
     pred = doc.get("prediction")
     if pred:
         fx = np.asarray(pred["values"], dtype=float)
-        ax.plot(fx, pred["formula_offtracking_m"], "-", color="tab:red", lw=1, alpha=0.7, label="paper's formula")
+        ax.plot(
+            fx, pred["formula_offtracking_m"], "-", color="tab:red", lw=1, alpha=0.7, label="paper's formula"
+        )
         if pred.get("optimum") is not None:
             ax.axvline(pred["optimum"], color="k", ls=":", lw=1.2)
             ax.annotate(
@@ -117,7 +125,9 @@ def render_sweep(doc: Mapping[str, Any], out: str | Path, stamp: str = "") -> No
                 fontsize=8,
                 arrowprops={"arrowstyle": "->", "lw": 0.8},
             )
-    ax.plot(x, col("max_offtracking_m"), "s--", color="tab:purple", label="as driven through the turn (largest)")
+    ax.plot(
+        x, col("max_offtracking_m"), "s--", color="tab:purple", label="as driven through the turn (largest)"
+    )
     ax.axhline(0, color="grey", lw=0.6)
     radius = turn.get("radius_m")
     ax.set_title(

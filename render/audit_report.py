@@ -41,7 +41,8 @@ def clearance_colour(verdict: str, clearance: float) -> str:
 
 _STYLE = """
 body{margin:0;font:14px/1.4 system-ui,sans-serif;color:#1d1d1f;display:flex;height:100vh}
-#side{width:44%;max-width:720px;overflow:auto;padding:12px 16px;box-sizing:border-box;border-right:1px solid #ccc}
+#side{width:44%;max-width:720px;overflow:auto;padding:12px 16px;box-sizing:border-box;
+border-right:1px solid #ccc}
 #view{flex:1;position:relative;background:#eef1f5}
 svg{width:100%;height:100%;cursor:grab;display:block}
 h1{font-size:18px;margin:0 0 6px}h2{font-size:15px;margin:14px 0 6px}
@@ -158,7 +159,8 @@ _SCRIPT = r"""
     view = [x0, -y1, x1 - x0, y1 - y0];
     setView();
     var fb = mv.fallback;
-    $("detail").textContent = mv.id + " (" + mv.kind + ", edges " + mv.edges.join(" → ") + ", node " + mv.node +
+    $("detail").textContent = mv.id + " (" + mv.kind + ", edges " + mv.edges.join(" → ") +
+      ", node " + mv.node +
       (mv.entry === null ? ", entered straight" : ", entered from edge " + mv.entry) + ")\n" +
       "verdict: " + mv.verdict + (mv.limit ? " (" + mv.limit + ")" : "") + "\n" +
       (mv.reason ? mv.reason + "\n" : "") +

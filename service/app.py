@@ -21,7 +21,7 @@ from trailerplan import __version__
 from trailerplan.service.deps import Runtime, require_api_key
 from trailerplan.service.errors import install_handlers
 from trailerplan.service.middleware import AccessLog, BodyLimit
-from trailerplan.service.routes import batches, health, jobs, maps, plans, trains, web
+from trailerplan.service.routes import audits, batches, health, jobs, maps, plans, trains, web
 from trailerplan.service.schemas import ERROR_RESPONSES
 from trailerplan.service.settings import Settings
 
@@ -58,7 +58,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_handlers(app)
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     app.add_middleware(AccessLog)
-    for module in (health, plans, jobs, batches, maps, trains, web):
+    for module in (health, plans, jobs, batches, audits, maps, trains, web):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
     if hide_docs:

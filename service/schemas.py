@@ -11,6 +11,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from trailerplan.errors import InvalidRequestError
+from trailerplan.fleet.audit import MAX_FALLBACK_TIME_S
 from trailerplan.fleet.jobs import PlanJob
 from trailerplan.kinematics.train import Train
 from trailerplan.maps import refs as maprefs
@@ -18,6 +19,7 @@ from trailerplan.planner.problem import (
     DEFAULT_GOAL_TOLERANCE_XY,
     DEFAULT_GOAL_TOLERANCE_YAW,
     DEFAULT_STRAIGHT_TOLERANCE,
+    MAX_CLEARANCE,
     MAX_TOLERANCE_XY,
     MAX_TOLERANCE_YAW,
     OPTION_RANGES,
@@ -29,6 +31,9 @@ from trailerplan.planner.problem import (
 
 __all__ = [
     "ERROR_RESPONSES",
+    "AuditOptionsIn",
+    "AuditOut",
+    "AuditRequest",
     "CorridorOut",
     "ErrorBody",
     "ErrorDetail",
@@ -322,6 +327,81 @@ class BatchOut(BaseModel):
     summary: dict[str, Any] | None = Field(
         None, description="the summary trailerplan batch writes (summary.json), as far as it has got"
     )
+
+
+class AuditOptionsIn(BaseModel):
+    """How to audit (the ranges of :class:`~trailerplan.fleet.audit.AuditOptions`)."""
+
+    model_config = _STRICT
+    clearance_m: float = Field(0.0, ge=0, le=MAX_CLEARANCE, description="safety margin around every body (m)")
+    fallback_time_s: float = Field(
+        2.0,
+        ge=0,
+        le=MAX_FALLBACK_TIME_S,
+        description="planning time per move that fails as drawn (s; 0: do not ask the planner)",
+    )
+    seed: int = Field(1, ge=1, le=2**31 - 1, description="the planner's seed for those plans")
+    reversals: bool = Field(False, description="also audit doubling back at a node onto the lane one came")
+
+
+class AuditRequest(BaseModel):
+    """``POST /audits``: a map, a train (a spec, or ``{"id": ...}``) and a Nav2 route graph."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "map": {"name": "nav2-warehouse"},
+                    "train": {
+                        "tractor": {
+                            "kind": "car",
+                            "min_turning_radius": 1.2,
+                            "front": 0.6,
+                            "rear": 0.2,
+                            "width": 0.6,
+                        },
+                        "trailers": [
+                            {
+                                "hitch": "off_axle",
+                                "hitch_offset": 0.5,
+                                "link_length": 0.5,
+                                "front": 0.3,
+                                "rear": 0.35,
+                                "width": 0.6,
+                                "max_hitch_angle": 1.3,
+                            }
+                        ]
+                        * 3,
+                    },
+                    "options": {"fallback_time_s": 2},
+                }
+            ]
+        },
+    )
+    map: MapRef
+    train: dict[str, Any]
+    graph: dict[str, Any] | None = Field(
+        None,
+        description="Nav2 route-server GeoJSON (Point nodes, LineString edges with startid and endid); "
+        "default: the bundled map's own route graph",
+    )
+    options: AuditOptionsIn = AuditOptionsIn()
+
+
+class AuditOut(BaseModel):
+    """A route audit run by the server; ``summary`` comes when it is done."""
+
+    id: str
+    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    created: float
+    moves: int = Field(description="edges and turns to check")
+    done: int = Field(description="moves checked so far")
+    error: str | None = None
+    summary: dict[str, Any] | None = Field(
+        None, description="the summary trailerplan audit prints (audit.json's summary), once done"
+    )
+    results: dict[str, str] | None = Field(None, description="where the results are, once done")
 
 
 class DispatchIn(BaseModel):

@@ -49,6 +49,10 @@ class Settings(BaseSettings):
     max_jobs: int = Field(1000, ge=1, le=1_000_000, description="async jobs kept; the oldest finished go")
     max_batch_missions: int = Field(500, ge=1, le=100_000, description="missions one POST /batches may hold")
     max_running_batches: int = Field(4, ge=1, le=1000, description="batches planning at once before 503")
+    max_running_audits: int = Field(2, ge=1, le=1000, description="route audits running at once before 503")
+    max_audit_moves: int = Field(
+        20_000, ge=1, le=60_000, description="edges plus turns one POST /audits may check"
+    )
     cluster: str | None = Field(
         None, description="tcp://HOST:PORT of a Dask scheduler that plans instead of the local pool"
     )

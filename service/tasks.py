@@ -21,7 +21,7 @@ from typing import Any
 from trailerplan.fleet.jobs import PlanJob
 from trailerplan.service.storage import NotFound
 
-__all__ = ["BatchTask", "PlanTask", "TaskRegistry"]
+__all__ = ["AuditTask", "BatchTask", "PlanTask", "TaskRegistry"]
 
 FINAL = frozenset({"solved", "no_path", "error", "cancelled"})
 
@@ -98,13 +98,56 @@ class BatchTask:
         }
 
 
+@dataclass(eq=False)
+class AuditTask:
+    """One route audit run by the server, written to ``folder`` as ``trailerplan audit`` writes it."""
+
+    id: str
+    folder: Path
+    total: int
+    created: float = field(default_factory=time.time)
+    status: str = "queued"
+    done: int = 0
+    error: str | None = None
+    finished: float | None = None
+    task: asyncio.Task | None = None
+
+    def summary(self) -> dict[str, Any] | None:
+        """The audit's summary, once it is written."""
+        path = self.folder / "audit.json"
+        return json.loads(path.read_text())["summary"] if self.status == "done" and path.exists() else None
+
+    def view(self) -> dict[str, Any]:
+        """The audit as ``GET /audits/{id}`` shows it."""
+        done = self.status == "done"
+        results = (
+            {
+                name: f"/audits/{self.id}/{name}"
+                for name in ("audit.json", "audit.csv", "audit.geojson", "report.html")
+            }
+            if done
+            else None
+        )
+        return {
+            "id": self.id,
+            "status": self.status,
+            "created": self.created,
+            "moves": self.total,
+            "done": self.done,
+            "error": self.error,
+            "summary": self.summary(),
+            "results": results,
+        }
+
+
 class TaskRegistry:
-    """Jobs and batches by id, the oldest finished dropped past ``capacity``."""
+    """Jobs, batches and audits by id, the oldest finished dropped past ``capacity``."""
 
     def __init__(self, capacity: int):
         self.capacity = capacity
         self.jobs: dict[str, PlanTask] = {}
         self.batches: dict[str, BatchTask] = {}
+        self.audits: dict[str, AuditTask] = {}
 
     @staticmethod
     def new_id() -> str:
@@ -120,6 +163,21 @@ class TaskRegistry:
         """Remember a batch."""
         self._make_room(self.batches)
         self.batches[task.id] = task
+
+    def add_audit(self, task: AuditTask) -> None:
+        """Remember an audit."""
+        self._make_room(self.audits)
+        self.audits[task.id] = task
+
+    def audit(self, ident: str) -> AuditTask:
+        """An audit by id.
+
+        Raises:
+            NotFound: no such audit.
+        """
+        if ident not in self.audits:
+            raise NotFound("audit", ident)
+        return self.audits[ident]
 
     def job(self, ident: str) -> PlanTask:
         """A job by id.
@@ -149,7 +207,12 @@ class TaskRegistry:
             del table[t.id]
 
     def cancel_all(self) -> None:
-        """Cancel every running job and batch (at shutdown)."""
-        for t in list(self.jobs.values()) + list(self.batches.values()):
+        """Cancel every running job, batch and audit (at shutdown)."""
+        tasks: list[PlanTask | BatchTask | AuditTask] = [
+            *self.jobs.values(),
+            *self.batches.values(),
+            *self.audits.values(),
+        ]
+        for t in tasks:
             if t.task is not None and not t.task.done():
                 t.task.cancel()

@@ -348,7 +348,9 @@ def _cmd_audit(args: argparse.Namespace) -> int:
     try:
         options = AuditOptions(
             clearance_m=args.clearance,
-            fallback_time_s=args.fallback_time if args.fallback_time is not None else (0.0 if args.vary else 2.0),
+            fallback_time_s=args.fallback_time
+            if args.fallback_time is not None
+            else (0.0 if args.vary else 2.0),
             seed=args.seed,
             reversals=args.reversals,
         )
@@ -378,7 +380,14 @@ def _cmd_audit(args: argparse.Namespace) -> int:
             except InvalidInputError as exc:
                 raise InvalidRequestError(f"{vary.key}={value:g}: {exc}", field="--vary") from None
         sweep = run_sweep(
-            map_ref, train, graph, vary, options, workers=args.workers, cluster=args.cluster, progress=print_progress
+            map_ref,
+            train,
+            graph,
+            vary,
+            options,
+            workers=args.workers,
+            cluster=args.cluster,
+            progress=print_progress,
         )
         doc = write_sweep(sweep, out)
         _write_json({"sweep": doc["label"], "tightest_turn": doc["tightest_turn"], "rows": doc["rows"]}, None)
@@ -574,13 +583,13 @@ def _build_parser() -> argparse.ArgumentParser:
     p = command("audit", "check every edge and turn of a route graph for a train, or sweep a design key")
     p.add_argument("--map", required=True, help="a bundled map name or a .yaml/.geojson path")
     p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
-    p.add_argument(
-        "--graph", help="Nav2 route-server GeoJSON (default: the bundled map's own route graph)"
-    )
+    p.add_argument("--graph", help="Nav2 route-server GeoJSON (default: the bundled map's own route graph)")
     p.add_argument("--out", required=True, help="output folder: audit.json/.csv/.geojson, report.html")
     p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     p.add_argument("--cluster", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
-    p.add_argument("--clearance", type=float, default=0.0, metavar="X", help="safety margin around every body (m)")
+    p.add_argument(
+        "--clearance", type=float, default=0.0, metavar="X", help="safety margin around every body (m)"
+    )
     p.add_argument(
         "--fallback-time",
         type=float,
