@@ -92,6 +92,8 @@ MAX_FALLBACK_TIME_S = 60.0
 MAX_SEED = 2**31 - 1
 # The lead-in is at least this many train lengths (plus a metre) of the way back.
 _LEAD_TRAINS = 2.0
+# How much a body is grown (m) to name what it touches.
+_NAMING_MARGIN_M = 1e-4
 # Tractor samples kept per move for pictures and GeoJSON (the checks use every 2 cm).
 _SHOWN_SAMPLES = 80
 Verdict = Literal["drivable", "blocked", "limit"]
@@ -433,11 +435,13 @@ def _thin(xy: np.ndarray, count: int = _SHOWN_SAMPLES) -> tuple[tuple[float, flo
     return tuple((round(float(x), 3), round(float(y), 3)) for x, y in xy[keep])
 
 
-def _contact_point(grid_map: GridMap, corners: np.ndarray, axle: np.ndarray) -> tuple[float, float]:
-    """The blocked floor under a body nearest its axle (or the nearest point of the map's edge)."""
+def _contact_point(
+    grid_map: GridMap, corners: np.ndarray, axle: np.ndarray, margin: float
+) -> tuple[float, float]:
+    """The blocked floor under a body (grown by ``margin``) nearest its axle, else the axle."""
     import shapely
 
-    body = shapely.Polygon(corners)
+    body = shapely.Polygon(corners).buffer(margin, join_style="mitre")
     if grid_map.obstacles is not None:
         hit = shapely.intersection(body, grid_map.obstacles)
         if not hit.is_empty:
@@ -476,10 +480,13 @@ def _contact(grid_map: GridMap, world: CollisionWorld, train: Train, pose: np.nd
         return Contact(round(s_m, 3), j, names[j], "self", f"{names[i]} and {names[j]} overlap", axle, axle)
     hits = np.flatnonzero(world.map_hits(one)[0])
     v = int(hits[0]) if len(hits) else 0
-    # The map's whole extent, which the message goes on to give, is in the report already.
-    what = describe_map_hit(grid_map, train, pose, v, world.clearance).split("; the map spans")[0]
+    # The world counts touching as a hit (it grows the map by a micrometre): the words and the
+    # place are found with the body grown a little more. The map's extent, which the message
+    # goes on to give, is in the report already.
+    margin = world.clearance + _NAMING_MARGIN_M
+    what = describe_map_hit(grid_map, train, pose, v, margin).split("; the map spans")[0]
     axle = (round(float(pose[v, 0]), 3), round(float(pose[v, 1]), 3))
-    point = _contact_point(grid_map, body_corners(pose, train)[v], pose[v, :2])
+    point = _contact_point(grid_map, body_corners(pose, train)[v], pose[v, :2], margin)
     return Contact(round(s_m, 3), v, names[v], "map", f"{names[v]} {what}", axle, point)
 
 

@@ -112,3 +112,71 @@ def check_bodies(truth: MapTruth, fine: np.ndarray, train, goal=None, clearance:
         ):
             problems.append("train not straight at the goal")
     return problems, polys
+
+
+def fillet_route(points, radius: float, step: float = 0.005):
+    """A polyline driven with its corners rounded, built here from tangent points and arc centres.
+
+    Shares nothing with the package's ``fillet_polyline``. Returns ``(poses, s, arcs)``: (K, 3)
+    tractor poses, (K,) arc length, and per interior vertex ``(s_start, s_end)`` of its arc;
+    or ``None`` for ``poses`` when some corner's arc does not fit on the lines beside it
+    (then ``arcs`` lists, per vertex, the tangent it needs and the room it has).
+    """
+    p = np.asarray(points, dtype=float)
+    seg = p[1:] - p[:-1]
+    length = np.linalg.norm(seg, axis=1)
+    unit = seg / length[:, None]
+    turn = [
+        math.atan2(unit[i, 0] * unit[i + 1, 1] - unit[i, 1] * unit[i + 1, 0], float(np.dot(unit[i], unit[i + 1])))
+        for i in range(len(unit) - 1)
+    ]
+    need = [radius * math.tan(abs(t) / 2) for t in turn]
+    before = [0.0, *need]
+    after = [*need, 0.0]
+    room = [(need[i], min(length[i] - before[i], length[i + 1] - after[i + 1])) for i in range(len(turn))]
+    if any(before[i] + after[i] > length[i] + 1e-9 for i in range(len(length))):
+        return None, None, room
+    xy, yaw, s, arcs = [], [], [], []
+    done = 0.0
+
+    def line(a, b, h):
+        nonlocal done
+        n = max(1, math.ceil(np.linalg.norm(b - a) / step))
+        for k in range(1, n + 1):
+            xy.append(a + (b - a) * k / n)
+            yaw.append(h)
+            s.append(done + np.linalg.norm(b - a) * k / n)
+        done += float(np.linalg.norm(b - a))
+
+    xy.append(p[0].copy())
+    yaw.append(math.atan2(unit[0, 1], unit[0, 0]))
+    s.append(0.0)
+    cur = p[0]
+    for i in range(len(unit)):
+        h = math.atan2(unit[i, 1], unit[i, 0])
+        end = p[i + 1] - unit[i] * after[i]
+        line(cur, end, h)
+        cur = end
+        if i == len(turn):
+            break
+        t = turn[i]
+        if abs(t) < 1e-12:
+            arcs.append((done, done))
+            continue
+        side = math.copysign(1.0, t)
+        normal = np.array([-unit[i, 1], unit[i, 0]]) * side
+        centre = end + normal * radius
+        start_angle = math.atan2(end[1] - centre[1], end[0] - centre[0])
+        arc_len = radius * abs(t)
+        n = max(1, math.ceil(arc_len / step))
+        s0 = done
+        for k in range(1, n + 1):
+            a = start_angle + t * k / n
+            xy.append(centre + radius * np.array([math.cos(a), math.sin(a)]))
+            yaw.append(h + t * k / n)
+            s.append(s0 + arc_len * k / n)
+        done += arc_len
+        arcs.append((s0, done))
+        cur = p[i + 1] + unit[i + 1] * need[i]
+    poses = np.column_stack([np.array(xy), wrap_angle(np.array(yaw))])
+    return poses, np.array(s), arcs

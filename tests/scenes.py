@@ -95,3 +95,49 @@ def tractor_in_hall(hall: tuple[float, float, float, float], *obstacles: tuple[f
     m = layout_from_geojson(json.loads(json.dumps({"type": "FeatureCollection", "features": features})))
     train = train_from_mapping({"tractor": TRACTOR, "trailers": []})
     return MotionModel(CollisionWorld(m, build_geometry(m), train, 0.0), 0.05)
+
+
+# A hall for the route audit (tests/fleet/test_audit.py): a one-way loop road round it, a spur
+# east to a dead end near the wall, a pillar 0.2 m off the south lane's line (the train is 0.6 m
+# wide, so it hits it), and a stub north whose corner has 1 m where the train needs 1.2 m.
+AUDIT_HALL = (0.0, 0.0, 28.0, 20.0)
+AUDIT_PILLAR = (10.0, 3.2, 11.0, 4.2)
+AUDIT_NODES = {1: (3, 3), 2: (20, 3), 3: (20, 15), 4: (3, 15), 5: (26, 9), 6: (20, 9), 8: (20, 16), 9: (14, 16)}
+AUDIT_EDGES = {10: (1, 2), 11: (2, 6), 12: (6, 3), 13: (3, 4), 14: (4, 1), 15: (6, 5), 16: (5, 6), 17: (3, 8), 18: (8, 9)}
+
+
+def audit_layout() -> dict:
+    """The audit hall as a GeoJSON layout (exact polygons), through JSON as a client sends it."""
+    import json
+
+    import shapely
+    import shapely.geometry
+
+    return json.loads(json.dumps({
+        "type": "FeatureCollection",
+        "features": [
+            {"type": "Feature", "properties": {"role": role, "name": name},
+             "geometry": shapely.geometry.mapping(shapely.box(*box))}
+            for role, name, box in (("boundary", "hall", AUDIT_HALL), ("obstacle", "pillar", AUDIT_PILLAR))
+        ],
+    }))
+
+
+def audit_graph(edges: dict | None = None, nodes: dict | None = None) -> dict:
+    """The audit hall's route graph in Nav2's route-server GeoJSON."""
+    nodes = AUDIT_NODES if nodes is None else nodes
+    edges = AUDIT_EDGES if edges is None else edges
+    feats = [
+        {"type": "Feature", "properties": {"id": k}, "geometry": {"type": "Point", "coordinates": list(p)}}
+        for k, p in nodes.items()
+    ]
+    for k, (a, b) in edges.items():
+        line = [list(nodes.get(a, (0, 0))), list(nodes.get(b, (1, 1)))]
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {"id": k, "startid": a, "endid": b},
+                "geometry": {"type": "LineString", "coordinates": line},
+            }
+        )
+    return {"type": "FeatureCollection", "features": feats}
