@@ -29,7 +29,7 @@ def render_audit(grid_map: Any, doc: Mapping[str, Any], out: str | Path, stamp: 
 
     xmin, ymin, xmax, ymax = grid_map.extent
     aspect = (ymax - ymin) / max(1e-9, xmax - xmin)
-    fig, ax = plt.subplots(figsize=(8.5, min(14.0, 1.2 + 7.0 * aspect)))
+    fig, ax = plt.subplots(figsize=(9.0, min(14.0, 1.2 + 7.0 * aspect)))
     _draw_map(ax, grid_map)
     moves = doc["moves"]
     # Drivable moves first, failures on top; edges thicker than the turns drawn over them.
@@ -49,7 +49,7 @@ def render_audit(grid_map: Any, doc: Mapping[str, Any], out: str | Path, stamp: 
     handles = [Line2D([], [], color=c, lw=3, label=label) for _, c, label in CLEARANCE_BINS]
     handles += [
         Line2D([], [], color=VERDICT_COLOURS["blocked"], lw=3, label="blocked"),
-        Line2D([], [], color=VERDICT_COLOURS["limit"], lw=3, label="beyond hitch/steering limits"),
+        Line2D([], [], color=VERDICT_COLOURS["limit"], lw=3, label="beyond the limits"),
         Line2D([], [], color="black", marker="x", lw=0, label="first contact"),
     ]
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
@@ -131,9 +131,9 @@ def render_sweep(doc: Mapping[str, Any], out: str | Path, stamp: str = "") -> No
     ax.axhline(0, color="grey", lw=0.6)
     radius = turn.get("radius_m")
     ax.set_title(
-        f"off-tracking of the last trailer at the tightest turn ({turn.get('id', '–')}"
-        + (f", R = {radius:.2f} m)" if radius else ")"),
-        fontsize=10,
+        f"last trailer's off-tracking, tightest turn {turn.get('id', '–')}"
+        + (f" (R = {radius:.2f} m)" if radius else ""),
+        fontsize=9,
     )
     ax.set_ylabel("m (positive: inside the tractor's path)")
     ax.legend(fontsize=7)

@@ -127,7 +127,9 @@ def fillet_route(points, radius: float, step: float = 0.005):
     length = np.linalg.norm(seg, axis=1)
     unit = seg / length[:, None]
     turn = [
-        math.atan2(unit[i, 0] * unit[i + 1, 1] - unit[i, 1] * unit[i + 1, 0], float(np.dot(unit[i], unit[i + 1])))
+        math.atan2(
+            unit[i, 0] * unit[i + 1, 1] - unit[i, 1] * unit[i + 1, 0], float(np.dot(unit[i], unit[i + 1]))
+        )
         for i in range(len(unit) - 1)
     ]
     need = [radius * math.tan(abs(t) / 2) for t in turn]

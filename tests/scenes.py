@@ -102,8 +102,12 @@ def tractor_in_hall(hall: tuple[float, float, float, float], *obstacles: tuple[f
 # wide, so it hits it), and a stub north whose corner has 1 m where the train needs 1.2 m.
 AUDIT_HALL = (0.0, 0.0, 28.0, 20.0)
 AUDIT_PILLAR = (10.0, 3.2, 11.0, 4.2)
-AUDIT_NODES = {1: (3, 3), 2: (20, 3), 3: (20, 15), 4: (3, 15), 5: (26, 9), 6: (20, 9), 8: (20, 16), 9: (14, 16)}
-AUDIT_EDGES = {10: (1, 2), 11: (2, 6), 12: (6, 3), 13: (3, 4), 14: (4, 1), 15: (6, 5), 16: (5, 6), 17: (3, 8), 18: (8, 9)}
+AUDIT_NODES = {
+    1: (3, 3), 2: (20, 3), 3: (20, 15), 4: (3, 15), 5: (26, 9), 6: (20, 9), 8: (20, 16), 9: (14, 16)
+}  # fmt: skip
+AUDIT_EDGES = {
+    10: (1, 2), 11: (2, 6), 12: (6, 3), 13: (3, 4), 14: (4, 1), 15: (6, 5), 16: (5, 6), 17: (3, 8), 18: (8, 9)
+}  # fmt: skip
 
 
 def audit_layout() -> dict:

@@ -103,7 +103,18 @@ def test_a_variant_that_is_no_train_is_refused_before_any_audit(hall):
     spec = hall / "onaxle.yaml"
     spec.write_text((EXAMPLES / "onaxle6.yaml").read_text())
     proc = run(
-        "audit", "--map", str(hall / "hall.geojson"), "--train", str(spec), "--graph", str(hall / "graph.geojson"),
-        "--out", str(hall / "out"), "--vary", "hitch_offset=0.1:0.2:0.1",
+        "audit",
+        "--map",
+        str(hall / "hall.geojson"),
+        "--train",
+        str(spec),
+        "--graph",
+        str(hall / "graph.geojson"),
+        "--out",
+        str(hall / "out"),
+        "--vary",
+        "hitch_offset=0.1:0.2:0.1",
     )
-    assert proc.returncode == 2 and "hitch_offset=0.1" in proc.stderr and "on_axle" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and "hitch_offset=0.1" in proc.stderr and "on_axle" in proc.stderr, (
+        proc.stderr
+    )

@@ -49,7 +49,9 @@ def hall():
 @pytest.fixture(scope="module")
 def hall_audit(hall):
     ref, _ = hall
-    return run_audit(ref, benchmark_train(), route_graph_from_doc(audit_graph(), "hall"), NO_PLANNER, serial_runner)
+    return run_audit(
+        ref, benchmark_train(), route_graph_from_doc(audit_graph(), "hall"), NO_PLANNER, serial_runner
+    )
 
 
 def _by_id(audit):
@@ -93,7 +95,7 @@ def test_drivable_moves_report_clearance_corridor_and_offtracking(hall_audit):
     assert s["moves"] == 18 and s["drivable"] == 13
     assert s["share_drivable"] == pytest.approx(13 / 18, abs=1e-4)
     assert s["counts"]["edge"] == {"drivable": 6, "blocked": 2, "limit": 1}
-    for m, r in zip(hall_audit.moves, hall_audit.results, strict=True):
+    for r in hall_audit.results:
         if r.drivable:
             # The widest body is 0.6 m: no corridor is narrower, and L = D keeps off-tracking small.
             assert r.corridor_width_m >= 0.6 - 1e-6 and 0 <= r.max_offtracking_m < 0.3
@@ -153,7 +155,9 @@ def test_moves_are_counted_and_capped_before_any_is_built(monkeypatch):
         build_moves(graph, benchmark_train())
 
 
-@pytest.mark.parametrize("bad", [{"clearance_m": -1}, {"fallback_time_s": 1e9}, {"seed": 0}, {"reversals": 1}])
+@pytest.mark.parametrize(
+    "bad", [{"clearance_m": -1}, {"fallback_time_s": 1e9}, {"seed": 0}, {"reversals": 1}]
+)
 def test_options_have_ranges(bad):
     with pytest.raises(InvalidRequestError):
         AuditOptions(**bad)
@@ -200,7 +204,7 @@ def test_an_independent_recheck_agrees_on_nav2_warehouse_moves(truths):
         elif not r.drivable and len(bad) < 10:
             bad.append((move, r))
     assert len(good) == 20 and len(bad) == 10
-    for move, r in good:
+    for move, _ in good:
         problems, *_ = _recheck(truth, train, move, 1.2)
         assert problems == [], (move.id, problems)
     kinds = set()
@@ -238,3 +242,21 @@ def test_the_outputs_hold_every_move(tmp_path, hall, hall_audit):
     assert (tmp_path / "audit.png").read_bytes()[:4] == b"\x89PNG"
     # Failures come worst first: with no planner asked, by id.
     assert doc["summary"]["failures"] == sorted(doc["summary"]["failures"])
+
+
+@pytest.mark.slow
+def test_the_whole_nav2_warehouse_graph_gets_a_verdict_on_two_cores():
+    """Issue 29's network: every edge and turn has a verdict (its time is bench/audit.py's)."""
+    graph = load_route_graph(route_graph_path("nav2-warehouse"))
+    audit = run_audit(BundledMap("nav2-warehouse"), benchmark_train(), graph, NO_PLANNER, workers=2)
+    kinds = [m.kind for m in audit.moves]
+    assert kinds.count("edge") == 172 and kinds.count("turn") == 224
+    assert all(r.verdict in ("drivable", "blocked", "limit") for r in audit.results)
+    edges = [r for m, r in zip(audit.moves, audit.results, strict=True) if m.kind == "edge"]
+    # With the train entering as its in-edges leave it, more edges pass than the 120 of 172 that
+    # pass with it straight behind every start; each edge that still fails either cannot hold the
+    # train at its start (a dead end, a row shorter than the train) or turns in with no room.
+    assert sum(r.drivable for r in edges) > 120
+    for r in edges:
+        if not r.drivable:
+            assert r.limit == "steering" or r.contact.s_m == 0.0, r.id

@@ -41,7 +41,10 @@ def test_vary_reads_ranges_and_caps_them():
         ("hitch_offset=0.9:0.1:0.1", "START <= STOP"),
         ("hitch_offset=0.1:0.9:0", "STEP > 0"),
         ("hitch_offset=0:nan:0.1", "finite"),
-        (f"hitch_offset=0:{MAX_VARIANTS}:1", f"{MAX_VARIANTS + 1} variants, over the limit of {MAX_VARIANTS}"),
+        (
+            f"hitch_offset=0:{MAX_VARIANTS}:1",
+            f"{MAX_VARIANTS + 1} variants, over the limit of {MAX_VARIANTS}",
+        ),
         ("trailers[1]=1:3:1", "takes no index"),
         ("trailers=1:2.5:0.5", "whole numbers"),
         ("hitch_offset", "KEY=START:STOP:STEP"),

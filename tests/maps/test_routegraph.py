@@ -81,11 +81,23 @@ def test_more_than_20000_edges_is_refused_before_any_is_read():
 @pytest.mark.parametrize(
     ("change", "field", "match"),
     [
-        (lambda f: f[8]["properties"].pop("startid"), "features[8].properties.startid", "must be an integer id"),
-        (lambda f: f[8]["properties"].update(id=1), "features[8].properties.id", "already used by features[0]"),
+        (
+            lambda f: f[8]["properties"].pop("startid"),
+            "features[8].properties.startid",
+            "must be an integer id",
+        ),
+        (
+            lambda f: f[8]["properties"].update(id=1),
+            "features[8].properties.id",
+            "already used by features[0]",
+        ),
         (lambda f: f[8]["properties"].update(endid=1), "features[8].properties", "starts and ends at node 1"),
         (lambda f: f[8]["geometry"].update(coordinates=[[3, 3]]), "features[8].geometry.coordinates", "two"),
-        (lambda f: f.__setitem__(8, {**f[8], "properties": []}), "features[8].properties", "must be an object"),
+        (
+            lambda f: f.__setitem__(8, {**f[8], "properties": []}),
+            "features[8].properties",
+            "must be an object",
+        ),
     ],
 )
 def test_malformed_edges_are_refused_naming_the_field(change, field, match):
