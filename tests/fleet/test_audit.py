@@ -253,10 +253,21 @@ def test_the_whole_nav2_warehouse_graph_gets_a_verdict_on_two_cores():
     assert kinds.count("edge") == 172 and kinds.count("turn") == 224
     assert all(r.verdict in ("drivable", "blocked", "limit") for r in audit.results)
     edges = [r for m, r in zip(audit.moves, audit.results, strict=True) if m.kind == "edge"]
-    # With the train entering as its in-edges leave it, more edges pass than the 120 of 172 that
-    # pass with it straight behind every start; each edge that still fails either cannot hold the
-    # train at its start (a dead end, a row shorter than the train) or turns in with no room.
-    assert sum(r.drivable for r in edges) > 120
+    # With the train entering as its in-edges leave it, more edges pass than the 123 of 172 that
+    # pass with it straight behind every start (measured once, the same checks with every entry
+    # straight); each edge that still fails either cannot hold the train at its start (a dead
+    # end, a row shorter than the train) or turns in with no room for its arc.
+    assert sum(r.drivable for r in edges) > 123
     for r in edges:
         if not r.drivable:
             assert r.limit == "steering" or r.contact.s_m == 0.0, r.id
+
+
+def test_a_dask_cluster_gives_what_one_process_gives(hall, hall_audit):
+    from distributed import LocalCluster
+
+    ref, _ = hall
+    graph = route_graph_from_doc(audit_graph(), "hall")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        on_dask = run_audit(ref, benchmark_train(), graph, NO_PLANNER, cluster=cl.scheduler_address)
+    assert on_dask.results == hall_audit.results
