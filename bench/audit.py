@@ -9,6 +9,7 @@ the sweep's rows (and how far the measured steady state is from the paper's form
 
 from __future__ import annotations
 
+import resource
 import sys
 import time
 
@@ -23,19 +24,34 @@ from trailerplan.maps.routegraph import load_route_graph
 WORKERS = 2
 
 
+def _cpu() -> float:
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def os_load() -> float:
+    import os
+
+    return os.getloadavg()[0]
+
+
 def main(argv: list[str]) -> None:
     train = benchmark_train()
     ref = BundledMap("nav2-warehouse")
     graph = load_route_graph(route_graph_path("nav2-warehouse"))
-    t0 = time.monotonic()
+    t0, cpu0 = time.monotonic(), _cpu()
     audit = run_audit(ref, train, graph, AuditOptions(fallback_time_s=2.0), workers=WORKERS)
-    wall = time.monotonic() - t0
+    wall, cpu = time.monotonic() - t0, _cpu() - cpu0
     s = audit.summary()
     doc: dict = {
         "map": "nav2-warehouse",
         "train": train.name,
         "workers": WORKERS,
         "audit_wall_s": round(wall, 2),
+        # CPU seconds of this process and its finished workers: the shared machine's load
+        # stretches the wall time, not this.
+        "audit_cpu_s": round(cpu, 2),
+        "load_average_1min": round(os_load(), 2),
         "summary": {k: v for k, v in s.items() if k != "failures"},
         "failures": len(s["failures"]),
         "planner_fallbacks": {

@@ -39,7 +39,7 @@ from trailerplan.maps.refs import load_map_ref
 from trailerplan.maps.routegraph import RouteGraph, load_route_graph, route_graph_from_doc
 from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, QueueFull
-from trailerplan.service.schemas import AuditOut, AuditRequest
+from trailerplan.service.schemas import AuditOut, AuditRequest, ErrorBody
 from trailerplan.service.storage import NotFound
 from trailerplan.service.tasks import AuditTask
 
@@ -184,7 +184,8 @@ def get_audit(audit_id: str, rt: RuntimeDep) -> Any:
                 "application/geo+json": {},
                 "text/html": {},
             }
-        }
+        },
+        409: {"model": ErrorBody, "description": "the audit is not done yet; retry after Retry-After s"},
     },
 )
 def get_audit_result(audit_id: str, name: str, rt: RuntimeDep) -> FileResponse:

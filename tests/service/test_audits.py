@@ -122,3 +122,17 @@ def test_bad_options_and_maps_are_4xx(server, change, field):
 def test_an_unknown_audit_is_a_404(server):
     r = httpx.get(server.url + "/audits/nope")
     assert r.status_code == 404 and r.json()["detail"]["message"] == "no audit with id 'nope'"
+
+
+def test_the_audit_routes_answer_within_their_schema(server):
+    from tests.service.test_responses import check
+
+    spec = httpx.get(server.url + "/openapi.json").json()
+    r = httpx.post(server.url + "/audits", json=_body(options={"fallback_time_s": 0}))
+    check(spec, "post", "/audits", r)
+    _settle(server, r.headers["location"])
+    done = httpx.get(server.url + r.headers["location"])
+    check(spec, "get", "/audits/{audit_id}", done)
+    assert done.json()["status"] == "done"
+    check(spec, "get", "/audits/{audit_id}", httpx.get(server.url + "/audits/nope"))
+    check(spec, "post", "/audits", httpx.post(server.url + "/audits", json=_body(graph={"type": "x"})))
