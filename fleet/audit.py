@@ -43,7 +43,7 @@ import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -475,7 +475,9 @@ def _contact(grid_map: GridMap, world: CollisionWorld, train: Train, pose: np.nd
         return Contact(round(s_m, 3), v, names[v], "hitch", what, axle, axle)
     folded = np.flatnonzero(world.self_hits(one)[0])
     if len(folded):
-        i, j = (int(k) for k in world._pairs[folded[0]])
+        # The world's pairs: every two vehicles not hitched to each other, in this order.
+        n = train.n_vehicles
+        i, j = [(a, b) for a in range(n) for b in range(a + 2, n)][int(folded[0])]
         axle = (round(float(pose[j, 0]), 3), round(float(pose[j, 1]), 3))
         return Contact(round(s_m, 3), j, names[j], "self", f"{names[i]} and {names[j]} overlap", axle, axle)
     hits = np.flatnonzero(world.map_hits(one)[0])
@@ -580,12 +582,6 @@ def check_move(task: MoveTask) -> MoveResult:
         )
     else:
         fallback = _fallback(task, part[0], path.poses[-1], drawn)
-    return _with_fallback(result, fallback)
-
-
-def _with_fallback(result: MoveResult, fallback: Fallback) -> MoveResult:
-    from dataclasses import replace
-
     return replace(result, fallback=fallback)
 
 
