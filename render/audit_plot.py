@@ -65,7 +65,8 @@ def render_audit(grid_map: Any, doc: Mapping[str, Any], out: str | Path, stamp: 
     if stamp:
         fig.text(0.99, 0.005, stamp, ha="right", fontsize=7, color="grey")
     fig.tight_layout()
-    fig.savefig(out, dpi=110, metadata={"Description": stamp} if stamp else None)
+    # The legend stands outside the axes: the saved picture grows to hold it.
+    fig.savefig(out, dpi=110, bbox_inches="tight", metadata={"Description": stamp} if stamp else None)
     plt.close(fig)
 
 
