@@ -133,7 +133,7 @@ class Move:
     """One move to check: an edge, or a turn from one edge into another.
 
     Attributes:
-        id: ``edge:ID`` or ``turn:IN>OUT`` (edge ids).
+        id: ``edge:ID`` or ``turn:IN>OUT`` (edge ids, or a repeated id's ``ID~K``).
         kind: ``edge`` or ``turn``.
         edges: The edge, or the in-edge and the out-edge.
         node: The node the move enters through (an edge's start, a turn's node).
@@ -272,7 +272,7 @@ def _doubles_back(into: RouteEdge, out: RouteEdge) -> bool:
 def _gentlest(out: RouteEdge, candidates: Sequence[RouteEdge]) -> RouteEdge | None:
     """The in-edge turning least into ``out`` (none doubling back); longer, then lower id, wins ties."""
     real = [p for p in candidates if not _doubles_back(p, out)]
-    return min(real, key=lambda p: (round(abs(_turn(p, out)), 9), -p.length, p.id), default=None)
+    return min(real, key=lambda p: (round(abs(_turn(p, out)), 9), -p.length, p.id, p.label), default=None)
 
 
 def _lead_in(
@@ -286,17 +286,17 @@ def _lead_in(
     never starts the train in a state no drive leaves it in.
     """
     chain: list[RouteEdge] = []
-    total, cur, seen = 0.0, first, {first.id}
+    total, cur, seen = 0.0, first, {first.label}
     room = first.length - _tangent(radius, end_turn)
     while total < lead:
         prev = _gentlest(cur, ins[cur.start])
-        if prev is None or prev.id in seen:
+        if prev is None or prev.label in seen:
             break
         need = _tangent(radius, _turn(prev, cur))
         if need > room + 1e-9 or need > prev.length + 1e-9:
             break
         chain.append(prev)
-        seen.add(prev.id)
+        seen.add(prev.label)
         total += prev.length
         room = prev.length - need
         cur = prev
@@ -359,7 +359,7 @@ def build_moves(graph: RouteGraph, train: Train, options: AuditOptions = AuditOp
         vertex = len(points) - len(e.points)
         moves.append(
             Move(
-                f"edge:{e.id}",
+                f"edge:{e.label}",
                 "edge",
                 (e.id,),
                 e.start,
@@ -378,7 +378,7 @@ def build_moves(graph: RouteGraph, train: Train, options: AuditOptions = AuditOp
             points = [*_lead_in(into, ins, lead, radius, turn), *into.points[:-1], *out.points]
             moves.append(
                 Move(
-                    f"turn:{into.id}>{out.id}",
+                    f"turn:{into.label}>{out.label}",
                     "turn",
                     (into.id, out.id),
                     into.end,
@@ -905,10 +905,11 @@ def audit_geojson(doc: dict[str, Any], graph: RouteGraph) -> dict[str, Any]:
 
     First contacts are Point features of their own (``"feature": "contact"``).
     """
-    lines = {e.id: e.points for e in graph.edges}
+    # Edge moves come first, one per edge in the graph's order: each is drawn as its edge's line.
+    lines = [e.points for e in graph.edges]
     feats = []
-    for m in doc["moves"]:
-        coords = [list(p) for p in lines[m["edges"][0]]] if m["kind"] == "edge" else m["path"]
+    for k, m in enumerate(doc["moves"]):
+        coords = [list(p) for p in lines[k]] if m["kind"] == "edge" else m["path"]
         props = {
             "feature": m["kind"],
             "id": m["id"],

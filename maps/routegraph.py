@@ -76,12 +76,23 @@ class RouteNode:
 
 @dataclass(frozen=True, slots=True)
 class RouteEdge:
-    """A directed edge, driven from ``start`` to ``end`` through ``points`` (ends at the nodes' positions)."""
+    """A directed edge, driven from ``start`` to ``end`` through ``points`` (ends at the nodes' positions).
+
+    Attributes:
+        name: How the edge is named in results where the file gives its id to an edge
+            before it (Nav2's own depot graph does): ``ID~K`` for the K-th; else empty.
+    """
 
     id: int
     start: int
     end: int
     points: tuple[tuple[float, float], ...]
+    name: str = ""
+
+    @property
+    def label(self) -> str:
+        """The edge's name in results (its id, unless the file repeats it)."""
+        return self.name or str(self.id)
 
     @property
     def length(self) -> float:
@@ -265,19 +276,24 @@ def route_graph_from_doc(doc: Any, source: str) -> RouteGraph:
         where_of[ident] = where
     edges: list[RouteEdge] = []
     warnings: list[str] = []
+    repeats: dict[int, int] = {}
     for i, (f, kind) in enumerate(zip(feats, kinds, strict=True)):
         if kind != "edge":
             continue
         where = f"features[{i}]"
         props = _props(f, where, source)
         ident = _id(props, "id", where, source)
+        name = ""
         if ident in where_of:
-            raise InvalidRequestError(
-                f"id {ident} is already used by {where_of[ident]}",
-                field=f"{where}.properties.id",
-                source=source,
+            # Nav2 wants ids unique, but its own depot graph repeats some: an edge's id names
+            # nothing else here, so the edge is kept under a name of its own, with a warning.
+            repeats[ident] = repeats.get(ident, 1) + 1
+            name = f"{ident}~{repeats[ident]}"
+            warnings.append(
+                f"{where} (edge {ident}): id {ident} is already used by {where_of[ident]}; named {name}"
             )
-        where_of[ident] = where
+        else:
+            where_of[ident] = where
         ends = []
         for key, what in (("startid", "starts"), ("endid", "ends")):
             node = _id(props, key, where, source)
@@ -307,9 +323,9 @@ def route_graph_from_doc(doc: Any, source: str) -> RouteGraph:
                 field=f"{where}.geometry",
                 source=source,
             )
-        edges.append(RouteEdge(ident, start.id, end.id, tuple(points)))
+        edges.append(RouteEdge(ident, start.id, end.id, tuple(points), name))
     canonical = json.dumps(
-        [[(n.id, n.x, n.y) for n in nodes.values()], [(e.id, e.start, e.end, e.points) for e in edges]],
+        [[(n.id, n.x, n.y) for n in nodes.values()], [(e.label, e.start, e.end, e.points) for e in edges]],
         separators=(",", ":"),
     )
     return RouteGraph(

@@ -271,3 +271,9 @@ def test_a_dask_cluster_gives_what_one_process_gives(hall, hall_audit):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
         on_dask = run_audit(ref, benchmark_train(), graph, NO_PLANNER, cluster=cl.scheduler_address)
     assert on_dask.results == hall_audit.results
+
+
+def test_every_move_has_its_own_id_even_where_the_graph_repeats_edge_ids():
+    graph = load_route_graph(route_graph_path("nav2-depot"))  # 6 edge ids given twice
+    ids = [m.id for m in build_moves(graph, benchmark_train())]
+    assert len(ids) == len(set(ids)) and "edge:10006~2" in ids

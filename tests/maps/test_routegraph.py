@@ -87,8 +87,8 @@ def test_more_than_20000_edges_is_refused_before_any_is_read():
             "must be an integer id",
         ),
         (
-            lambda f: f[8]["properties"].update(id=1),
-            "features[8].properties.id",
+            lambda f: f[1]["properties"].update(id=1),  # two nodes with one id
+            "features[1].properties.id",
             "already used by features[0]",
         ),
         (lambda f: f[8]["properties"].update(endid=1), "features[8].properties", "starts and ends at node 1"),
@@ -119,3 +119,14 @@ def test_a_one_part_multilinestring_edge_and_other_features_are_read():
     graph = route_graph_from_doc(doc, "g.geojson")
     assert len(graph.edges) == 9 and graph.edges[0].points == ((3.0, 3.0), (20.0, 3.0))
     assert not graph.warnings
+
+
+def test_a_repeated_edge_id_is_kept_under_a_name_of_its_own_with_a_warning():
+    # Nav2's own depot graph gives 6 ids to two edges each; two nodes may not share one.
+    doc = audit_graph()
+    doc["features"][9]["properties"]["id"] = 10
+    graph = route_graph_from_doc(doc, "g.geojson")
+    assert [e.label for e in graph.edges[:2]] == ["10", "10~2"] and graph.edges[1].id == 10
+    assert graph.warnings == ("features[9] (edge 10): id 10 is already used by features[8]; named 10~2",)
+    depot = load_route_graph(route_graph_path("nav2-depot"))
+    assert sum("named" in w for w in depot.warnings) == 6
