@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/service.py
 	cd tests/vda5050/agv && npm ci --no-audit --no-fund --loglevel=error
 	$(BIN)/python bench/vehicle_link.py
+	$(BIN)/python bench/audit.py --sweep
 
 clean:
 	rm -rf $(VENV)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
@@ -126,7 +127,9 @@ class WorkerState:
     """Per-process state of a planning worker: its limits and its plan caches.
 
     One instance lives in each worker process (set by :func:`init_worker`); the
-    server process itself holds none.
+    server process itself holds none. ``worlds`` holds the route audit's loaded
+    maps and collision worlds (:mod:`trailerplan.fleet.audit`), which a worker
+    checks hundreds of moves against.
     """
 
     current: WorkerState | None = None
@@ -135,6 +138,8 @@ class WorkerState:
         self.limits = limits
         # Geometry, heuristic graphs and collision worlds, kept between this worker's plans.
         self.caches = PlanCaches()
+        # The audit's maps and collision worlds by map hash, train and margin (fleet/audit.py).
+        self.worlds: OrderedDict[Any, Any] = OrderedDict()
 
 
 def init_worker(limits: MapLimits) -> None:

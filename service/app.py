@@ -23,6 +23,7 @@ from trailerplan.service.errors import install_handlers
 from trailerplan.service.guards import guard_writes
 from trailerplan.service.middleware import AccessLog, BodyLimit, SecurityHeaders
 from trailerplan.service.routes import (
+    audits,
     batches,
     health,
     jobs,
@@ -75,7 +76,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(AccessLog)
     # Last added is outermost: the 413 and every early answer get the headers too.
     app.add_middleware(SecurityHeaders)
-    for module in (health, plans, jobs, batches, maps, trains, tours, orders, vehicles, web):
+    for module in (health, plans, jobs, batches, audits, maps, trains, tours, orders, vehicles, web):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
     if hide_docs:
