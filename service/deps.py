@@ -10,7 +10,9 @@ import hashlib
 import hmac
 import json
 import multiprocessing
+import os
 from collections.abc import Awaitable, Callable
+from multiprocessing.managers import SyncManager
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
@@ -24,7 +26,7 @@ from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.summary import map_summary
 from trailerplan.service.errors import Conflict, QueueFull, Unauthorized
-from trailerplan.service.pool import ClusterPool, PlanningPool
+from trailerplan.service.pool import ClusterPool, PlanningPool, guard_worker
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store
@@ -64,7 +66,7 @@ class Runtime:
             if settings.cluster
             else PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
         )
-        self.manager = multiprocessing.get_context("spawn").Manager()
+        self.manager = _manager()
         self.in_flight = 0
         self.tasks = TaskRegistry(settings.max_jobs)
         self._key = settings.api_key.encode() if settings.api_key is not None else None
@@ -156,6 +158,18 @@ class Runtime:
         self.pool.shutdown()
         self.manager.shutdown()
         self.store.close()
+
+
+def _manager() -> SyncManager:
+    """The process holding the jobs' cancel events and progress boxes.
+
+    It watches the server as the planning workers do, so a SIGKILLed server
+    leaves neither it nor (its last user gone) multiprocessing's resource
+    tracker behind: ``multiprocessing.Manager()`` would outlive the server.
+    """
+    manager = SyncManager(ctx=multiprocessing.get_context("spawn"))
+    manager.start(guard_worker, (None, os.getpid()))
+    return manager
 
 
 def get_runtime(request: Request) -> Runtime:

@@ -76,15 +76,55 @@ class Server:
         """What the server wrote to stderr so far."""
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
 
+    def leftovers(self, wait_s: float = 10.0) -> list[str]:
+        """The processes of the server's session still alive after ``wait_s`` (its workers,
+        its manager, multiprocessing's resource tracker...), as ``pid command`` lines.
+
+        The server leads its own session (``start_new_session``), so whatever it
+        started, however deep, carries the server's pid as its session id.
+        """
+        if self.proc is None:
+            return []
+        deadline = time.monotonic() + wait_s
+        while True:
+            alive = session_processes(self.proc.pid)
+            if not alive or time.monotonic() > deadline:
+                return alive
+            time.sleep(0.1)
+
     def kill(self) -> None:
         if self.proc and self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait(timeout=10)
 
     def stop(self) -> None:
+        """Stop the server (SIGTERM), and fail if anything it started outlives it."""
         if self.proc and self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGTERM)
             try:
                 self.proc.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 self.kill()
+        left = self.leftovers()
+        if left and self.proc is not None:
+            os.killpg(self.proc.pid, signal.SIGKILL)  # do not leak them into later tests
+            raise AssertionError(f"processes outlived the server: {left}")
+
+
+def session_processes(sid: int) -> list[str]:
+    """Live (not zombie) processes of session ``sid``, as ``pid command`` lines."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            cmd = Path(f"/proc/{entry}/cmdline").read_bytes()
+        except OSError:
+            continue  # exited while we looked
+        # Fields after the parenthesised command: state, ppid, pgrp, session, ...
+        state, _ppid, _pgrp, session = stat.rsplit(")", 1)[1].split()[:4]
+        if int(session) == sid and state not in ("Z", "X"):
+            shown = cmd.replace(b"\0", b" ").decode(errors="replace")[:100]
+            found.append(f"{entry} {shown}")
+    return found

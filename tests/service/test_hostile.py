@@ -391,28 +391,21 @@ def test_killed_worker_gives_json_503_and_the_pool_recovers(tmp_path):
         srv.stop()
 
 
-def test_workers_exit_when_the_server_is_killed(tmp_path):
+def test_nothing_outlives_a_killed_server(tmp_path):
+    # The workers, the multiprocessing manager (cancel events, progress boxes) and the
+    # resource tracker: every process the server started, counted by its session.
     srv = Server(tmp_path, workers=2).start()
     pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
     assert len(pids) == 2
     assert srv.proc is not None
+    started = srv.leftovers(wait_s=0)
+    assert len(started) >= 5, started  # server, 2 workers, manager, resource tracker
     os.kill(srv.proc.pid, signal.SIGKILL)  # the server alone, not its process group
     srv.proc.wait(timeout=10)
-    deadline = time.monotonic() + 10
-    alive = pids
-    while alive and time.monotonic() < deadline:
-        time.sleep(0.2)
-        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and "zombie" not in _state(p)]
-    srv.kill()
-    assert alive == []
-
-
-def _state(pid: int) -> str:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            return next((line for line in f if line.startswith("State:")), "").lower()
-    except OSError:
-        return "zombie"
+    left = srv.leftovers(wait_s=10)
+    if left:
+        os.killpg(srv.proc.pid, signal.SIGKILL)  # do not leak them into later tests
+    assert left == []
 
 
 def _square_layout(side: float) -> dict:
