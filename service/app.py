@@ -66,7 +66,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(SecurityHeaders)
     for module in (health, plans, jobs, batches, maps, trains, web):
         app.include_router(module.router)
-    app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
     if hide_docs:
         guarded = [Depends(require_api_key)]
 
@@ -75,5 +74,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return JSONResponse(app.openapi())
     else:
         web.add_docs(app)
-
+    app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
     return app

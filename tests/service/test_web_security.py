@@ -265,22 +265,32 @@ def test_every_answer_says_nosniff_and_every_page_has_a_policy(server, hostile_b
     assert answers["413"].status_code == 413 and answers["422"].status_code == 422
 
 
-def test_the_api_docs_pages_run_under_their_policy(server, page):
-    # Swagger UI and ReDoc load from their CDN (as FastAPI serves them); Swagger UI's inline
-    # start-up script is allowed by its hash. The CDN is cut off here (as on an offline plant
-    # network), so Swagger UI's start-up script runs and finds no SwaggerUIBundle: proof that
-    # the policy let it run. No resource may be refused by the policy itself.
-    page.page.route(lambda url: not url.startswith(server.url), lambda route: route.abort())
-    for path in ("/docs", "/redoc"):
+def test_the_api_docs_pages_render_offline_under_their_policy(server, page):
+    # Every request off the server's origin is cut, as on an offline plant network: Swagger
+    # UI and ReDoc must come from the server and draw the API, and the policy refuse nothing.
+    outside: list[str] = []
+
+    def cut(route) -> None:
+        outside.append(route.request.url)
+        route.abort()
+
+    page.page.route(lambda url: not url.startswith(server.url), cut)
+    drawn = {"/docs": ".opblock-summary-path[data-path='/plan']", "/redoc": "[data-section-id='tag/plans']"}
+    for path, selector in drawn.items():
         page.errors.clear()
         r = httpx.get(server.url + path)
         assert "'unsafe-inline'" not in _csp(r)["script-src"], path
+        assert all(s == "'self'" or s.startswith("'sha256-") for s in _csp(r)["script-src"]), path
         page.page.goto(server.url + path)
-        page.page.wait_for_timeout(300)
-        refused = [e for e in page.errors if "Content Security Policy" in e]
+        page.page.wait_for_selector(selector, timeout=15_000)
+        # ReDoc's own "API docs by Redocly" logo is the one thing off-site, refused by design.
+        logo = "https://cdn.redoc.ly/redoc/logo-mini.svg"
+        refused = [e for e in page.errors if "Content Security Policy" in e and logo not in e]
         assert refused == [], (path, refused)
-        if path == "/docs":
-            assert any("SwaggerUIBundle is not defined" in e for e in page.errors), page.errors
+        assert [e for e in page.errors if logo not in e] == [], (path, page.errors)
+    assert outside == []
+    assert httpx.get(server.url + "/static/docs/swagger-ui-bundle.js").status_code == 200
+    assert httpx.get(server.url + "/static/viewer.js").status_code == 200  # /static still serves
 
 
 def test_our_scripts_never_hand_text_to_the_browser_as_html():
