@@ -14,15 +14,28 @@ from __future__ import annotations
 
 import logging
 import math
+import types
+import typing
 import uuid
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
+from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from trailerplan.errors import ErrorInfo, InvalidInputError, error_info, http_status
+from trailerplan.errors import (
+    ErrorInfo,
+    InvalidInputError,
+    closest,
+    error_info,
+    http_status,
+    shown,
+    suggest,
+)
+from trailerplan.maps.bundled import BUNDLED
 from trailerplan.service.headers import SECURITY_HEADERS
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.storage import NotFound
@@ -116,12 +129,71 @@ def _loc(loc: tuple[Any, ...]) -> str | None:
     return out or None
 
 
-def _validation_message(err: dict[str, Any]) -> str:
+def _models_in(annotation: Any) -> list[type[BaseModel]]:
+    """The pydantic models an annotation may hold (through ``X | None``, lists and dicts)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType, list, dict, tuple):
+        return [m for arg in typing.get_args(annotation) for m in _models_in(arg)]
+    return []
+
+
+def fields_at(model: type[BaseModel], path: tuple[Any, ...]) -> list[str]:
+    """The field names the model nested at ``path`` in ``model`` has (none: no model there).
+
+    >>> from trailerplan.service.schemas import PlanRequest
+    >>> fields_at(PlanRequest, ("goal",))[:3]
+    ['straight_tolerance', 'straight_train', 'tolerance_xy']
+    >>> fields_at(PlanRequest, ("train",))
+    []
+    """
+    models = [model]
+    for part in path:
+        if isinstance(part, int):
+            continue  # a list's item: the models stay those of the list
+        models = [
+            inner
+            for outer in models
+            if part in outer.model_fields
+            for inner in _models_in(outer.model_fields[part].annotation)
+        ]
+    names = {name for model in models for name in model.model_fields}
+    return sorted(names)
+
+
+def _validation_message(err: dict[str, Any], body_model: type[BaseModel] | None) -> str:
     msg = str(err.get("msg", "invalid"))
     value = err.get("input")
     if isinstance(value, float) and not math.isfinite(value):
         msg += " (got a non-finite number)"
+    loc = tuple(err.get("loc", ()))
+    if err.get("type") == "extra_forbidden" and body_model is not None and loc[:1] == ("body",) and loc[1:]:
+        # As the CLI does: the closest known field, and the valid ones.
+        known = fields_at(body_model, loc[1:-1])
+        if known:
+            msg = f"unknown field {shown(loc[-1])}{suggest(loc[-1], known)}"
     return msg
+
+
+def _not_found_message(exc: NotFound) -> str:
+    """The 404's message, with the bundled maps' names when a map name was misspelt (as the CLI does)."""
+    names = [b.name for b in BUNDLED]
+    if exc.kind == "bundled map":
+        return f"no bundled map named {shown(exc.ident)}{suggest(exc.ident, names)}"
+    if exc.kind == "map" and isinstance(exc.ident, str):
+        match = closest(exc.ident, names)  # a stored id is random hex: a close name is a typo
+        if match is not None:
+            return f"{exc}; did you mean the bundled map {match!r}?"
+    return str(exc)
+
+
+def _body_model(request: Request) -> type[BaseModel] | None:
+    """The pydantic model of the matched route's body, if it has one."""
+    route = request.scope.get("route")
+    field = route.body_field if isinstance(route, APIRoute) else None
+    annotation = getattr(getattr(field, "field_info", None), "annotation", None)
+    models = _models_in(annotation)
+    return models[0] if len(models) == 1 else None
 
 
 def install_handlers(app: FastAPI) -> None:
@@ -140,10 +212,11 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         rid = request_id(request)
+        model = _body_model(request)
         items = [
             {
                 "field": _loc(tuple(e.get("loc", ()))),
-                "message": _safe(_validation_message(e)),
+                "message": _safe(_validation_message(e, model)),
                 "request_id": rid,
             }
             for e in exc.errors()
@@ -152,7 +225,7 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(NotFound)
     async def _missing(request: Request, exc: NotFound) -> JSONResponse:
-        return answer(request, 404, str(exc))
+        return answer(request, 404, _not_found_message(exc))
 
     @app.exception_handler(ReadOnly)
     async def _read_only(request: Request, exc: ReadOnly) -> JSONResponse:

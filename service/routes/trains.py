@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Depends, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
+from trailerplan._parse import parse_text
+from trailerplan.errors import InvalidTrainError
 from trailerplan.kinematics.train import train_from_mapping, train_to_mapping
 from trailerplan.service.deps import RuntimeDep, require_api_key
 from trailerplan.service.schemas import TrainListOut, TrainOut
@@ -14,9 +16,34 @@ from trailerplan.service.schemas import TrainListOut, TrainOut
 router = APIRouter(prefix="/trains", tags=["trains"], dependencies=[Depends(require_api_key)])
 
 
-@router.post("", status_code=201, response_model=TrainOut, summary="Store a train configuration")
-async def post_train(spec: dict[str, Any], rt: RuntimeDep) -> TrainOut:
-    """Validate a train spec (every key: docs/trains.md) and store it."""
+_SPEC = {"type": "object", "description": "a train spec (every key: docs/trains.md)"}
+# The spec as JSON, or as the YAML file it usually is (examples/*.yaml): the guard
+# (service/guards.py) takes exactly these two types.
+_TRAIN_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {"application/json": {"schema": _SPEC}, "application/yaml": {"schema": _SPEC}},
+    }
+}
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=TrainOut,
+    summary="Store a train configuration",
+    openapi_extra=_TRAIN_BODY,
+)
+async def post_train(request: Request, rt: RuntimeDep) -> TrainOut:
+    """Validate a train spec (every key: docs/trains.md), sent as JSON or YAML, and store it.
+
+    ``curl -H 'Content-Type: application/yaml' --data-binary @examples/tugger3.yaml .../trains``
+    """
+    yaml_body = request.headers.get("content-type", "").split(";", 1)[0].strip().lower() == "application/yaml"
+    # The body is already within max_body_bytes (middleware); YAML aliases are refused.
+    spec = parse_text(
+        await request.body(), "yaml" if yaml_body else "json", InvalidTrainError, source="train"
+    )
     train = train_from_mapping(spec, source="train", max_trailers=rt.settings.max_trailers)
     clean = train_to_mapping(train)
     ident = await run_in_threadpool(rt.store.add_train, train.name, clean)

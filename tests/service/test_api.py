@@ -7,6 +7,7 @@ import statistics
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import httpx
 import jsonschema
@@ -258,3 +259,59 @@ def test_openapi_served(server):
     doc = httpx.get(server.url + "/openapi.json").json()
     assert "/plan" in doc["paths"] and "/maps" in doc["paths"]
     assert httpx.get(server.url + "/docs").status_code == 200
+
+
+@pytest.mark.parametrize(
+    ("patch", "field", "hint"),
+    [
+        ({"options": {"clearance": 0.1}}, "options.clearance", "did you mean 'clearance_m'?"),
+        (
+            {"goal": {**DEMO["goal"], "straigth_train": True}},
+            "goal.straigth_train",
+            "did you mean 'straight_train'?",
+        ),
+        ({"strat": DEMO["start"]}, "strat", "did you mean 'start'?"),
+    ],
+)
+def test_an_unknown_field_gets_a_did_you_mean(server, patch, field, hint):
+    # As the CLI answers a misspelt option: the closest known field, then the valid ones.
+    r = httpx.post(server.url + "/plan", json={**DEMO, **patch}, timeout=30)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert [d["field"] for d in detail] == [field], detail
+    message = detail[0]["message"]
+    assert hint in message and "valid: " in message, message
+
+
+def test_a_misspelt_map_name_gets_the_bundled_names(server):
+    r = httpx.post(server.url + "/plan", json={**DEMO, "map": {"name": "demo-warehous"}}, timeout=30)
+    assert r.status_code == 404, r.text
+    message = r.json()["detail"]["message"]
+    assert "did you mean 'demo-warehouse'?" in message and "nav2-warehouse" in message, message
+    r = httpx.get(server.url + "/maps/demo-warehous")
+    assert r.status_code == 404
+    assert "did you mean the bundled map 'demo-warehouse'?" in r.json()["detail"]["message"]
+    # A stored id that is not near any name gets no suggestion.
+    r = httpx.get(server.url + "/maps/0123abcd")
+    assert r.status_code == 404 and "did you mean" not in r.text
+
+
+def test_a_train_is_stored_from_its_yaml_file(server):
+    yaml_file = (Path(__file__).resolve().parents[2] / "examples" / "tugger3.yaml").read_bytes()
+    headers = {"content-type": "application/yaml"}
+    r = httpx.post(server.url + "/trains", content=yaml_file, headers=headers)
+    assert r.status_code == 201, r.text
+    import yaml
+
+    # The same train as the YAML file says, key by key (the stored spec fills in defaults).
+    written = yaml.safe_load(yaml_file)
+    stored = r.json()["spec"]
+    assert stored["name"] == written["name"] and len(stored["trailers"]) == len(written["trailers"])
+    assert stored["tractor"]["min_turning_radius"] == written["tractor"]["min_turning_radius"]
+    assert httpx.delete(server.url + f"/trains/{r.json()['id']}").status_code == 204
+    # YAML's hazards are refused as in a file; YAML sent as JSON is told so.
+    alias = b"name: t\ntractor: &t {kind: car}\ntrailers: [*t]\n"
+    r = httpx.post(server.url + "/trains", content=alias, headers=headers)
+    assert r.status_code == 422 and "YAML aliases (*t) are not allowed" in r.text, r.text
+    r = httpx.post(server.url + "/trains", content=yaml_file, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and "is not valid JSON" in r.text, r.text
