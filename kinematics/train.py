@@ -377,8 +377,12 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
             )
         limit = _number(t, "max_hitch_angle", where, source, default=DEFAULT_MAX_HITCH_ANGLE)
         if not 0 < limit < math.pi:
+            # A limit such as 60 was meant in degrees: say so, as a yaw in degrees is told.
+            hint = f" (if that was degrees: {math.radians(limit):.4f} rad)" if math.pi <= limit < 180 else ""
             raise InvalidTrainError(
-                f"must lie in (0, pi), got {limit}", field=f"{where}.max_hitch_angle", source=source
+                f"is in radians and must lie in (0, pi), got {limit:g}{hint}",
+                field=f"{where}.max_hitch_angle",
+                source=source,
             )
         if "steering_gain" in t and hitch != "three_point":
             raise InvalidTrainError(

@@ -34,6 +34,13 @@ from trailerplan.maps.model import (
 __all__ = ["LAYOUT_MARGIN", "layout_from_bytes", "layout_from_geojson", "load_layout", "rasterize"]
 
 LAYOUT_MARGIN = 2.0
+# Smallest longer side of a boundary, and of the obstacles of a layout without one (m):
+# below these the coordinates were not metres (longitude/latitude degrees, most likely).
+MIN_BOUNDARY_SIDE_M = 1.0
+MIN_OBSTACLES_SIDE_M = 0.1
+# Longest side of a plausible plant floor (m): a layout over the size limit and longer
+# than this was likely drawn in millimetres.
+MAX_PLAUSIBLE_SIDE_M = 2000.0
 _ROLES = ("obstacle", "keepout", "boundary")
 
 
@@ -209,10 +216,14 @@ def layout_from_geojson(
         raise InvalidMapError("has no polygon features", field="features", source=src)
 
     res = limits.geojson_resolution
+    drawn = (boundary if boundary is not None else shapely.union_all(blocking)).bounds
+    # A boundary under a metre has room for no train; obstacles alone (the map is their
+    # box grown by LAYOUT_MARGIN) may be small, but not two cells across.
+    _check_units(drawn, MIN_BOUNDARY_SIDE_M if boundary is not None else MIN_OBSTACLES_SIDE_M, src)
     if boundary is not None:
         xmin, ymin, xmax, ymax = boundary.bounds
     else:
-        xmin, ymin, xmax, ymax = shapely.union_all(blocking).bounds
+        xmin, ymin, xmax, ymax = drawn
         xmin, ymin, xmax, ymax = (
             xmin - LAYOUT_MARGIN,
             ymin - LAYOUT_MARGIN,
@@ -224,8 +235,16 @@ def layout_from_geojson(
     w = math.ceil((xmax - x0) / res - 1e-9)
     h = math.ceil((ymax - y0) / res - 1e-9)
     if w * h > limits.max_cells:
+        width_m, height_m = w * res, h * res
+        hint = ""
+        if max(width_m, height_m) > MAX_PLAUSIBLE_SIDE_M:
+            hint = (
+                f"; coordinates are metres: if these were millimetres, the layout is"
+                f" {width_m / 1000:.4g} x {height_m / 1000:.4g} m"
+            )
         raise InvalidMapError(
-            f"layout spans {w} x {h} cells at {res} m, over the limit of {limits.max_cells}",
+            f"layout spans {w} x {h} cells at {res} m ({width_m:.6g} x {height_m:.6g} m),"
+            f" over the limit of {limits.max_cells}{hint}",
             source=src,
         )
     frame = shapely.box(x0, y0, x0 + w * res, y0 + h * res)
@@ -247,6 +266,32 @@ def layout_from_geojson(
         obstacles=blocked_geom,
         feature_count=len(feats),
         features=tuple(named),
+    )
+
+
+def _check_units(bounds: tuple[float, float, float, float], minimum: float, src: str) -> None:
+    """Refuse a layout too small to be metres: it was drawn in degrees (or another unit).
+
+    GeoJSON from a GIS tool is in longitude/latitude degrees, where a whole plant spans
+    a few thousandths: read as metres that is a map of one cell, with no room for any
+    train. A layout is in metres, in the plant's own frame.
+
+    >>> _check_units((11.57, 48.13, 11.58, 48.14), 1.0, "s.json")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+      ...
+    trailerplan.errors.InvalidMapError: s.json: features: layout spans only 0.01 x 0.01 m; ...degrees...
+    """
+    xmin, ymin, xmax, ymax = bounds
+    if max(xmax - xmin, ymax - ymin) >= minimum:
+        return
+    degrees = xmin >= -180 and xmax <= 180 and ymin >= -90 and ymax <= 90
+    hint = (
+        "; these look like longitude/latitude degrees: give the layout in metres, in the plant's own frame"
+        if degrees
+        else "; coordinates are metres"
+    )
+    raise InvalidMapError(
+        f"layout spans only {xmax - xmin:.3g} x {ymax - ymin:.3g} m{hint}", field="features", source=src
     )
 
 

@@ -43,6 +43,9 @@ DELETE = object()
         (("trailers", 0, "steering_gain"), 0.5, "trailers[0].steering_gain", "only to three_point"),
         (("trailers", 0, "max_hitch_angle"), 3.2, "trailers[0].max_hitch_angle", "(0, pi)"),
         (("trailers", 0, "max_hitch_angle"), 0.0, "trailers[0].max_hitch_angle", "(0, pi)"),
+        # 60 was meant in degrees: told so, with the value in radians (60° = 1.0472 rad).
+        (("trailers", 0, "max_hitch_angle"), 60, "trailers[0].max_hitch_angle", "degrees: 1.0472 rad)"),
+        (("trailers", 0, "max_hitch_angle"), 3.2, "trailers[0].max_hitch_angle", "is in radians"),
         (("tractor", "min_turning_radius"), 0.0, "tractor.min_turning_radius", "positive for a car"),
         (("tractor", "wheels"), 4, "tractor", "unknown key 'wheels'"),
         (("trailers", 1, "colour"), "red", "trailers[1]", "unknown key 'colour'"),

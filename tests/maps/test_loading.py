@@ -188,3 +188,36 @@ def test_geometry_cache_by_content_hash(tmp_path):
     p.write_text(json.dumps(fc(POLY)))
     cache.get(load_layout(p))
     assert len(cache) == 2
+
+
+def _boundary(x0, y0, x1, y1):
+    ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]
+    return fc({"type": "Polygon", "coordinates": [ring]}, roles=["boundary"])
+
+
+def test_a_layout_in_degrees_is_refused_with_a_hint():
+    # A 60 m x 45 m hall near Munich as a GIS tool writes it: longitude/latitude degrees.
+    lonlat = _boundary(11.5750, 48.1370, 11.5758, 48.1374)
+    with pytest.raises(InvalidMapError) as info:
+        layout_from_geojson(lonlat, source="hall.geojson")
+    assert "layout spans only 0.0008 x 0.0004 m" in str(info.value)
+    assert "longitude/latitude degrees" in str(info.value)
+    # Obstacles alone, in degrees: as small, and refused too.
+    pillar = {"type": "Polygon", "coordinates": square(11.575, 48.137, 0.0001)}
+    with pytest.raises(InvalidMapError, match="longitude/latitude"):
+        layout_from_geojson(fc(pillar))
+    # The same hall in metres, and a lone 0.5 m pillar in metres, are maps.
+    assert layout_from_geojson(_boundary(0, 0, 60, 45)).blocked.shape == (900, 1200)
+    layout_from_geojson(fc({"type": "Polygon", "coordinates": square(3, 3, 0.5)}))
+
+
+def test_a_layout_in_millimetres_is_told_its_size_in_metres():
+    with pytest.raises(InvalidMapError) as info:
+        layout_from_geojson(_boundary(0, 0, 600_000, 400_000), source="hall.geojson")
+    message = str(info.value)
+    assert "(600000 x 400000 m), over the limit" in message
+    assert "if these were millimetres, the layout is 600 x 400 m" in message
+    # A layout just over the limit in metres gets its size, but no millimetre guess.
+    with pytest.raises(InvalidMapError) as info:
+        layout_from_geojson(_boundary(0, 0, 600, 400))
+    assert "(600 x 400 m)" in str(info.value) and "millimetres" not in str(info.value)
