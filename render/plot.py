@@ -116,13 +116,31 @@ def _arrow(ax: Any, pose: dict[str, Any], colour: str, length: float, label: str
 
 
 def _polys(ax: Any, geom: Any, **style: Any) -> None:
+    """Fill each polygon of ``geom`` with its holes left open.
+
+    A footprint that loops round a rack has the rack as a hole: filling only the
+    exterior ring would paint over the rack. One path per polygon, its exterior
+    counter-clockwise and its holes clockwise, so matplotlib's nonzero fill rule
+    leaves the holes empty (and the outline is drawn round them too).
+    """
     import shapely
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path as MplPath
 
     for g in getattr(geom, "geoms", [geom]):
         if g.is_empty or g.geom_type != "Polygon":
             continue
-        xy = np.asarray(shapely.get_coordinates(g.exterior))
-        ax.fill(xy[:, 0], xy[:, 1], **style)
+        g = shapely.geometry.polygon.orient(g, sign=1.0)
+        vertices: list[np.ndarray] = []
+        codes: list[np.ndarray] = []
+        for ring in (g.exterior, *g.interiors):
+            xy = np.asarray(shapely.get_coordinates(ring))
+            ring_codes = np.full(len(xy), MplPath.LINETO, dtype=MplPath.code_type)
+            ring_codes[0], ring_codes[-1] = MplPath.MOVETO, MplPath.CLOSEPOLY
+            vertices.append(xy)
+            codes.append(ring_codes)
+        style = {"fill": True, **style}
+        ax.add_patch(PathPatch(MplPath(np.concatenate(vertices), np.concatenate(codes)), **style))
 
 
 def _view(

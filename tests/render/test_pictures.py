@@ -120,3 +120,29 @@ def test_no_path_png_still_shows_start_and_goal(tmp_path):
     img = np.asarray(Image.open(out).convert("RGB"))
     assert _share(img, _rgb(plot.START_COLOUR), tol=12) > 1e-4
     assert _share(img, _rgb(plot.GOAL_COLOUR), tol=12) > 1e-4
+
+
+def _obstacle_pixels(path: Path) -> int:
+    img = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    return int((np.abs(img - np.asarray(MAP_COLOURS[OBSTACLE])).max(axis=-1) <= 2).sum())
+
+
+def test_a_footprint_round_a_rack_leaves_the_rack_visible(tmp_path, demo_plan):
+    import dataclasses
+
+    import shapely
+
+    m, p = demo_plan
+    # A footprint that loops round column 1 (9.8..10.2, 3.0..3.4), 0.3 m clear of it:
+    # the column is the footprint's hole, and must be drawn as it is on the bare map.
+    column = next(g for name, _, g in m.features if name == "column 1")
+    ring = shapely.difference(column.buffer(1.0), column.buffer(0.3))
+    assert len(ring.interiors) == 1 and not ring.intersects(column)
+    looped = dataclasses.replace(p, footprints=(ring, *p.footprints[1:]))
+    bare = dataclasses.replace(p, footprints=(shapely.Polygon(), *p.footprints[1:]))
+    plot.render_plan(m, looped, tmp_path / "looped.png")
+    plot.render_plan(m, bare, tmp_path / "bare.png")
+    # Same view (the swept union is unchanged), so the racks' pixels are the same count;
+    # filled over the hole, the column's 16 x 16 pixels (40 px/m) lose their colour.
+    drawn, expected = _obstacle_pixels(tmp_path / "looped.png"), _obstacle_pixels(tmp_path / "bare.png")
+    assert abs(drawn - expected) <= 20, (drawn, expected)
