@@ -311,8 +311,10 @@ class CollisionWorld:
         from trailerplan.planner.diagnose import describe_map_hit, vehicle_names
 
         names = vehicle_names(self.train)
+        said = False  # the map's bounds, told with the first vehicle that leaves it
         for v in np.flatnonzero(self.map_hits(pose)[0]):
-            what = describe_map_hit(self.map, self.train, pose[0], int(v), self.clearance)
+            what = describe_map_hit(self.map, self.train, pose[0], int(v), self.clearance, not said)
+            said = said or "the map spans" in what
             reasons.append(f"vehicle {v} ({names[v]}) {what}")
         for p in np.flatnonzero(self.self_hits(pose)[0]):
             i, j = self._pairs[p]

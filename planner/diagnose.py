@@ -34,7 +34,14 @@ def _fmt_bounds(b: tuple[float, float, float, float]) -> str:
     return f"x {b[0]:.2f}..{b[2]:.2f} m, y {b[1]:.2f}..{b[3]:.2f} m"
 
 
-def describe_map_hit(grid_map: GridMap, train: Train, pose: np.ndarray, vehicle: int, margin: float) -> str:
+def describe_map_hit(
+    grid_map: GridMap,
+    train: Train,
+    pose: np.ndarray,
+    vehicle: int,
+    margin: float,
+    say_bounds: bool = True,
+) -> str:
     """What one vehicle of a train pose (N+1, 3) overlaps, in words.
 
     Args:
@@ -43,6 +50,8 @@ def describe_map_hit(grid_map: GridMap, train: Train, pose: np.ndarray, vehicle:
         pose: (N+1, 3) ``[x, y, yaw]`` of every vehicle (m, rad).
         vehicle: Index of the vehicle that hits.
         margin: The clearance margin around every body (m).
+        say_bounds: Whether a vehicle off the map is told the map's bounds (once per
+            message is enough: a message about several vehicles says them for the first).
     """
     corners = body_corners(np.asarray(pose, dtype=float)[None], train)[0, vehicle]
     body = shapely.Polygon(corners)
@@ -52,10 +61,12 @@ def describe_map_hit(grid_map: GridMap, train: Train, pose: np.ndarray, vehicle:
     axle = pose[vehicle, :2]
     if not extent.contains(body):
         where = "lies off the map" if not extent.intersects(body) else "reaches off the map"
-        return (
-            f"{where} at ({axle[0]:.2f}, {axle[1]:.2f}); the map spans {_fmt_bounds(grid_map.extent)}, "
-            f"its free floor {_fmt_bounds(grid_map.bounds)}"
+        bounds = (
+            f"; the map spans {_fmt_bounds(grid_map.extent)}, its free floor {_fmt_bounds(grid_map.bounds)}"
+            if say_bounds
+            else ""
         )
+        return f"{where} at ({axle[0]:.2f}, {axle[1]:.2f}){bounds}"
     if grid_map.features:
         hits = []
         for label, role, geom in grid_map.features:

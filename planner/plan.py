@@ -332,7 +332,7 @@ def plan(
             "leads from the start to within the goal's tolerance",
             t0,
             NoPathFound("out of reach", cause="unreachable", motions=0),
-            bound,
+            None,  # no path at all: no length bounds it
         )
     if options.geometric:
         search_fn: Callable[..., Any] = search

@@ -134,6 +134,16 @@ def test_start_in_collision_names_vehicle(geometry_cache):
         plan(m, benchmark_train(), Start(6.0, 4.0, 0.0, (0.0,)), DEMO[1], cache=geometry_cache)
 
 
+def test_a_train_off_the_map_is_told_the_maps_bounds_once(geometry_cache):
+    m = load_map("demo-warehouse")  # 42 m x 26 m: a train heading east from x = 47 is all off it
+    with pytest.raises(StartInCollision) as info:
+        plan(m, benchmark_train(), Start(47.0, 13.0, 0.0), DEMO[1], cache=geometry_cache)
+    message = str(info.value)
+    n = benchmark_train().n_vehicles
+    assert message.count("lies off the map at") == n, message
+    assert message.count("the map spans") == 1, message
+
+
 @pytest.mark.parametrize("goal", [Goal(10.0, 16.0, 0.0), Goal(60.0, 5.0, 0.0), Goal(39.0, 1.0, 0.0)])
 def test_goal_in_collision_or_off_map(goal, geometry_cache):
     with pytest.raises(GoalInCollision, match="goal"):
@@ -160,6 +170,8 @@ def test_a_goal_cut_off_from_the_start_is_answered_at_once(geometry_cache):
     assert "out of reach" in result.reason
     assert elapsed < 2.0  # no search: not the 10 s limit
     assert result.poses.shape[0] == 0
+    # No path at all: no length bounds it, so none is reported.
+    assert "lower_bound_m" not in result.metrics
 
 
 def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
