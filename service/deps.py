@@ -76,7 +76,8 @@ class Runtime:
         """Summaries of the bundled maps (loaded once, on first use)."""
         if self._bundled is None:
             self._bundled = [
-                {**map_summary(load_map(b.name)), "id": b.name, "read_only": True} for b in BUNDLED
+                {**map_summary(load_map(b.name), labels=True), "id": b.name, "read_only": True}
+                for b in BUNDLED
             ]
         return self._bundled
 

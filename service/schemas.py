@@ -35,6 +35,7 @@ __all__ = [
     "FeatureCollectionOut",
     "GoalIn",
     "HealthOut",
+    "MapLabelOut",
     "MapListOut",
     "MapOut",
     "MapRef",
@@ -348,6 +349,15 @@ class DispatchOut(BaseModel):
     timestamp: str
 
 
+class MapLabelOut(BaseModel):
+    """A named rack or zone of a layout, at a point inside it."""
+
+    name: str
+    role: Literal["obstacle", "keepout"]
+    x: float
+    y: float
+
+
 class MapOut(BaseModel):
     """A bundled or stored map's summary."""
 
@@ -362,6 +372,9 @@ class MapOut(BaseModel):
     obstacle_count: int | None = None
     obstacle_shapes: str | None = None
     feature_count: int | None = None
+    labels: list[MapLabelOut] | None = Field(
+        None, description="a layout's named racks and zones, for the viewer (at most 500)"
+    )
     read_only: bool
 
 

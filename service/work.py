@@ -149,7 +149,7 @@ def geojson_upload_job(body: bytes, cpu_s: float | None = None) -> UploadOutcome
 
     def work() -> UploadedMap:
         m = layout_from_bytes(body, worker_state().limits, name=None, source="upload", field="body")
-        summary = map_summary(m, build_geometry(m))
+        summary = map_summary(m, build_geometry(m), labels=True)
         # It parsed as UTF-8 JSON, so the text decodes; stored as sent.
         return UploadedMap(summary, {"layout.geojson": body.decode("utf-8")})
 
@@ -183,7 +183,7 @@ def ros_upload_job(
         # The upload's image is the map's image, whatever file name the YAML gives.
         limits = worker_state().limits
         m = ros_map_from_bytes(yaml_bytes, lambda _: image_bytes, limits, name=name, source="yaml")
-        summary = {**map_summary(m, build_geometry(m)), "source": "upload"}
+        summary = {**map_summary(m, build_geometry(m), labels=True), "source": "upload"}
         image = _image_name(image_name, image_bytes)
         files = {"map.yaml": yaml_bytes.decode("utf-8"), image: base64.b64encode(image_bytes).decode()}
         return UploadedMap(summary, files)

@@ -58,7 +58,66 @@
     map.on("mousemove", function (e) {
       coords._div.textContent = "x " + e.latlng.lng.toFixed(2) + " m, y " + e.latlng.lat.toFixed(2) + " m";
     });
+    grid(map);
     return map;
+  }
+
+  /* A step of 1, 2 or 5 times a power of ten giving about `lines` lines across `span` metres. */
+  function niceStep(span, lines) {
+    var raw = span / lines, p = Math.pow(10, Math.floor(Math.log10(raw)));
+    var m = raw / p;
+    return (m < 1.5 ? 1 : m < 3.5 ? 2 : m < 7.5 ? 5 : 10) * p;
+  }
+
+  /* A coordinate grid in metres, redrawn for the view: thin faint lines over the map
+   * picture and the plans, with their x and y at the view's bottom and left edges. */
+  function grid(map) {
+    map.createPane("tp-grid");
+    var pane = map.getPane("tp-grid");
+    pane.style.zIndex = 410;  // over the overlay pane (the map picture, the plans: 400), under markers
+    pane.style.pointerEvents = "none";
+    var lines = L.layerGroup().addTo(map), labels = L.layerGroup().addTo(map);
+    var renderer = L.svg({ pane: "tp-grid" });
+    var style = { pane: "tp-grid", renderer: renderer, color: "#5a6a8a", weight: 0.6, opacity: 0.35, interactive: false };
+    function label(text, at, cls) {
+      var el = document.createElement("span");
+      el.textContent = text;
+      el.className = "tp-grid-label " + cls;
+      return L.marker(at, { icon: L.divIcon({ html: el, className: "tp-grid-icon", iconSize: null }),
+        interactive: false, keyboard: false, pane: "tp-grid" });
+    }
+    function draw() {
+      lines.clearLayers();
+      labels.clearLayers();
+      var b = map.getBounds(), x0 = b.getWest(), x1 = b.getEast(), y0 = b.getSouth(), y1 = b.getNorth();
+      if (!(x1 > x0) || !(y1 > y0)) return;
+      var step = niceStep(Math.max(x1 - x0, y1 - y0), 8);
+      var digits = step >= 1 ? 0 : Math.ceil(-Math.log10(step));
+      for (var x = Math.ceil(x0 / step) * step; x <= x1; x += step) {
+        L.polyline([ll(x, y0), ll(x, y1)], style).addTo(lines);
+        label("x " + x.toFixed(digits), ll(x, y0), "tp-grid-x").addTo(labels);
+      }
+      for (var y = Math.ceil(y0 / step) * step; y <= y1; y += step) {
+        L.polyline([ll(x0, y), ll(x1, y)], style).addTo(lines);
+        label("y " + y.toFixed(digits), ll(x0, y), "tp-grid-y").addTo(labels);
+      }
+      map.tpGrid = { step: step };
+    }
+    map.on("moveend zoomend resize", draw);
+    draw();
+  }
+
+  /* The names of a layout's racks and zones, each on its shape (from the map's summary). */
+  function mapLabels(map, labels) {
+    var group = L.layerGroup();
+    (labels || []).forEach(function (l) {
+      var el = document.createElement("span");
+      el.textContent = l.name;
+      el.className = "tp-map-label tp-map-label-" + l.role;
+      L.marker(ll(l.x, l.y), { icon: L.divIcon({ html: el, className: "tp-grid-icon", iconSize: null }),
+        interactive: false, keyboard: false }).addTo(group);
+    });
+    return group.addTo(map);
   }
 
   /* The map picture over its extent [xmin, ymin, xmax, ymax]; resolves once it has loaded. */
@@ -350,7 +409,7 @@
   }
 
   global.TP = {
-    ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow,
+    ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow, mapLabels: mapLabels,
     planLayers: planLayers, legend: legend, mapKey: mapKey, swatch: swatch, text: text, metricRows: metricRows, fillTable: fillTable,
     Train: Train, Player: Player, vehicleColour: vehicleColour, missionColour: missionColour,
     PATH_COLOUR: PATH_COLOUR, START_COLOUR: START_COLOUR, GOAL_COLOUR: GOAL_COLOUR

@@ -38,8 +38,34 @@
     layer.on("click", function () { select(m.id); });
     layer.addTo(leaf);
     layer.openTooltip(TP.ll(mid[0], mid[1]));
-    corridors.set(m.id, { layer: layer, colour: c });
+    corridors.set(m.id, { layer: layer, colour: c, poses: m.plan.poses });
   });
+
+  /* Put each mission's label where it overlaps no label placed before it: the first free
+   * spot of a few along its own path (its middle first). Redone at every zoom. */
+  var SPOTS = [0.5, 0.35, 0.65, 0.2, 0.8, 0.1, 0.9, 0.05, 0.95, 0.27, 0.42, 0.58, 0.73];
+  function overlaps(a, b) {
+    return a.left < b.right && b.left < a.right && a.top < b.bottom && b.top < a.bottom;
+  }
+  function placeLabels() {
+    var placed = [];
+    corridors.forEach(function (c) {
+      var tip = c.layer.getTooltip(), n = c.poses.length, chosen = null;
+      for (var i = 0; i < SPOTS.length && !chosen; i++) {
+        var p = c.poses[Math.round(SPOTS[i] * (n - 1))][0];
+        c.layer.openTooltip(TP.ll(p[0], p[1]));
+        var box = tip.getElement().getBoundingClientRect();
+        if (!placed.some(function (q) { return overlaps(box, q); })) chosen = box;
+      }
+      if (!chosen) {  // crowded everywhere: back to its middle
+        var mid = c.poses[Math.floor(n / 2)][0];
+        c.layer.openTooltip(TP.ll(mid[0], mid[1]));
+        chosen = tip.getElement().getBoundingClientRect();
+      }
+      placed.push(chosen);
+    });
+  }
+  leaf.on("zoomend", placeLabels);
 
   var sharedLayer = L.featureGroup().addTo(leaf);
   data.shared_floor.forEach(function (c) {
@@ -173,6 +199,7 @@
 
   img.loaded.then(function () {
     leaf.fitBounds(img.bounds);
+    placeLabels();
     document.body.dataset.state = "ready";
     $("state-line").textContent = "ready";
   }, function (e) {

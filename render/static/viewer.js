@@ -10,7 +10,7 @@
   var KEY_STORE = "trailerplan-api-key";
   var PAGE = 10;
   var state = {
-    maps: [], trains: [], mapId: null, mapLayer: null, planEntries: [], trainLayer: null,
+    maps: [], trains: [], mapId: null, mapLayer: null, mapLabels: null, planEntries: [], trainLayer: null,
     player: null, pick: null, dragFrom: null, offset: 0, formMarkers: { start: null, goal: null }, job: null
   };
   var leaf = TP.createMap($("map"));
@@ -26,9 +26,9 @@
     $("error-box").hidden = !text;
   }
 
-  function headers(json) {
+  function headers(type) {
     var h = { Accept: "application/json" };
-    if (json) h["Content-Type"] = "application/json";
+    if (type) h["Content-Type"] = type;
     var key = sessionStorage.getItem(KEY_STORE);
     if (key) h["X-API-Key"] = key;
     return h;
@@ -41,9 +41,10 @@
 
   async function request(path, opts) {
     opts = opts || {};
+    var type = opts.yaml !== undefined ? "application/yaml" : opts.body !== undefined ? "application/json" : null;
     var res = await fetch(path, {
-      method: opts.method || "GET", headers: headers(opts.body !== undefined),
-      body: opts.body !== undefined ? JSON.stringify(opts.body) : undefined
+      method: opts.method || "GET", headers: headers(type),
+      body: opts.yaml !== undefined ? opts.yaml : opts.body !== undefined ? JSON.stringify(opts.body) : undefined
     });
     if (res.status === 401) $("key-section").hidden = false;
     if (!res.ok) {
@@ -65,7 +66,8 @@
   // ---- maps ------------------------------------------------------------------
   function clearMap() {
     if (state.mapLayer) leaf.removeLayer(state.mapLayer);
-    state.mapLayer = null;
+    if (state.mapLabels) leaf.removeLayer(state.mapLabels);
+    state.mapLayer = state.mapLabels = null;
   }
 
   async function showMap(id, fit) {
@@ -79,6 +81,7 @@
     clearMap();
     var img = TP.mapImage(leaf, url, info.extent || info.bounds);
     state.mapLayer = img.layer;
+    state.mapLabels = TP.mapLabels(leaf, info.labels);
     await img.loaded;
     if (fit) leaf.fitBounds(img.bounds);
   }
@@ -95,17 +98,30 @@
     return v === "" ? null : Number(v);
   }
 
+  /* Yaw in radians, as in the API, the CLI and every plan document. */
   function poseFromForm(which) {
-    var x = num(which + "-x"), y = num(which + "-y"), deg = num(which + "-yaw");
-    return { x: x, y: y, yaw: deg === null ? null : deg * Math.PI / 180 };
+    return { x: num(which + "-x"), y: num(which + "-y"), yaw: num(which + "-yaw") };
+  }
+
+  function poseSet(which) {
+    var p = poseFromForm(which);
+    return p.x !== null && p.y !== null && isFinite(p.x) && isFinite(p.y);
+  }
+
+  /* What to do next, once the user has touched a pose. */
+  function poseStatus() {
+    if (document.body.dataset.state === "working") return;
+    var s = poseSet("start"), g = poseSet("goal");
+    setState("ready", s && g ? "start and goal set: press Plan" : s ? "start set: now pick a goal"
+      : g ? "goal set: now pick a start" : "pick a start and a goal");
   }
 
   /* Put a pose in the form; `quiet` leaves the map alone (a shown plan draws its own arrows). */
   function setPose(which, pose, quiet) {
     $(which + "-x").value = pose.x.toFixed(2);
     $(which + "-y").value = pose.y.toFixed(2);
-    $(which + "-yaw").value = (pose.yaw * 180 / Math.PI).toFixed(1);
-    if (!quiet) drawFormMarker(which);
+    $(which + "-yaw").value = pose.yaw.toFixed(3);
+    if (!quiet) { drawFormMarker(which); poseStatus(); }
   }
 
   function drawFormMarker(which) {
@@ -117,15 +133,23 @@
     state.formMarkers[which] = TP.arrow({ x: p.x, y: p.y, yaw: p.yaw || 0 }, colour, 1.5).addTo(leaf);
   }
 
-  function trainFromForm() {
+  /* A pasted spec in JSON goes with the request; YAML is stored first (POST /trains reads
+   * YAML, this page has no YAML reader) and the request names it by id. */
+  async function trainFromForm() {
     var v = $("train-select").value;
     if (v === "paste") {
+      var text = $("train-spec").value;
       try {
-        return JSON.parse($("train-spec").value);
+        return JSON.parse(text);
       } catch (e) {
-        var err = new Error("the pasted train is not JSON: " + e.message);
-        err.details = [{ field: "train", message: "not JSON: " + e.message }];
-        throw err;
+        try {
+          var stored = await (await request("/trains", { method: "POST", yaml: text })).json();
+          return { id: stored.id };
+        } catch (err) {
+          // Named by the pasted spec's own keys: put them under "train", beside the box.
+          (err.details || []).forEach(function (d) { d.field = d.field ? "train." + d.field : "train"; });
+          throw err;
+        }
       }
     }
     if (v.indexOf("example:") === 0) {
@@ -139,11 +163,11 @@
     return info.read_only ? { name: info.id } : { id: info.id };
   }
 
-  function requestFromForm() {
+  async function requestFromForm() {
     var goal = poseFromForm("goal");
     goal.straight_train = $("straight").checked;
     return {
-      map: mapFromForm(), train: trainFromForm(), start: poseFromForm("start"), goal: goal,
+      map: mapFromForm(), train: await trainFromForm(), start: poseFromForm("start"), goal: goal,
       options: { time_limit: num("time-limit"), seed: num("seed"), clearance_m: num("clearance") }
     };
   }
@@ -174,6 +198,20 @@
       if (input) input.classList.add("invalid");
     });
     if (loose.length) showError(loose.join("\n"));
+  }
+
+  /* A refused request: the plan drawn before is not its answer, so it goes; the messages
+   * are put beside their fields and the first one is scrolled into sight. */
+  function refused(list) {
+    clearPlan();
+    $("result").hidden = true;
+    drawFormMarker("start");
+    drawFormMarker("goal");
+    showFieldErrors(list);
+    var first = Array.prototype.find.call(
+      document.querySelectorAll("#error-box:not([hidden]), [data-error-for]"),
+      function (el) { return el.textContent !== ""; });
+    if (first) first.scrollIntoView({ block: "center" });
   }
 
   function fillForm(doc) {
@@ -291,14 +329,14 @@
     clearFieldErrors();
     showError("");
     var body;
+    setState("working", "planning…");  // at once: a pasted YAML train is stored first
     try {
-      body = requestFromForm();
+      body = await requestFromForm();
     } catch (e) {
-      showFieldErrors(e.details || [{ field: null, message: e.message }]);
+      refused(e.details && e.details.length ? e.details : [{ field: null, message: e.message }]);
       setState("error", "the request is not valid");
       return;
     }
-    setState("working", "planning…");
     try {
       var job = await (await request("/jobs", { method: "POST", body: body })).json();
       state.job = job.id;
@@ -309,8 +347,7 @@
         return;
       }
       if (end.status === "error") {
-        var err = end.error || { field: null, message: "planning failed" };
-        if (err.field) showFieldErrors([err]); else showError(err.message);
+        refused([end.error || { field: null, message: "planning failed" }]);
         setState("error", "the request was refused (see the fields)");
         return;
       }
@@ -322,7 +359,7 @@
         : "no path: " + (doc.reason || ""));
       loadPage(0);
     } catch (e) {
-      if (e.details && e.details.length) showFieldErrors(e.details); else showError(e.message);
+      refused(e.details && e.details.length ? e.details : [{ field: null, message: e.message }]);
       setState("error", e.status === 422 ? "the request was refused (see the fields)" : "planning failed");
     } finally {
       state.job = null;
@@ -456,7 +493,9 @@
     b.onclick = function () { setPick(state.pick === b.dataset.pick ? null : b.dataset.pick); };
   });
   ["start", "goal"].forEach(function (w) {
-    ["x", "y", "yaw"].forEach(function (k) { $(w + "-" + k).oninput = function () { drawFormMarker(w); }; });
+    ["x", "y", "yaw"].forEach(function (k) {
+      $(w + "-" + k).oninput = function () { drawFormMarker(w); poseStatus(); };
+    });
   });
   $("plan-form").onsubmit = submitPlan;
   $("newer").onclick = function () { loadPage(Math.max(0, state.offset - PAGE)); };

@@ -27,6 +27,8 @@ from trailerplan.kinematics.train import train_to_mapping
 from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
 
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
 PATH_RGB = (0x0B, 0x1F, 0x66)
 CHROMIUM_FLAGS = [
     "--headless=new",
@@ -262,7 +264,8 @@ def test_planning_from_the_page_by_dragging_start_and_goal(server, page, truths)
     _drag(page, "#set-start", (6.0, 4.0), (8.0, 4.0))
     _drag(page, "#set-goal", (19.75, 19.5), (19.75, 21.5))
     assert abs(float(page.page.input_value("#start-x")) - 6.0) < 0.15
-    assert abs(float(page.page.input_value("#goal-yaw")) - 90.0) < 5.0
+    # Yaw in radians, as everywhere else (the API, the CLI, the plan document).
+    assert abs(float(page.page.input_value("#goal-yaw")) - math.pi / 2) < 0.09
     before = httpx.get(server.url + "/plans").json()["total"]
     page.page.click("#plan-button")
     page.wait("ready", timeout=90_000)
@@ -291,7 +294,7 @@ def _fill_mission(page: Page) -> None:
         "start-yaw": 0,
         "goal-x": 19.75,
         "goal-y": 19.5,
-        "goal-yaw": 90,
+        "goal-yaw": 1.5708,
     }.items():
         page.page.fill(f"#{k}", str(v))
 
@@ -320,6 +323,100 @@ def test_a_422_is_shown_beside_the_field_it_names(server, page):
     assert page.page.inner_text('[data-error-for="options.time_limit"]') == ""
     assert "width" in page.page.inner_text('[data-error-for="train"]')
     assert httpx.get(server.url + "/plans").json()["total"] == before
+
+
+def test_the_status_line_follows_the_poses_set(server, page):
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    page.page.select_option("#map-select", "demo-warehouse")
+    page.wait("ready")
+    assert page.page.inner_text("#state-line") == "pick a start and a goal"
+    _drag(page, "#set-start", (6.0, 4.0), (8.0, 4.0))
+    assert page.page.inner_text("#state-line") == "start set: now pick a goal"
+    _drag(page, "#set-goal", (19.75, 19.5), (19.75, 21.5))
+    assert page.page.inner_text("#state-line") == "start and goal set: press Plan"
+    page.page.fill("#start-x", "")
+    assert page.page.inner_text("#state-line") == "goal set: now pick a start"
+
+
+def test_a_refused_plan_clears_the_old_one_and_shows_its_error(server, page, stored_plan):
+    # A small screen, so the form is longer than the panel and the error box scrolls.
+    page.page.set_viewport_size({"width": 800, "height": 420})
+    page.page.goto(f"{server.url}/?plan={stored_plan['id']}")
+    page.wait("ready")
+    assert page.page.is_visible("#result")
+    page.page.evaluate("document.getElementById('plan-button').scrollIntoView()")
+    page.page.fill("#goal-x", "60")  # off the map: a 422 naming the goal
+    page.page.click("#plan-button")
+    page.wait("error")
+    assert not page.page.is_visible("#result")  # the old plan's layers and table are gone
+    drawn = page.page.evaluate(
+        "() => { let n = 0; window.viewer.map.eachLayer(l => { if (l instanceof L.Polygon) n++; });"
+        " return n; }"
+    )
+    assert drawn == 0, drawn
+    shown = page.page.query_selector('[data-error-for="goal"]:not(:empty), #error-box:not([hidden])')
+    assert shown is not None, page.page.inner_text("#panel")
+    assert "off the map" in shown.inner_text(), shown.inner_text()
+    box = shown.bounding_box()
+    assert box is not None and box["y"] >= 0 and box["y"] + box["height"] <= 420, box
+
+
+def test_a_pasted_yaml_train_is_stored_and_planned_with(server, page):
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    page.page.select_option("#map-select", "demo-warehouse")
+    page.wait("ready")
+    _fill_mission(page)
+    page.page.select_option("#train-select", "paste")
+    page.page.fill("#train-spec", (EXAMPLES / "tugger3.yaml").read_text())
+    trains = len(httpx.get(server.url + "/trains").json()["trains"])
+    page.page.click("#plan-button")
+    page.wait("ready", timeout=90_000)
+    assert page.errors == []
+    stored = httpx.get(server.url + "/trains").json()["trains"]
+    assert len(stored) == trains + 1 and stored[-1]["name"] == "tugger3"
+    doc = httpx.get(f"{server.url}/plans/{page.page.url.split('plan=')[1]}").json()
+    assert doc["status"] == "solved" and doc["inputs"]["train"]["name"] == "tugger3"
+    # YAML with a bad width: the message sits by the train box, under the spec's own key.
+    bad = (EXAMPLES / "tugger3.yaml").read_text().replace("width: 0.6", "width: -1", 1)
+    assert bad != (EXAMPLES / "tugger3.yaml").read_text()
+    page.page.fill("#train-spec", bad)
+    page.page.click("#plan-button")
+    page.page.wait_for_selector('[data-error-for="train"]:not(:empty)', timeout=30_000)
+    assert "width" in page.page.inner_text('[data-error-for="train"]')
+
+
+def test_racks_are_labelled_and_a_coordinate_grid_is_drawn(server, page):
+    page.page.goto(server.url + "/")
+    page.wait("ready")
+    page.page.select_option("#map-select", "demo-warehouse")
+    page.wait("ready")
+    labels = page.page.evaluate(
+        "() => Array.from(document.querySelectorAll('.tp-map-label')).map(e => {"
+        " const r = e.getBoundingClientRect();"
+        " return [e.textContent, r.x + r.width / 2, r.y + r.height / 2]; })"
+    )
+    by_name = {name: (x, y) for name, x, y in labels}
+    # demo-warehouse's layout: every named rack and zone, each label on its own shape.
+    assert {"rack A west", "rack C east", "column 2", "charging bay"} <= set(by_name), by_name
+    assert "building walls" not in by_name  # the boundary is no rack
+    (x0, y0), (x1, y1) = page.to_pixel(np.array([[4.0, 10.5], [18.0, 11.7]]))  # rack A west
+    cx, cy = by_name["rack A west"]
+    assert x0 <= cx <= x1 and y1 - 3 <= cy <= y0 + 3, (cx, cy, x0, x1, y0, y1)
+    # The grid: a 1-2-5 step, and each x label stands over the x it names.
+    step = page.page.evaluate("window.viewer.map.tpGrid.step")
+    mantissa = step / 10 ** math.floor(math.log10(step))
+    assert any(abs(mantissa - m) < 1e-9 for m in (1, 2, 5)), step
+    xs = page.page.evaluate(
+        "() => Array.from(document.querySelectorAll('.tp-grid-x')).map(e => {"
+        " const r = e.getBoundingClientRect(); return [e.textContent, r.x + r.width / 2]; })"
+    )
+    assert len(xs) >= 3, xs
+    for text, px in xs:
+        value = float(text.split()[1])
+        assert abs(value / step - round(value / step)) < 1e-6, (text, step)
+        assert abs(px - page.to_pixel(np.array([[value, 13.0]]))[0][0]) <= 2, (text, px)
 
 
 def test_an_unknown_plan_reaches_error_with_the_reason(server, page):
@@ -369,6 +466,15 @@ def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_pat
     assert set(page.requests) == {report.as_uri()}
     rows = [r.get_attribute("data-mission") for r in page.page.query_selector_all("tr.mission")]
     assert rows == [m["id"] for m in summary["missions"]]
+    # Every mission's label is readable: no two overlap (each is moved along its corridor).
+    boxes = page.page.evaluate(
+        "() => Array.from(document.querySelectorAll('.tp-label')).map(e => {"
+        " const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })"
+    )
+    assert len(boxes) == len([m for m in summary["missions"] if m["status"] == "solved"]), boxes
+    for i, a in enumerate(boxes):
+        for b in boxes[:i]:
+            assert a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1], (a, b)
     listed = page.page.inner_text("#conflicts")
     for c in summary["conflicts"]:
         a, b = c["missions"]
