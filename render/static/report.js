@@ -42,27 +42,35 @@
   });
 
   /* Put each mission's label where it overlaps no label placed before it: the first free
-   * spot of a few along its own path (its middle first). Redone at every zoom. */
-  var SPOTS = [0.5, 0.35, 0.65, 0.2, 0.8, 0.1, 0.9, 0.05, 0.95, 0.27, 0.42, 0.58, 0.73];
-  function overlaps(a, b) {
-    return a.left < b.right && b.left < a.right && a.top < b.bottom && b.top < a.bottom;
+   * spot along its own path (its middle first), nudged up or down a line if need be; where
+   * none is free, the spot it overlaps least. Redone at every zoom. */
+  var SPOTS = [0.5, 0.35, 0.65, 0.2, 0.8, 0.1, 0.9, 0.27, 0.42, 0.58, 0.73, 0.05, 0.95];
+  var NUDGES = [0, -20, 20, -40, 40];
+  function overlap(a, b) {
+    return Math.max(0, Math.min(a.right, b.right) - Math.max(a.left, b.left)) *
+      Math.max(0, Math.min(a.bottom, b.bottom) - Math.max(a.top, b.top));
   }
   function placeLabels() {
     var placed = [];
     corridors.forEach(function (c) {
-      var tip = c.layer.getTooltip(), n = c.poses.length, chosen = null;
-      for (var i = 0; i < SPOTS.length && !chosen; i++) {
-        var p = c.poses[Math.round(SPOTS[i] * (n - 1))][0];
+      var tip = c.layer.getTooltip(), n = c.poses.length, best = null;
+      function tryAt(f, dy) {
+        var p = c.poses[Math.round(f * (n - 1))][0];
+        tip.options.offset = L.point(0, dy);
         c.layer.openTooltip(TP.ll(p[0], p[1]));
         var box = tip.getElement().getBoundingClientRect();
-        if (!placed.some(function (q) { return overlaps(box, q); })) chosen = box;
+        var cost = placed.reduce(function (sum, q) { return sum + overlap(box, q); }, 0);
+        if (!best || cost < best.cost) best = { cost: cost, f: f, dy: dy, box: box };
+        return cost === 0;
       }
-      if (!chosen) {  // crowded everywhere: back to its middle
-        var mid = c.poses[Math.floor(n / 2)][0];
-        c.layer.openTooltip(TP.ll(mid[0], mid[1]));
-        chosen = tip.getElement().getBoundingClientRect();
+      search:
+      for (var k = 0; k < NUDGES.length; k++) {
+        for (var i = 0; i < SPOTS.length; i++) {
+          if (tryAt(SPOTS[i], NUDGES[k])) break search;
+        }
       }
-      placed.push(chosen);
+      if (best.cost > 0) tryAt(best.f, best.dy);  // crowded everywhere: the least overlap
+      placed.push(best.box);
     });
   }
   leaf.on("zoomend", placeLabels);
