@@ -131,7 +131,8 @@ class PlanOptions:
     Attributes:
         time_limit: Seconds the search may take to a first solution.
         seed: Seeds OMPL's and our random numbers: the same seed, the same plan.
-        clearance_m: Safety margin around every body (m).
+        clearance_m: Safety margin around every body (m); 0.10 unless chosen, so that a
+            train does not pass a rack by a centimetre (why that much: docs/clearance.md).
         planner: One of :data:`PLANNERS`.
         optimize_iterations: Shortcut attempts after the first solution.
         optimize_time: Cap (s) on that optimisation.
@@ -158,7 +159,7 @@ class PlanOptions:
 
     time_limit: float = 5.0
     seed: int = 1
-    clearance_m: float = 0.0
+    clearance_m: float = 0.10
     planner: str = "rrt"
     optimize_iterations: int = 150
     optimize_time: float = 1.0

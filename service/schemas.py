@@ -85,7 +85,7 @@ class OptionsIn(BaseModel):
     model_config = _STRICT
     time_limit: float | None = Field(None, gt=0)
     seed: int = Field(1, ge=OPTION_RANGES["seed"][0], le=OPTION_RANGES["seed"][1])
-    clearance_m: float = Field(0.0, ge=0, le=OPTION_RANGES["clearance_m"][1])
+    clearance_m: float = Field(PlanOptions().clearance_m, ge=0, le=OPTION_RANGES["clearance_m"][1])
     planner: PlannerName = "rrt"
     smooth_curvature: bool = Field(
         True, description="drive the path with continuous curvature (false: the Dubins path, timed)"

@@ -76,3 +76,12 @@ def test_unknown_settings_are_named_with_the_closest_everywhere():
     }
     with pytest.raises(FleetError, match="did you mean 'straight_tolerance'"):
         fleet_from_doc(doc, "fleet", None)
+
+
+def test_the_viewer_starts_with_the_default_margin():
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "render" / "static" / "index.html").read_text()
+    value = re.search(r'<input id="clearance"[^>]*\svalue="([^"]+)"', page)
+    assert value is not None and float(value.group(1)) == PlanOptions().clearance_m == 0.10

@@ -264,3 +264,21 @@ def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
     assert found is b.found
     assert trajectory.poses[:, 0, 1].max() < 15.0  # not the far swing north
     assert trajectory.s[-1] == pytest.approx(b.length, rel=0.02)
+
+
+def test_the_default_plan_keeps_a_tenth_of_a_metre_from_every_obstacle(geometry_cache, truths):
+    # The README's CLI mission, which passed 1.3 cm from a rack when the margin's default was 0.
+    # Re-checked independently: every finely re-rolled body, grown by 0.10 m, is off the map's obstacles.
+    assert PlanOptions().clearance_m == 0.10
+    goal = Goal(-5.5, -8.0, 1.5708, straight_train=True)
+    result = plan(
+        load_map("nav2-warehouse"),
+        benchmark_train(),
+        Start(6.0, -23.3, 0.0),
+        goal,
+        PlanOptions(seed=3),
+        cache=geometry_cache,
+    )
+    assert result.solved, result.reason
+    assert check_plan(truths("nav2-warehouse"), result, goal, clearance=0.10) == []
+    assert result.metrics["min_clearance_m"] >= 0  # measured beyond the margin
