@@ -40,6 +40,7 @@ __all__ = [
     "FeatureCollectionOut",
     "GoalIn",
     "HealthOut",
+    "MapLabelOut",
     "MapListOut",
     "MapOut",
     "MapRef",
@@ -94,7 +95,7 @@ class OptionsIn(BaseModel):
     model_config = _STRICT
     time_limit: float | None = Field(None, gt=0)
     seed: int = Field(1, ge=OPTION_RANGES["seed"][0], le=OPTION_RANGES["seed"][1])
-    clearance_m: float = Field(0.0, ge=0, le=OPTION_RANGES["clearance_m"][1])
+    clearance_m: float = Field(PlanOptions().clearance_m, ge=0, le=OPTION_RANGES["clearance_m"][1])
     planner: PlannerName = "rrt"
     smooth_curvature: bool = Field(
         True, description="drive the path with continuous curvature (false: the Dubins path, timed)"
@@ -672,6 +673,15 @@ class VehiclePlanOut(BaseModel):
     dispatch_url: str
 
 
+class MapLabelOut(BaseModel):
+    """A named rack or zone of a layout, at a point inside it."""
+
+    name: str
+    role: Literal["obstacle", "keepout"]
+    x: float
+    y: float
+
+
 class MapOut(BaseModel):
     """A bundled or stored map's summary."""
 
@@ -686,6 +696,9 @@ class MapOut(BaseModel):
     obstacle_count: int | None = None
     obstacle_shapes: str | None = None
     feature_count: int | None = None
+    labels: list[MapLabelOut] | None = Field(
+        None, description="a layout's named racks and zones, for the viewer (at most 500)"
+    )
     read_only: bool
 
 

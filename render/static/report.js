@@ -38,8 +38,42 @@
     layer.on("click", function () { select(m.id); });
     layer.addTo(leaf);
     layer.openTooltip(TP.ll(mid[0], mid[1]));
-    corridors.set(m.id, { layer: layer, colour: c });
+    corridors.set(m.id, { layer: layer, colour: c, poses: m.plan.poses });
   });
+
+  /* Put each mission's label where it overlaps no label placed before it: the first free
+   * spot along its own path (its middle first), nudged up or down a line if need be; where
+   * none is free, the spot it overlaps least. Redone at every zoom. */
+  var SPOTS = [0.5, 0.35, 0.65, 0.2, 0.8, 0.1, 0.9, 0.27, 0.42, 0.58, 0.73, 0.05, 0.95];
+  var NUDGES = [0, -20, 20, -40, 40];
+  function overlap(a, b) {
+    return Math.max(0, Math.min(a.right, b.right) - Math.max(a.left, b.left)) *
+      Math.max(0, Math.min(a.bottom, b.bottom) - Math.max(a.top, b.top));
+  }
+  function placeLabels() {
+    var placed = [];
+    corridors.forEach(function (c) {
+      var tip = c.layer.getTooltip(), n = c.poses.length, best = null;
+      function tryAt(f, dy) {
+        var p = c.poses[Math.round(f * (n - 1))][0];
+        tip.options.offset = L.point(0, dy);
+        c.layer.openTooltip(TP.ll(p[0], p[1]));
+        var box = tip.getElement().getBoundingClientRect();
+        var cost = placed.reduce(function (sum, q) { return sum + overlap(box, q); }, 0);
+        if (!best || cost < best.cost) best = { cost: cost, f: f, dy: dy, box: box };
+        return cost === 0;
+      }
+      search:
+      for (var k = 0; k < NUDGES.length; k++) {
+        for (var i = 0; i < SPOTS.length; i++) {
+          if (tryAt(SPOTS[i], NUDGES[k])) break search;
+        }
+      }
+      if (best.cost > 0) tryAt(best.f, best.dy);  // crowded everywhere: the least overlap
+      placed.push(best.box);
+    });
+  }
+  leaf.on("zoomend", placeLabels);
 
   var sharedLayer = L.featureGroup().addTo(leaf);
   data.shared_floor.forEach(function (c) {
@@ -173,6 +207,7 @@
 
   img.loaded.then(function () {
     leaf.fitBounds(img.bounds);
+    placeLabels();
     document.body.dataset.state = "ready";
     $("state-line").textContent = "ready";
   }, function (e) {
