@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/planning.py
 	$(BIN)/python bench/trajectory.py
 	$(BIN)/python bench/service.py
+	$(BIN)/python bench/worker_death.py
 
 clean:
 	rm -rf $(VENV)

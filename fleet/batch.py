@@ -1,12 +1,14 @@
 """``trailerplan batch``: plan every mission of a fleet file, locally or on a Dask cluster.
 
-Each finished mission is written at once (atomically) to ``OUT/plans/<id>.json``
-with a hash of its inputs; a second run with the same ``OUT`` keeps every
-mission whose inputs are unchanged, so an interrupted batch loses nothing it
-finished. At the end come ``summary.json`` (with the pairs of missions whose
-swept footprints overlap), ``summary.csv``, ``footprints.geojson`` and
-``report.html`` (a self-contained page: every corridor on the map, the
-conflicts, and each mission to inspect and animate).
+Each finished mission is written at once (atomically) to ``OUT/plans/<name>.json``
+(``<name>`` a digest of the mission's id, see :func:`mission_file`; the id is
+inside the record, and ``summary.json`` lists every mission's file) with a hash
+of its inputs; a second run with the same ``OUT`` keeps every mission whose
+inputs are unchanged, so an interrupted batch loses nothing it finished. At the
+end come ``summary.json`` (with the pairs of missions whose swept footprints
+overlap), ``summary.csv``, ``footprints.geojson`` and ``report.html`` (a
+self-contained page: every corridor on the map, the conflicts, and each mission
+to inspect and animate).
 Missions run through the same worker function as the HTTP service
 (:func:`trailerplan.fleet.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
 """
@@ -14,6 +16,7 @@ Missions run through the same worker function as the HTTP service
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -28,14 +31,15 @@ from pathlib import Path
 from typing import Any
 
 from trailerplan._parse import parse_text, read_bytes
-from trailerplan.errors import InvalidInputError, InvalidRequestError, suggest
+from trailerplan.errors import InvalidInputError, InvalidRequestError, check_label, shown, suggest, unknown
+from trailerplan.fleet.admission import Admission
 from trailerplan.fleet.jobs import JobOutcome, PlanJob, init_worker, run_plan_job
-from trailerplan.kinematics.train import Train, load_train, train_from_mapping
+from trailerplan.kinematics.train import Train, load_train
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.refs import BundledMap, MapFile, MapRef, load_map_ref
 from trailerplan.planner.document import COORDINATE_SYSTEM, union_feature
-from trailerplan.planner.problem import SETTINGS, Goal, Start, split_settings
+from trailerplan.planner.problem import SETTINGS, Goal, Start
 
 __all__ = [
     "BatchOptions",
@@ -43,12 +47,14 @@ __all__ = [
     "FleetError",
     "Mission",
     "MissionRunner",
+    "Problem",
     "atomic_write",
     "dask_runner",
     "fleet_from_doc",
     "load_fleet",
     "local_runner",
     "mission_conflicts",
+    "mission_file",
     "result_record",
     "run_batch",
     "write_outputs",
@@ -60,12 +66,27 @@ DEFAULT_TIME_MARGIN_S = 5.0
 _OPTION_KEYS = {s.name for s in SETTINGS}
 
 
+@dataclass(frozen=True, slots=True)
+class Problem:
+    """One error of a fleet: the field at fault (``mission ID.start``, ``trains.t3``, ...) and what is wrong.
+
+    Ids and names in ``field`` are labels (printable, at most 64 characters); values
+    in ``message`` are shown bounded (:func:`~trailerplan.errors.shown`).
+    """
+
+    field: str | None
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.field}: {self.message}" if self.field else self.message
+
+
 class FleetError(InvalidRequestError):
     """A fleet file with one or more errors; ``problems`` lists each, naming the mission and field."""
 
-    def __init__(self, source: str, problems: list[str]):
+    def __init__(self, source: str, problems: list[Problem]):
         self.problems = problems
-        super().__init__(f"{len(problems)} error(s): " + "; ".join(problems), source=source)
+        super().__init__(f"{len(problems)} error(s): " + "; ".join(map(str, problems)), source=source)
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,28 +132,55 @@ class BatchOptions:
 
 
 _FLEET_KEYS = {"map", "trains", "missions", "defaults", "time_margin_s"}
+# A fleet file read by the CLI: the domain's own ranges, no server's limits.
+LOCAL = Admission()
 # Clock range of depart_at (s) and of the safety margin between two trains on one floor (s).
 MAX_DEPART_S = 7 * 24 * 3600.0
 MAX_TIME_MARGIN_S = 3600.0
 
 
-def _unknown_keys(doc: dict[Any, Any], allowed: set[str], where: str) -> list[str]:
-    prefix = f"{where}: " if where else ""
-    return [f"{prefix}unknown key {k!r}{suggest(k, allowed)}" for k in sorted(map(str, set(doc) - allowed))]
+# At most this many unknown keys are named per mapping (a hostile document may have a million).
+_MAX_UNKNOWN_NAMED = 5
 
 
-def _pose(value: Any, where: str, problems: list[str]) -> list[float] | None:
+def _unknown_keys(doc: dict[Any, Any], allowed: set[str], where: str) -> list[Problem]:
+    extra = sorted(map(str, set(doc) - allowed))
+    named = [Problem(where or None, unknown("key", k, allowed)) for k in extra[:_MAX_UNKNOWN_NAMED]]
+    if len(extra) > _MAX_UNKNOWN_NAMED:
+        named.append(Problem(where or None, f"and {len(extra) - _MAX_UNKNOWN_NAMED} more unknown keys"))
+    return named
+
+
+def _pose(value: Any, where: str, problems: list[Problem]) -> list[float] | None:
     if (
         not isinstance(value, list)
         or len(value) != 3
         or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
     ):
-        problems.append(f"{where}: must be [x, y, yaw] of finite numbers, got {value!r}")
+        problems.append(Problem(where, f"must be [x, y, yaw] of finite numbers, got {shown(value)}"))
         return None
     return [float(v) for v in value]
 
 
-def load_fleet(path: str | Path) -> Fleet:
+def _field_of(where: str, exc: InvalidInputError) -> Problem:
+    """A domain error inside a mission (``options.seed``, ``goal.x``) as a problem of that mission's field."""
+    return Problem(f"{where}.{exc.field}" if exc.field else where, exc.problem)
+
+
+def mission_file(ident: str) -> str:
+    """The file of a mission's record in a batch folder, relative to it: ``plans/<digest>.json``.
+
+    Named by a digest of the id, never by the id itself: an id is the user's text
+    (spaces, dots, 64 characters of anything printable) and no file name should be.
+    The id is inside the record, and ``summary.json`` lists each mission's file.
+
+    >>> mission_file("dock-run")
+    'plans/21ba97d1b32bee7f.json'
+    """
+    return f"plans/{hashlib.sha256(ident.encode()).hexdigest()[:16]}.json"
+
+
+def load_fleet(path: str | Path, admission: Admission = LOCAL) -> Fleet:
     """Read and validate a fleet file (YAML or JSON); every error is collected, not just the first.
 
     Raises:
@@ -142,10 +190,10 @@ def load_fleet(path: str | Path) -> Fleet:
     src = str(path)
     raw = read_bytes(path, InvalidRequestError)
     doc = parse_text(raw, "yaml", InvalidRequestError, source=src, label="YAML/JSON")
-    return fleet_from_doc(doc, src, path.parent)
+    return fleet_from_doc(doc, src, path.parent, admission)
 
 
-def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | None = None) -> Fleet:
+def fleet_from_doc(doc: Any, src: str, folder: Path | None, admission: Admission = LOCAL) -> Fleet:
     """Validate a parsed fleet document; every error is collected, not just the first.
 
     Args:
@@ -153,33 +201,38 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
         src: Named in messages.
         folder: Where relative map and train paths are read from; ``None`` (over
             HTTP) allows only bundled maps and inline train specs.
-        max_missions: Most missions accepted (checked before any is read).
+        admission: The limits every mission is admitted under (the server's own:
+            the same time limits and trains as ``POST /plan``), and the most missions
+            (checked before any is read).
 
     Raises:
         FleetError: naming each mission and field that is wrong.
     """
     if not isinstance(doc, dict):
         raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)
-    if (
-        max_missions is not None
-        and isinstance(doc.get("missions"), list)
-        and len(doc["missions"]) > max_missions
-    ):
-        raise FleetError(
-            src, [f"missions: {len(doc['missions'])} missions, over the limit of {max_missions}"]
-        )
-    problems: list[str] = []
+    most = admission.max_missions
+    for part in ("missions", "trains"):
+        # Sizes first, before any of the work they would cause.
+        if most is not None and isinstance(doc.get(part), list | dict) and len(doc[part]) > most:
+            raise FleetError(src, [Problem(part, f"{len(doc[part])} {part}, over the limit of {most}")])
+    problems: list[Problem] = []
     problems.extend(_unknown_keys(doc, _FLEET_KEYS, ""))
     map_ref: MapRef | None = None
-    map_name = str(doc.get("map", ""))
-    if not map_name:
-        problems.append("map: is required (a bundled name or a path)")
+    raw_map = doc.get("map", "")
+    map_name = raw_map if isinstance(raw_map, str) else ""
+    if not isinstance(raw_map, str):
+        problems.append(Problem("map", f"must be a bundled map's name or a path, got {shown(raw_map)}"))
+    elif not map_name:
+        problems.append(Problem("map", "is required (a bundled name or a path)"))
     elif any(b.name == map_name for b in BUNDLED):
         map_ref = BundledMap(map_name)
     elif folder is None:
         problems.append(
-            "map: over HTTP a fleet's map must be a bundled one"
-            + suggest(map_name, [b.name for b in BUNDLED])
+            Problem(
+                "map",
+                "over HTTP a fleet's map must be a bundled one"
+                + suggest(map_name, [b.name for b in BUNDLED]),
+            )
         )
     else:
         map_path = (folder / map_name).resolve()
@@ -187,35 +240,43 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
             load_map(map_path)
             map_ref = MapFile(str(map_path))
         except InvalidInputError as exc:
-            problems.append(f"map: {exc}")
+            problems.append(Problem("map", str(exc)))
     trains: dict[str, Train] = {}
+    names: set[str] = set()  # every valid train name, whether its spec is valid or not
     raw_trains = doc.get("trains")
     if not isinstance(raw_trains, dict) or not raw_trains:
-        problems.append("trains: must map names to train files or inline specs")
+        problems.append(Problem("trains", "must map names to train files or inline specs"))
         raw_trains = {}
-    for name, spec in raw_trains.items():
+    for i, (name, spec) in enumerate(raw_trains.items()):
+        try:
+            check_label(name, "trains")
+        except InvalidInputError as exc:
+            problems.append(Problem("trains", f"name {i + 1}: {exc.problem}"))
+            continue
+        names.add(name)
+        where = f"trains.{name}"
         if isinstance(spec, str) and folder is None:
-            problems.append(f"trains.{name}: over HTTP a train must be an inline spec, not a file name")
+            problems.append(Problem(where, "over HTTP a train must be an inline spec, not a file name"))
             continue
         try:
-            train = (
-                load_train(folder / spec)
-                if isinstance(spec, str) and folder is not None
-                else train_from_mapping(spec, source=f"trains.{name}")
-            )
-            trains[str(name)] = train
+            if isinstance(spec, str) and folder is not None:
+                trains[name] = load_train(folder / spec, max_trailers=admission.max_trailers)
+            else:
+                trains[name] = admission.train(spec)
         except InvalidInputError as exc:
-            problems.append(f"trains.{name}: {exc}")
+            problems.append(_field_of(where, exc) if exc.source is None else Problem(where, str(exc)))
     defaults = doc.get("defaults") or {}
     if not isinstance(defaults, dict):
-        problems.append(f"defaults: must be a mapping of options ({', '.join(sorted(_OPTION_KEYS))})")
+        problems.append(
+            Problem("defaults", f"must be a mapping of options ({', '.join(sorted(_OPTION_KEYS))})")
+        )
         defaults = {}
     elif set(defaults) - _OPTION_KEYS:
         problems.extend(_unknown_keys(defaults, _OPTION_KEYS, "defaults"))
         defaults = {}
     missions = doc.get("missions")
     if not isinstance(missions, list) or not missions:
-        problems.append("missions: must be a non-empty list")
+        problems.append(Problem("missions", "must be a non-empty list"))
         missions = []
     margin = _seconds(
         doc.get("time_margin_s", DEFAULT_TIME_MARGIN_S), "time_margin_s", MAX_TIME_MARGIN_S, problems
@@ -225,29 +286,31 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
     for i, m in enumerate(missions):
         where = f"missions[{i}]"
         if not isinstance(m, dict):
-            problems.append(f"{where}: must be a mapping")
+            problems.append(Problem(where, "must be a mapping"))
             continue
-        ident = m.get("id")
-        if not isinstance(ident, str) or not ident or "/" in ident or ident.startswith("."):
-            problems.append(f"{where}.id: must be a non-empty name without '/', got {ident!r}")
+        try:
+            ident = check_label(m.get("id"), f"{where}.id")
+        except InvalidInputError as exc:
+            problems.append(Problem(exc.field, exc.problem))
             continue
         where = f"mission {ident}"
         if ident in seen:
-            problems.append(f"{where}: duplicate id")
+            problems.append(Problem(where, "duplicate id"))
             continue
         seen.add(ident)
         problems.extend(_unknown_keys(m, _MISSION_KEYS, where))
-        if m.get("train") not in trains:
-            if str(m.get("train")) not in raw_trains:
+        ref = m.get("train")
+        if not isinstance(ref, str) or ref not in trains:
+            if not isinstance(ref, str) or ref not in names:  # a known train with a bad spec: said above
                 problems.append(
-                    f"{where}.train: unknown train {m.get('train')!r}{suggest(m.get('train'), raw_trains)}"
+                    Problem(f"{where}.train", f"unknown train {shown(ref)}{suggest(str(ref)[:200], names)}")
                 )
             continue
         start = _pose(m.get("start"), f"{where}.start", problems)
         goal = _pose(m.get("goal"), f"{where}.goal", problems)
         own = m.get("options") or {}
         if not isinstance(own, dict):
-            problems.append(f"{where}.options: must be a mapping")
+            problems.append(Problem(f"{where}.options", "must be a mapping"))
             continue
         opts = {**defaults, **own}
         if set(opts) - _OPTION_KEYS:
@@ -257,22 +320,29 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
         priority = m.get("priority", i)
         if isinstance(priority, bool) or not isinstance(priority, int) or not -(10**6) <= priority <= 10**6:
             problems.append(
-                f"{where}.priority: must be an integer in ±1000000 (lower goes first), got {priority!r}"
+                Problem(
+                    f"{where}.priority",
+                    f"must be an integer in ±1000000 (lower goes first), got {shown(priority)}",
+                )
             )
             continue
         if start is None or goal is None or depart is None or map_ref is None:
             continue
         try:
-            goal_kw, options = split_settings(opts, field=f"{where}.options")
+            # The same admission as POST /plan: the server's time limits, default and maximum.
+            goal_kw, options = admission.options(opts)
             job = PlanJob(
                 map_ref,
-                trains[m["train"]],
+                trains[ref],
                 Start(start[0], start[1], start[2]),
                 Goal(goal[0], goal[1], goal[2], **goal_kw),
                 options,
             )
-        except (InvalidInputError, TypeError) as exc:
-            problems.append(f"{where}: {exc}")
+        except InvalidInputError as exc:
+            problems.append(_field_of(where, exc))
+            continue
+        except TypeError:  # a goal setting of the wrong type that Goal's own checks did not reach
+            problems.append(Problem(f"{where}.options", "has a value of the wrong type"))
             continue
         built.append(Mission(ident, job, depart, priority))
     if problems or margin is None:
@@ -280,9 +350,9 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, max_missions: int | 
     return Fleet(src, map_name, tuple(built), margin)
 
 
-def _seconds(value: Any, where: str, most: float, problems: list[str]) -> float | None:
+def _seconds(value: Any, where: str, most: float, problems: list[Problem]) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= most:
-        problems.append(f"{where}: must be a number of seconds in [0, {most:g}], got {value!r}")
+        problems.append(Problem(where, f"must be a number of seconds in [0, {most:g}], got {shown(value)}"))
         return None
     return float(value)
 
@@ -305,7 +375,7 @@ def atomic_write(path: Path, text: str) -> None:
 
 
 def result_record(ident: str, digest: str, outcome: JobOutcome) -> dict[str, Any]:
-    """A mission's record for ``plans/<id>.json``: its plan, or its error, with its input hash."""
+    """A mission's record for :func:`mission_file`: its id, its plan or its error, and its input hash."""
     if outcome.document is not None:
         return {"id": ident, "input_hash": digest, "plan": outcome.document}
     assert outcome.error is not None  # invalid or failed: a cancelled mission has no record
@@ -397,10 +467,11 @@ def run_batch(
     digests = {m.id: m.job.input_hash(map_hash) for m in fleet.missions}
     todo = []
     for ident, job in fleet.jobs:
-        f = plans_dir / f"{ident}.json"
+        f = out / mission_file(ident)
         if f.exists():
             try:
-                if json.loads(f.read_text()).get("input_hash") == digests[ident]:
+                kept = json.loads(f.read_text())
+                if kept.get("id") == ident and kept.get("input_hash") == digests[ident]:
                     continue
             except (json.JSONDecodeError, OSError):
                 pass
@@ -412,7 +483,7 @@ def run_batch(
         if outcome.status == "cancelled":
             continue  # nothing planned: no record, the mission stays pending
         record = result_record(ident, digests[ident], outcome)
-        atomic_write(plans_dir / f"{ident}.json", json.dumps(record))
+        atomic_write(out / mission_file(ident), json.dumps(record))
         ok = _solved(record)
         solved += ok
         failed += not ok
@@ -440,10 +511,9 @@ def write_outputs(
     Missions whose record is not written yet count as ``pending``, so the
     server can call this after every mission and show the summary as it grows.
     """
-    plans_dir = out / "plans"
     records = []
     for ident, _ in fleet.jobs:
-        f = plans_dir / f"{ident}.json"
+        f = out / mission_file(ident)
         records.append(json.loads(f.read_text()) if f.exists() else {"id": ident, "pending": True})
     overlaps = mission_conflicts(records)
     margin = fleet.time_margin_s if options.time_margin is None else options.time_margin
@@ -473,7 +543,7 @@ def _orders(records: list[dict[str, Any]], orders_dir: Path, version: str) -> No
     for rec in records:
         if _solved(rec):
             order = order_from_plan(rec["plan"], version, order_id=rec["id"])
-            atomic_write(orders_dir / f"{rec['id']}.json", json.dumps(order))
+            atomic_write(orders_dir / Path(mission_file(rec["id"])).name, json.dumps(order))
 
 
 def mission_conflicts(records: list[dict[str, Any]]) -> list[tuple[str, str, Any]]:
@@ -554,6 +624,7 @@ def _summarise(
     for k, rec in enumerate(records):
         row: dict[str, Any] = {
             "id": rec["id"],
+            "file": mission_file(rec["id"]),
             "depart_at": round(schedule["depart_at"][k], 3),
             "delay_s": schedule["delay_s"][k],
             "arrive_at": schedule["arrive_at"][k],
@@ -616,6 +687,7 @@ def _csv(rows: list[dict[str, Any]]) -> str:
             "duration_s",
             "corridor_width_m",
             "error",
+            "file",
         ],
     )
     w.writeheader()
@@ -648,7 +720,7 @@ def _pictures(
         if "plan" not in rec:
             continue
         plan = plan_from_dict(rec["plan"])
-        render_plan(grid_map, plan, out / "plans" / f"{ident}.png", title=ident)
+        render_plan(grid_map, plan, (out / mission_file(ident)).with_suffix(".png"), title=ident)
         if plan.status == "solved":
             plans.append((ident, plan))
     render_corridors(grid_map, plans, out / "corridors.png", overlaps)

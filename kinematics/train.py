@@ -17,7 +17,8 @@ from typing import Any, Literal
 import numpy as np
 
 from trailerplan._parse import parse_text, read_bytes
-from trailerplan.errors import InvalidTrainError, closest, suggest
+from trailerplan.errors import MAX_LABEL, InvalidTrainError, check_label, closest, shown
+from trailerplan.errors import unknown as unknown_key
 
 __all__ = [
     "DEFAULT_MAX_HITCH_ANGLE",
@@ -39,10 +40,10 @@ __all__ = [
 ]
 
 HITCH_TYPES = ("off_axle", "on_axle", "three_point")
-# Ranges every spec obeys: lengths from 1 mm to 100 m, names of at most 200 characters.
+# Ranges every spec obeys: lengths from 1 mm to 100 m, names of 1 to 64 printable characters.
 MIN_LENGTH = 0.001
 MAX_LENGTH = 100.0
-MAX_NAME = 200
+MAX_NAME = MAX_LABEL
 MAX_TRAILERS = 64
 TRACTOR_KINDS = ("car", "differential")
 DEFAULT_MAX_HITCH_ANGLE = math.pi / 2
@@ -229,7 +230,7 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
     value = d[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InvalidTrainError(
-            f"must be a number, got {_show(value)}", field=f"{where}.{key}", source=source
+            f"must be a number, got {shown(value)}", field=f"{where}.{key}", source=source
         )
     try:
         value = float(value)
@@ -246,11 +247,6 @@ def _number(d: Mapping[str, Any], key: str, where: str, source: str | None, **kw
     return value
 
 
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 def _close(value: Any, choices: tuple[str, ...]) -> str:
     match = closest(value, choices)
     return f"; did you mean {match!r}?" if match else ""
@@ -262,7 +258,7 @@ def _check_keys(d: Any, allowed: set[str], where: str, source: str | None) -> Ma
     unknown = sorted(map(str, set(d) - allowed))
     if unknown:
         raise InvalidTrainError(
-            f"unknown key {unknown[0]!r}{suggest(unknown[0], allowed)}"
+            unknown_key("key", unknown[0], allowed)
             + (f" (and {len(unknown) - 1} more unknown)" if len(unknown) > 1 else ""),
             field=where,
             source=source,
@@ -321,20 +317,25 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
     kind = tr.get("kind", "car")
     if kind not in TRACTOR_KINDS:
         raise InvalidTrainError(
-            f"must be one of {', '.join(TRACTOR_KINDS)}, got {kind!r}{_close(kind, TRACTOR_KINDS)}",
+            f"must be one of {', '.join(TRACTOR_KINDS)}, got {shown(kind)}{_close(kind, TRACTOR_KINDS)}",
             field="tractor.kind",
             source=source,
         )
     radius = _number(tr, "min_turning_radius", "tractor", source, default=0.0)
-    if kind == "car" and radius <= 0:
+    # Lengths start at 1 mm, this one too: a radius of 1e-9 m is a turn in place in all but
+    # name, and its curvature (1e9 per metre) overflows every bound the planner derives from it.
+    # A differential tractor may also give 0, its way of saying it turns in place.
+    if kind == "car" and radius < MIN_LENGTH:
         raise InvalidTrainError(
-            f"must be positive for a car tractor, got {radius}",
+            f"must be at least {MIN_LENGTH} m (1 mm) for a car tractor, got {radius:g}",
             field="tractor.min_turning_radius",
             source=source,
         )
-    if radius < 0:
+    if radius != 0 and radius < MIN_LENGTH:
         raise InvalidTrainError(
-            f"must not be negative, got {radius}", field="tractor.min_turning_radius", source=source
+            f"must be 0 (turning in place) or at least {MIN_LENGTH} m (1 mm), got {radius:g}",
+            field="tractor.min_turning_radius",
+            source=source,
         )
     tractor = Tractor(
         kind=kind,
@@ -357,7 +358,7 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
         hitch = t.get("hitch")
         if hitch not in HITCH_TYPES:
             raise InvalidTrainError(
-                f"must be one of {', '.join(HITCH_TYPES)}, got {hitch!r}{_close(hitch, HITCH_TYPES)}",
+                f"must be one of {', '.join(HITCH_TYPES)}, got {shown(hitch)}{_close(hitch, HITCH_TYPES)}",
                 field=f"{where}.hitch",
                 source=source,
             )
@@ -409,17 +410,9 @@ def train_from_mapping(spec: Any, source: str | None = None, max_trailers: int =
                 max_speed=speed,
             )
         )
-    name = spec.get("name", "")
-    if not isinstance(name, str):
-        raise InvalidTrainError("must be a string", field="name", source=source)
-    if len(name) > MAX_NAME:
-        raise InvalidTrainError(
-            f"must be at most {MAX_NAME} characters, got {len(name)}", field="name", source=source
-        )
-    try:
-        name.encode("utf-8")
-    except UnicodeEncodeError:  # a lone surrogate, which no JSON answer could carry
-        raise InvalidTrainError("is not valid Unicode text", field="name", source=source) from None
+    # Optional; given, it is a label like every other name (a lone surrogate, which no JSON
+    # answer and no SQLite row could carry, is refused here).
+    name = check_label(spec["name"], "name", error=InvalidTrainError, source=source) if "name" in spec else ""
     return Train(tractor=tractor, trailers=tuple(trailers), name=name)
 
 
@@ -452,8 +445,8 @@ def train_to_mapping(train: Train) -> dict[str, Any]:
     return out
 
 
-def load_train(path: str | Path) -> Train:
-    """Load a train spec from a YAML or JSON file.
+def load_train(path: str | Path, max_trailers: int = MAX_TRAILERS) -> Train:
+    """Load a train spec from a YAML or JSON file (of at most ``max_trailers`` trailers).
 
     Raises:
         InvalidTrainError: unreadable file, bad syntax, or an invalid field.
@@ -463,4 +456,4 @@ def load_train(path: str | Path) -> Train:
     # YAML reads JSON too, but JSON's own parser gives JSON's messages for a .json file.
     fmt: Literal["json", "yaml"] = "json" if path.suffix.lower() == ".json" else "yaml"
     spec = parse_text(raw, fmt, InvalidTrainError, source=str(path), label="YAML/JSON")
-    return train_from_mapping(spec, source=str(path))
+    return train_from_mapping(spec, source=str(path), max_trailers=max_trailers)

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any, Literal
 
-from trailerplan.errors import InvalidRequestError, suggest
+from trailerplan.errors import InvalidRequestError, shown, unknown
 
 __all__ = [
     "DEFAULT_GOAL_TOLERANCE_XY",
@@ -52,7 +52,7 @@ PLANNERS = ("rrt", "kpiece", "control-rrt", "control-kpiece")
 
 def _finite(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InvalidRequestError(f"must be a finite number, got {value!r}", field=name)
+        raise InvalidRequestError(f"must be a finite number, got {shown(value)}", field=name)
     return float(value)
 
 
@@ -176,19 +176,17 @@ class PlanOptions:
     def __post_init__(self) -> None:
         if not isinstance(self.smooth_curvature, bool):
             raise InvalidRequestError(
-                f"must be true or false, got {self.smooth_curvature!r}", field="options.smooth_curvature"
+                f"must be true or false, got {shown(self.smooth_curvature)}", field="options.smooth_curvature"
             )
         if self.planner not in PLANNERS:
-            raise InvalidRequestError(
-                f"unknown planner {self.planner!r}{suggest(self.planner, PLANNERS)}", field="options.planner"
-            )
+            raise InvalidRequestError(unknown("planner", self.planner, PLANNERS), field="options.planner")
         for name, (low, high, low_allowed) in OPTION_RANGES.items():
             where = f"options.{name}"
             v = getattr(self, name)
             if name in _INTEGER_OPTIONS:
                 if isinstance(v, bool) or not isinstance(v, int) or v < low:
                     kind = "a positive" if low == 1 else "a non-negative"
-                    raise InvalidRequestError(f"must be {kind} integer, got {v!r}", field=where)
+                    raise InvalidRequestError(f"must be {kind} integer, got {shown(v)}", field=where)
             else:
                 v = _finite(where, v)
                 if v < low or (v == low and not low_allowed):
@@ -282,7 +280,6 @@ def split_settings(
     known = _SETTING_NAMES + (tuple(f.name for f in fields(PlanOptions)) if every_option else ())
     for key in values:
         if key not in known:
-            hint = suggest(key, sorted(set(known)))
-            raise InvalidRequestError(f"unknown option {key!r}{hint}", field=field)
+            raise InvalidRequestError(unknown("option", key, sorted(set(known))), field=field)
     goal_kw = {k: v for k, v in values.items() if k in _GOAL_SETTINGS}
     return goal_kw, PlanOptions(**{k: v for k, v in values.items() if k not in _GOAL_SETTINGS})

@@ -16,9 +16,9 @@ from typing import Annotated, Any
 from fastapi import Depends, Request
 from fastapi.concurrency import run_in_threadpool
 
-from trailerplan.errors import InvalidRequestError, InvalidTrainError
+from trailerplan.errors import InvalidRequestError, InvalidTrainError, check_label
 from trailerplan.fleet.jobs import PlanJob
-from trailerplan.kinematics.train import Train, train_from_mapping
+from trailerplan.kinematics.train import Train
 from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
@@ -27,10 +27,19 @@ from trailerplan.service.errors import Conflict, QueueFull, Unauthorized
 from trailerplan.service.pool import ClusterPool, PlanningPool
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
 from trailerplan.service.settings import Settings
-from trailerplan.service.storage import NotFound, Store
+from trailerplan.service.storage import NotFound, StorageFull, Store
 from trailerplan.service.tasks import TaskRegistry
 
-__all__ = ["Answered", "Runtime", "RuntimeDep", "get_runtime", "idempotent", "require_api_key"]
+__all__ = [
+    "Answered",
+    "Runtime",
+    "RuntimeDep",
+    "Slots",
+    "Ticket",
+    "get_runtime",
+    "idempotent",
+    "require_api_key",
+]
 
 # Longest Idempotency-Key accepted.
 MAX_KEY = 200
@@ -48,27 +57,85 @@ class Answered(Exception):
         super().__init__("answered")
 
 
+class Ticket:
+    """Places held in the planning queue; :meth:`release` gives them back (once)."""
+
+    def __init__(self, slots: Slots, count: int):
+        self._slots = slots
+        self.count = count
+
+    def release(self) -> None:
+        """Give the places back (a second call does nothing)."""
+        self._slots.used -= self.count
+        self.count = 0
+
+
+class Slots:
+    """The one bounded planning queue: every plan, job and batch mission waiting or running holds a place.
+
+    Taking places never waits: when they are not free the request is refused at
+    once (:class:`QueueFull`, a 503 with ``Retry-After``). Used only on the event
+    loop's thread, so taking is atomic: nothing awaits between the check and the count.
+    """
+
+    def __init__(self, size: int):
+        self.size = size
+        self.used = 0
+
+    def take(self, count: int = 1) -> Ticket:
+        """Hold ``count`` places.
+
+        Raises:
+            QueueFull: fewer than ``count`` places are free.
+        """
+        if self.used + count > self.size:
+            raise QueueFull(
+                f"{self.used} plans and batch missions are queued or running "
+                f"(limit {self.size}); this needs {count}"
+            )
+        self.used += count
+        return Ticket(self, count)
+
+
 class Runtime:
     """What the app builds at start-up and tears down at shutdown."""
 
     def __init__(self, settings: Settings):
         self.settings = settings
+        self.admission = settings.admission()
         self.limits = MapLimits(
             max_cells=settings.max_map_cells,
             max_features=settings.max_map_features,
             max_vertices=settings.max_map_vertices,
         )
-        self.store = Store(settings.sqlite_path())
+        self.store = Store(settings.sqlite_path(), min_free_bytes=settings.min_free_mb * 1024 * 1024)
         self.pool: PlanningPool | ClusterPool = (
             ClusterPool(settings.cluster)
             if settings.cluster
             else PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
         )
         self.manager = multiprocessing.get_context("spawn").Manager()
-        self.in_flight = 0
+        self.slots = Slots(settings.queue_size)
         self.tasks = TaskRegistry(settings.max_jobs)
         self._key = settings.api_key.encode() if settings.api_key is not None else None
         self._bundled: list[dict[str, Any]] | None = None
+
+    @property
+    def in_flight(self) -> int:
+        """Plans, jobs and batch missions waiting or running (what ``/health`` shows)."""
+        return self.slots.used
+
+    def require_space(self) -> None:
+        """Refuse a write at once while the data dir is low on space, before any work for it.
+
+        Raises:
+            StorageFull: under ``min_free_mb`` free (507).
+        """
+        if self.store.disk_low():
+            raise StorageFull(
+                f"the server's disk is full (under {self.settings.min_free_mb} MiB free); "
+                "delete stored plans or maps, or retry later"
+            )
 
     def bundled_summaries(self) -> list[dict[str, Any]]:
         """Summaries of the bundled maps (loaded once, on first use)."""
@@ -113,35 +180,29 @@ class Runtime:
         """
         spec = raw
         if set(raw) == {"id"}:
-            if not isinstance(raw["id"], str):
-                raise InvalidRequestError("must be a string", field="train.id")
-            spec = self.store.train(raw["id"])
+            spec = self.store.train(check_label(raw["id"], "train.id"))
         try:
-            return train_from_mapping(spec, max_trailers=self.settings.max_trailers)
+            return self.admission.train(spec)
         except InvalidTrainError as exc:
             # Named by its path in the request body, as every other field of a request is.
             field = f"train.{exc.field}" if exc.field else "train"
             raise InvalidTrainError(exc.problem, field=field) from None
 
-    def job_for(self, req: PlanRequest) -> PlanJob:
-        """The worker job of a ``POST /plan`` or ``POST /jobs`` body, once there is room for it.
+    def job_for(self, req: PlanRequest) -> tuple[PlanJob, Ticket]:
+        """The worker job of a ``POST /plan`` or ``POST /jobs`` body, and its place in the queue.
+
+        Checked in this order: the body (422), the disk (507), the queue (503). The
+        caller releases the ticket when the job has ended.
 
         Raises:
             InvalidInputError: a field out of range (naming it).
             NotFound: an unknown map or train id.
-            QueueFull: every planning slot is taken.
+            StorageFull: no room to store the plan.
+            QueueFull: every planning place is taken.
         """
-        settings = self.settings
-        job = to_job(
-            req,
-            self.map_ref(req.map),
-            self.train(req.train),
-            settings.default_time_limit,
-            settings.max_time_limit,
-        )
-        if self.in_flight >= settings.queue_size:
-            raise QueueFull(f"{self.in_flight} plans are queued or running (limit {settings.queue_size})")
-        return job
+        job = to_job(req, self.map_ref(req.map), self.train(req.train), self.admission)
+        self.require_space()
+        return job, self.slots.take(1)
 
     async def store_plan(self, doc: dict[str, Any]) -> str:
         """Store a plan document (pruning old ones if a retention is set); returns its id."""

@@ -5,8 +5,10 @@ Every 4xx and 5xx body is ``{"detail": {"field": ..., "message": ...,
 errors), or ``{"detail": [ ... ]}`` with one such object per problem when a
 request body fails validation. ``field`` is a dotted path (``goal.yaw``,
 ``train.trailers[1].link_length``) or ``null`` when no field is at fault.
-Values from the request are never echoed (they may be NaN or a lone
-surrogate, which JSON cannot carry). A catch-all answers a JSON 500 with the
+Values from the request are never echoed whole (they may be 5 MB long, NaN or
+a lone surrogate, which JSON cannot carry): a message shows at most a value's
+type and a cut repr (:func:`trailerplan.errors.shown`). A full disk answers
+507, whatever write found it full. A catch-all answers a JSON 500 with the
 request id, and the log has the traceback under the same id.
 """
 
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sqlite3
 import uuid
 from typing import Any
 
@@ -24,7 +27,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from trailerplan.errors import ErrorInfo, InvalidInputError, error_info, http_status
 from trailerplan.service.pool import WorkerDied
-from trailerplan.service.storage import NotFound
+from trailerplan.service.storage import NotFound, StorageFull, is_disk_full
 from trailerplan.vda5050.mqtt import BrokerUnreachable
 
 __all__ = [
@@ -36,6 +39,7 @@ __all__ = [
     "input_error_body",
     "install_handlers",
     "request_id",
+    "safe_text",
 ]
 
 log = logging.getLogger("trailerplan.service")
@@ -72,15 +76,15 @@ def request_id(request: Request) -> str:
     return str(rid)
 
 
-def _safe(text: Any) -> str:
-    # A message must survive JSON encoding whatever the client sent.
+def safe_text(text: Any) -> str:
+    """A message that survives JSON encoding whatever the client sent (at most 2,000 characters)."""
     return str(text).encode("utf-8", "replace").decode("utf-8")[:2000]
 
 
 def error_body(message: str, field: str | None, rid: str, **extra: Any) -> dict[str, Any]:
     """``{"detail": {"field", "message", "request_id", ...}}``."""
-    detail = {"field": field, "message": _safe(message), "request_id": rid}
-    detail.update({k: (_safe(v) if isinstance(v, str) else v) for k, v in extra.items() if v is not None})
+    detail = {"field": field, "message": safe_text(message), "request_id": rid}
+    detail.update({k: (safe_text(v) if isinstance(v, str) else v) for k, v in extra.items() if v is not None})
     return {"detail": detail}
 
 
@@ -109,7 +113,7 @@ def _validation_message(err: dict[str, Any]) -> str:
 
 
 def install_handlers(app: FastAPI) -> None:
-    """Map every error to its status and the one shape: 422, 404, 403, 401, 409, 413, 503, 500."""
+    """Map every error to its status and the one shape: 422, 404, 403, 401, 409, 413, 503, 507, 500."""
 
     def answer(
         request: Request, status: int, message: str, field: str | None = None, **kw: Any
@@ -127,7 +131,7 @@ def install_handlers(app: FastAPI) -> None:
         items = [
             {
                 "field": _loc(tuple(e.get("loc", ()))),
-                "message": _safe(_validation_message(e)),
+                "message": safe_text(_validation_message(e)),
                 "request_id": rid,
             }
             for e in exc.errors()
@@ -179,3 +183,14 @@ def install_handlers(app: FastAPI) -> None:
         rid = request_id(request)
         log.exception("unhandled error in request %s", rid)
         return JSONResponse(error_body("internal error; the log has the details", None, rid), status_code=500)
+
+    async def _disk(request: Request, exc: Exception) -> JSONResponse:
+        if not is_disk_full(exc):
+            return await _crash(request, exc)
+        log.warning("request %s: the disk is full (%s)", request_id(request), type(exc).__name__)
+        given = exc.strerror if isinstance(exc, StorageFull) else None
+        return answer(request, 507, given or "the server's disk is full; nothing was stored")
+
+    # An OSError's text may carry a server path: only a full disk gets an answer of its own.
+    app.add_exception_handler(OSError, _disk)
+    app.add_exception_handler(sqlite3.Error, _disk)

@@ -1,27 +1,44 @@
-"""A supervised pool of planning worker processes.
+"""A supervised pool of planning worker processes, each watched on its own.
 
-``concurrent.futures`` marks a whole ``ProcessPoolExecutor`` broken when one
-worker dies (OOM kill, segfault in a native library, SIGKILL), and every later
-``submit`` fails. This wrapper notices, answers the requests that were in
-flight with :class:`WorkerDied` (a JSON 503 with ``Retry-After``), and builds
-a fresh pool. ``/health`` reads :attr:`PlanningPool.state`.
+The pool used to be a ``concurrent.futures.ProcessPoolExecutor``, which marks
+the whole pool broken when one worker dies (OOM kill, segfault in a native
+library, SIGKILL): every request in flight failed with it, those on the other
+workers and those not yet started too, and nothing ran until all workers were
+rebuilt (measured: two of two plans in flight got 503, 6 of 8 batch missions
+were lost, and the next plan succeeded 4.0-6.7 s after the kill).
+
+Here each worker is a process with its own pipe, driven by its own thread in
+the server. A request goes to the next free worker; the worker says
+``started`` when it has it, then sends the result. When a worker dies, its
+thread knows exactly what it held: a request it had started fails with
+:class:`WorkerDied` (a JSON 503 with ``Retry-After``: that request may be what
+killed it, so it is not run again), a request it had not started goes back to
+the front of the queue, and only that worker is replaced. The others go on
+with what they have. Requests wait in one queue in two classes, requests
+first and batch missions (``background``) after them, so that a plan waits at
+most for a worker to finish what it has, never behind a batch.
 
 Workers also guard themselves: each caps its own address space (the
 ``worker_memory_mb`` setting) and exits when the server process that started
-it is gone, so a killed server leaves no orphans.
+it is gone, so a killed server leaves no orphans. ``/health`` reads
+:attr:`PlanningPool.state`.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import itertools
 import logging
 import multiprocessing
 import os
+import queue
+import signal
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 from typing import Any
 
 from trailerplan.errors import InvalidRequestError
@@ -33,10 +50,16 @@ log = logging.getLogger("trailerplan.service")
 
 # How often an orphaned worker looks for its parent (s).
 _PARENT_POLL_S = 0.5
+# How often an idle worker's thread looks whether its process still lives (s).
+_IDLE_POLL_S = 0.25
+# Longest a new worker may take to start (imports, warm-up) before it is given up and replaced.
+_START_TIMEOUT_S = 300.0
+# Wait between attempts to start a worker that died while starting (s).
+_RESPAWN_BACKOFF_S = 1.0
 
 
 class WorkerDied(RuntimeError):
-    """The worker running a request died; the pool is being rebuilt. Retry shortly."""
+    """The worker running a request died; the pool replaces it. Retry shortly."""
 
 
 def _watch_parent(parent: int) -> None:
@@ -62,6 +85,8 @@ def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
     from trailerplan.fleet.jobs import init_worker
     from trailerplan.planner.plan import warm_up
 
+    # Ctrl-C in a terminal reaches the whole process group; the server stops its workers itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     guard_worker(memory_mb, parent)
     init_worker(limits)
     # Build the compiled kernels now, so that no request pays for them (about 9 s after
@@ -73,8 +98,212 @@ def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
         log.exception("worker %d: warm-up failed", os.getpid())
 
 
+def _serve(conn: Connection, limits: MapLimits, memory_mb: int | None, parent: int) -> None:
+    """A worker process: say ``ready``, then run each ``(fn, args)`` it is sent, one at a time."""
+    _init(limits, memory_mb, parent)
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            fn, args = conn.recv()
+        except EOFError:
+            os._exit(0)  # the server closed our pipe
+        except Exception as exc:  # arguments that do not unpickle here
+            conn.send(("started", None))
+            conn.send(("error", RuntimeError(f"the worker could not read the request: {type(exc).__name__}")))
+            continue
+        conn.send(("started", None))
+        reply: tuple[str, Any]
+        try:
+            reply = ("ok", fn(*args))
+        except MemoryError:
+            reply = ("memory", None)
+        except Exception as exc:
+            reply = ("error", exc)
+        try:
+            conn.send(reply)
+        except MemoryError:
+            conn.send(("memory", None))
+        except Exception as exc:  # a result or an exception that does not pickle
+            conn.send(("error", RuntimeError(f"the worker could not send its answer: {type(exc).__name__}")))
+
+
+@dataclass(eq=False)
+class _Request:
+    """One call waiting for a worker, and the future its caller awaits."""
+
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    loop: asyncio.AbstractEventLoop
+    future: asyncio.Future[Any]
+    background: bool
+    abandoned: bool = False  # the caller stopped waiting: skip it if not started
+    requeued: bool = False
+
+    def settle(self, kind: str, value: Any) -> None:
+        """Hand the outcome to the caller's event loop (from a worker's thread)."""
+
+        def done() -> None:
+            if self.future.done():
+                return
+            if kind == "ok":
+                self.future.set_result(value)
+            else:
+                self.future.set_exception(value)
+
+        with contextlib.suppress(RuntimeError):  # a closed loop: nobody waits any more
+            self.loop.call_soon_threadsafe(done)
+
+
+class _Queue:
+    """Requests by class (``background`` after the others), first come first served in each."""
+
+    def __init__(self) -> None:
+        self._q: queue.PriorityQueue[tuple[int, int, _Request | None]] = queue.PriorityQueue()
+        self._order = itertools.count()
+
+    def put(self, req: _Request | None, *, front: bool = False) -> None:
+        rank = -1 if req is None else int(req.background)  # a stop goes before anything else
+        # A request handed back by a dead worker goes first in its class: it was next already.
+        order = -next(self._order) if front else next(self._order)
+        self._q.put((rank, order, req))
+
+    def get(self, timeout: float) -> _Request | None:
+        """The next request; raises ``queue.Empty`` after ``timeout`` seconds."""
+        return self._q.get(timeout=timeout)[2]
+
+
+@dataclass(eq=False)
+class _Worker:
+    """One worker process, its pipe, and the server thread that drives it."""
+
+    pool: PlanningPool
+    index: int
+    proc: Any = None
+    conn: Connection | None = None
+    pid: int | None = None
+    ready: bool = False
+    started_once: bool = False
+    replacing: bool = False
+    thread: threading.Thread = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.thread = threading.Thread(target=self._drive, name=f"planning-worker-{self.index}", daemon=True)
+
+    def _start(self) -> bool:
+        """Start the process and wait for its ``ready``; ``False`` if it died or hung meanwhile."""
+        pool = self.pool
+        ours, theirs = pool.ctx.Pipe(duplex=True)
+        proc = pool.ctx.Process(
+            target=_serve,
+            args=(theirs, pool.limits, pool.memory_mb, os.getpid()),
+            name=f"trailerplan-worker-{self.index}",
+            daemon=True,
+        )
+        proc.start()
+        theirs.close()  # ours alone now: its end closes when the process dies, and recv sees EOF
+        self.proc, self.conn, self.pid = proc, ours, proc.pid
+        try:
+            if ours.poll(_START_TIMEOUT_S):
+                kind, _ = ours.recv()
+                if kind == "ready":
+                    self.ready = True
+                    return True
+        except (EOFError, OSError):
+            pass
+        self._reap()
+        return False
+
+    def _reap(self) -> None:
+        self.ready = False
+        if self.proc is not None:
+            if self.proc.is_alive():
+                self.proc.kill()
+            self.proc.join(timeout=5)
+        if self.conn is not None:
+            self.conn.close()
+        self.proc = self.conn = self.pid = None
+
+    def _drive(self) -> None:
+        pool = self.pool
+        while not pool.closing.is_set():
+            if not self._start():
+                if not pool.closing.is_set():
+                    log.error("planning worker %d died while starting; starting another", self.index)
+                    self._count_restart()
+                    time.sleep(_RESPAWN_BACKOFF_S)
+                continue
+            self.started_once = True
+            if self.replacing:
+                log.warning("planning worker %d replaced (pid %s)", self.index, self.pid)
+                self.replacing = False
+            if not self._serve_requests():
+                break  # the pool is closing
+            # The worker died: replace it (the request it ran has been answered already).
+            self._count_restart()
+            self._reap()
+        self._reap()
+
+    def _count_restart(self) -> None:
+        self.replacing = True
+        with self.pool.counting:
+            self.pool.restarts += 1
+
+    def _serve_requests(self) -> bool:
+        """Run requests until the worker dies (``True``) or the pool closes (``False``)."""
+        pool = self.pool
+        assert self.conn is not None and self.proc is not None
+        while True:
+            try:
+                req = pool.queue.get(_IDLE_POLL_S)
+            except queue.Empty:
+                if not self.proc.is_alive() and not pool.closing.is_set():
+                    log.error("planning worker %d (pid %s) died while idle", self.index, self.pid)
+                    return True
+                continue
+            if req is None:
+                return False
+            if req.abandoned:
+                continue
+            started = False
+            try:
+                self.conn.send((req.fn, req.args))
+                kind, value = self.conn.recv()
+                if kind == "started":
+                    started = True
+                    kind, value = self.conn.recv()
+            except (EOFError, OSError):
+                if pool.closing.is_set():  # stopped by shutdown, not dead
+                    req.settle("error", WorkerDied("the server is shutting down"))
+                    return False
+                self._died(req, started)
+                return True
+            except Exception as exc:  # arguments that do not pickle, an answer that does not unpickle
+                req.settle("error", exc)
+                continue
+            if kind == "ok":
+                req.settle("ok", value)
+            elif kind == "memory":
+                req.settle("error", MemoryError())
+            else:
+                req.settle("error", value)
+
+    def _died(self, req: _Request, started: bool) -> None:
+        if started or req.requeued:
+            log.error(
+                "planning worker %d (pid %s) died running a request; replacing it", self.index, self.pid
+            )
+            req.settle("error", WorkerDied("the planning worker died while running this request; retry"))
+        else:
+            # It died before it took the request: another worker runs it, once.
+            log.error(
+                "planning worker %d (pid %s) died; its next request goes to another", self.index, self.pid
+            )
+            req.requeued = True
+            self.pool.queue.put(req, front=True)
+
+
 class PlanningPool:
-    """A process pool that replaces itself when a worker dies.
+    """Worker processes, each replaced on its own when it dies.
 
     Args:
         workers: Worker processes.
@@ -84,73 +313,66 @@ class PlanningPool:
 
     def __init__(self, workers: int, limits: MapLimits, memory_mb: int | None):
         self.workers = workers
-        self._limits = limits
-        self._memory_mb = memory_mb
-        self._ctx = multiprocessing.get_context("spawn")
+        self.limits = limits
+        self.memory_mb = memory_mb
+        self.ctx = multiprocessing.get_context("spawn")
         self.restarts = 0
-        self._rebuilding = False
-        self._pool = self._new()
-
-    def _new(self) -> ProcessPoolExecutor:
-        pool = ProcessPoolExecutor(
-            self.workers,
-            mp_context=self._ctx,
-            initializer=_init,
-            initargs=(self._limits, self._memory_mb, os.getpid()),
-        )
-        for _ in range(self.workers):  # start the workers now, not on the first requests
-            pool.submit(int)
-        return pool
+        self.counting = threading.Lock()
+        self.queue = _Queue()
+        self.closing = threading.Event()
+        self._workers = [_Worker(self, i) for i in range(workers)]
+        for w in self._workers:  # start the workers now, not on the first requests
+            w.thread.start()
 
     @property
     def state(self) -> str:
-        """``ok``, or ``rebuilding`` while a broken pool is being replaced."""
-        return "rebuilding" if self._rebuilding else "ok"
+        """``ok``; ``starting`` till each worker has warmed up; ``rebuilding`` while one is replaced."""
+        if any(w.replacing for w in self._workers):
+            return "rebuilding"
+        return "ok" if all(w.started_once for w in self._workers) else "starting"
 
     def pids(self) -> list[int]:
-        """Process ids of the live workers (for operators and for crash tests)."""
-        procs = getattr(self._pool, "_processes", None) or {}
-        return sorted(int(p) for p in procs)
+        """Process ids of the live workers, ready or still starting (for operators and crash tests)."""
+        return sorted(w.pid for w in self._workers if w.pid is not None)
 
-    async def run(self, fn: Callable[..., Any], *args: Any) -> Any:
+    async def run(self, fn: Callable[..., Any], *args: Any, background: bool = False) -> Any:
         """Run ``fn(*args)`` in a worker and await its result.
 
+        Args:
+            fn: A module-level function (it is pickled by name).
+            *args: Its arguments (pickled; manager proxies work).
+            background: Queue behind every other request (batch missions).
+
         Raises:
-            WorkerDied: the worker died (the pool is rebuilt before this returns).
+            WorkerDied: the worker running it died (it is replaced; the request is not run again).
             InvalidRequestError: the request needed more memory than the worker's cap.
         """
-        pool = self._pool
+        loop = asyncio.get_running_loop()
+        req = _Request(fn, args, loop, loop.create_future(), background)
+        self.queue.put(req)
         try:
-            return await asyncio.wrap_future(pool.submit(fn, *args))
-        except BrokenProcessPool:
-            await self._replace(pool)
-            raise WorkerDied("the planning worker died while running this request; retry") from None
+            return await req.future
         except MemoryError:
             # The worker's address-space cap stopped this request; the worker itself lives on.
             raise InvalidRequestError(
-                f"needs more memory than a worker may use ({self._memory_mb} MiB: "
+                f"needs more memory than a worker may use ({self.memory_mb} MiB: "
                 "TRAILERPLAN_WORKER_MEMORY_MB)",
                 field="body",
             ) from None
-
-    async def _replace(self, broken: ProcessPoolExecutor) -> None:
-        if broken is not self._pool or self._rebuilding:
-            return  # another request already replaced it
-        self._rebuilding = True
-        self.restarts += 1
-        log.error("planning pool broken (a worker died); rebuilding (restart %d)", self.restarts)
-        try:
-            broken.shutdown(wait=False, cancel_futures=True)
-            fresh = self._new()
-            # Start the workers now, off the event loop, so the next request finds them ready.
-            await asyncio.get_running_loop().run_in_executor(None, lambda: fresh.submit(int).result())
-            self._pool = fresh
-        finally:
-            self._rebuilding = False
+        except asyncio.CancelledError:
+            req.abandoned = True  # not started yet: no worker takes it; started: its answer is dropped
+            raise
 
     def shutdown(self) -> None:
         """Stop every worker."""
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        self.closing.set()
+        for _ in self._workers:
+            self.queue.put(None)
+        for w in self._workers:
+            if w.proc is not None and w.proc.is_alive():
+                w.proc.kill()
+        for w in self._workers:
+            w.thread.join(timeout=5)
 
 
 class ClusterPool:
@@ -177,8 +399,8 @@ class ClusterPool:
         """The cluster's workers are not this machine's processes: none to list."""
         return []
 
-    async def run(self, fn: Callable[..., Any], *args: Any) -> Any:
-        """Run ``fn(*args)`` on a cluster worker and await its result.
+    async def run(self, fn: Callable[..., Any], *args: Any, background: bool = False) -> Any:
+        """Run ``fn(*args)`` on a cluster worker and await its result (``background``: the cluster orders).
 
         Raises:
             WorkerDied: the cluster lost the task's worker.

@@ -6,11 +6,12 @@ frozen domain values (a :class:`~trailerplan.fleet.jobs.PlanJob`) here, once.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
-from trailerplan.errors import InvalidRequestError
+from trailerplan.errors import MAX_LABEL, InvalidInputError, check_label
+from trailerplan.fleet.admission import Admission
 from trailerplan.fleet.jobs import PlanJob
 from trailerplan.kinematics.train import Train
 from trailerplan.maps import refs as maprefs
@@ -30,11 +31,13 @@ from trailerplan.planner.problem import (
 __all__ = [
     "ERROR_RESPONSES",
     "CorridorOut",
+    "DiskOut",
     "ErrorBody",
     "ErrorDetail",
     "FeatureCollectionOut",
     "GoalIn",
     "HealthOut",
+    "Label",
     "MapListOut",
     "MapOut",
     "MapRef",
@@ -51,6 +54,17 @@ __all__ = [
 ]
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _label(value: str) -> str:
+    try:
+        return check_label(value, "")
+    except InvalidInputError:
+        raise ValueError(f"must be 1 to {MAX_LABEL} printable characters (no control characters)") from None
+
+
+# An id or name a client gives: the one label check (printable, 1 to 64 characters), as a type.
+Label = Annotated[str, Field(min_length=1, max_length=MAX_LABEL), AfterValidator(_label)]
 PlannerName = Literal["rrt", "kpiece", "control-rrt", "control-kpiece"]
 assert set(PlannerName.__args__) == set(PLANNERS)  # type: ignore[attr-defined]
 
@@ -104,8 +118,8 @@ class MapRef(BaseModel):
     """Exactly one of: a bundled map ``name``, a stored map ``id``, an inline ``geojson`` layout."""
 
     model_config = ConfigDict(extra="forbid")
-    name: str | None = Field(None, max_length=200)
-    id: str | None = Field(None, max_length=200)
+    name: Label | None = None
+    id: Label | None = None
     geojson: dict[str, Any] | None = None
 
     @model_validator(mode="after")
@@ -181,7 +195,9 @@ class ErrorBody(BaseModel):
 class PoolOut(BaseModel):
     """The planning pool as ``/health`` sees it."""
 
-    state: Literal["ok", "rebuilding"]
+    state: Literal["ok", "starting", "rebuilding"] = Field(
+        description="starting: workers still warming up; rebuilding: a worker that died is being replaced"
+    )
     workers: int
     worker_pids: list[int]
     restarts: int
@@ -189,11 +205,20 @@ class PoolOut(BaseModel):
     queue_size: int
 
 
+class DiskOut(BaseModel):
+    """The data dir's file system as ``/health`` sees it."""
+
+    state: Literal["ok", "low"] = Field(description="low: under min_free_bytes free, and writes answer 507")
+    free_bytes: int
+    min_free_bytes: int
+
+
 class HealthOut(BaseModel):
-    """``ok``, or ``degraded`` (with status 503) while the pool is rebuilt."""
+    """``ok``, or ``degraded`` (with status 503) while the pool is rebuilt or the disk is low."""
 
     status: Literal["ok", "degraded"]
     pool: PoolOut
+    disk: DiskOut
 
 
 class CorridorOut(BaseModel):
@@ -402,29 +427,19 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     422: {"model": ErrorBody, "description": "invalid input, or a start or goal in collision"},
     500: {"model": ErrorBody, "description": "an internal error; the log has it under the request id"},
     503: {"model": ErrorBody, "description": "queue full or a worker died; retry after Retry-After seconds"},
+    507: {"model": ErrorBody, "description": "the server's disk is full: nothing was stored"},
 }
 
 
-def to_job(
-    req: PlanRequest,
-    map_ref: maprefs.MapRef,
-    train: Train,
-    default_time: float,
-    max_time: float,
-) -> PlanJob:
-    """The worker's job for a validated request (time limit resolved and capped).
+def to_job(req: PlanRequest, map_ref: maprefs.MapRef, train: Train, admission: Admission) -> PlanJob:
+    """The worker's job for a validated request, its time limit resolved by the server's admission.
 
     The domain values check every range (yaw in radians, tolerances, options) here,
-    before any queueing; the worker receives them as they are.
+    before any queueing; the worker receives them as they are. A batch's missions
+    pass the same :class:`~trailerplan.fleet.admission.Admission`.
     """
     options = req.options.model_dump()
-    given = options.pop("time_limit")
-    # The server's default never exceeds its maximum; a limit the client asks for may not either.
-    limit = given if given is not None else min(default_time, max_time)
-    if limit > max_time:
-        raise InvalidRequestError(
-            f"must be at most {max_time:g} s (this server's maximum)", field="options.time_limit"
-        )
+    limit = admission.time_limit(options.pop("time_limit"))
     start = req.start.model_dump()
     if start["trailer_yaws"] is not None:
         start["trailer_yaws"] = tuple(start["trailer_yaws"])

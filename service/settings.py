@@ -8,7 +8,14 @@ from pathlib import Path
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-__all__ = ["Settings"]
+from trailerplan.fleet.admission import Admission
+from trailerplan.planner.problem import MAX_TIME_LIMIT
+
+__all__ = ["DEFAULT_PLAN_RETENTION", "Settings"]
+
+# Plans kept unless told otherwise: a plan is about 200 kB in the database (measured: 77.5 MB
+# in 60 s of load, 390 plans), so the store stays near 2 GB instead of growing without end.
+DEFAULT_PLAN_RETENTION = 10_000
 
 
 class Settings(BaseSettings):
@@ -21,13 +28,15 @@ class Settings(BaseSettings):
     data_dir: Path = Path("data")
     database_url: str = Field("", description="sqlite:///PATH; default: sqlite under data_dir")
     workers: int = Field(default_factory=lambda: max(1, os.cpu_count() or 1), ge=1, le=64)
-    queue_size: int = Field(16, ge=1, description="plans waiting or running before 503")
+    queue_size: int = Field(
+        16, ge=1, le=100_000, description="plans, jobs and batch missions waiting or running before 503"
+    )
     max_body_bytes: int = Field(20_000_000, ge=1024)
     max_map_cells: int = Field(40_000_000, ge=100, le=1_000_000_000)
     max_map_features: int = Field(5_000, ge=1, le=100_000)
     max_map_vertices: int = Field(100_000, ge=4, le=10_000_000)
-    default_time_limit: float = Field(5.0, gt=0)
-    max_time_limit: float = Field(60.0, gt=0)
+    default_time_limit: float = Field(5.0, gt=0, le=MAX_TIME_LIMIT)
+    max_time_limit: float = Field(60.0, gt=0, le=MAX_TIME_LIMIT)
     api_key: str | None = Field(None, description="when set, every route but /health wants X-API-Key")
     worker_memory_mb: int | None = Field(
         4096,
@@ -40,7 +49,16 @@ class Settings(BaseSettings):
         False, description="with an API key: /openapi.json wants it too, and /docs and /redoc are off"
     )
     plan_retention: int | None = Field(
-        None, ge=1, le=10_000_000, description="keep only this many newest plans (unset: keep all)"
+        DEFAULT_PLAN_RETENTION,
+        ge=1,
+        le=10_000_000,
+        description="keep only this many newest plans (0: keep all, and the store grows without bound)",
+    )
+    min_free_mb: int = Field(
+        16,
+        ge=0,
+        le=1_048_576,
+        description="under this much free space in the data dir (MiB) writes answer 507 (/health: degraded)",
     )
 
     idempotency_ttl_s: float = Field(
@@ -65,10 +83,19 @@ class Settings(BaseSettings):
             raise ValueError("TRAILERPLAN_API_KEY is set but empty; unset it or give a key")
         return v
 
-    @field_validator("worker_memory_mb", mode="before")
+    @field_validator("worker_memory_mb", "plan_retention", mode="before")
     @classmethod
     def _zero_is_none(cls, v: object) -> object:
         return None if v in (0, "0", "") else v
+
+    def admission(self) -> Admission:
+        """The limits every plan, job and batch mission is admitted under: one place for all three."""
+        return Admission(
+            max_time_limit=self.max_time_limit,
+            default_time_limit=self.default_time_limit,
+            max_trailers=self.max_trailers,
+            max_missions=self.max_batch_missions,
+        )
 
     def sqlite_path(self) -> Path:
         """The SQLite file the database URL names."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -68,11 +69,18 @@ class PlanTask:
 
 @dataclass(eq=False)
 class BatchTask:
-    """One fleet batch run by the server."""
+    """One fleet batch run by the server.
+
+    Attributes:
+        stop: Set when the batch is cancelled: no further mission starts.
+        cancel: A manager event every running mission's worker watches (set with ``stop``).
+    """
 
     id: str
     folder: Path
     total: int
+    cancel: Any = None
+    stop: threading.Event = field(default_factory=threading.Event)
     created: float = field(default_factory=time.time)
     status: str = "queued"
     done: int = 0

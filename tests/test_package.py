@@ -282,23 +282,26 @@ def test_batch_exit_codes_no_path_reason_and_vda5050_export(tmp_path):
     assert "1 mission(s) not solved: walled" in proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert {r["id"]: r["status"] for r in summary["missions"]} == {"ok": "solved", "walled": "no_path"}
-    walled = json.loads((out / "plans" / "walled.json").read_text())["plan"]
+    # Records are named by a digest of the id (never by the user's text); the summary says which is whose.
+    files = {r["id"]: out / r["file"] for r in summary["missions"]}
+    assert sorted(p.name for p in (out / "plans").glob("*.json")) == sorted(f.name for f in files.values())
+    assert "ok" not in {f.stem for f in files.values()}
+    walled = json.loads(files["walled"].read_text())["plan"]
     # The goal (22, 10) lies in the closed room [15, 27] x [5, 15]: answered without a search.
     assert walled["reason"].startswith("the goal is out of reach")
     assert walled["metrics"]["stop_cause"] == "unreachable" and walled["metrics"]["motions_checked"] == 0
     # --vda5050 wrote the solved mission's order, and the batch's plan record exports like a plan.
     schema = json.loads((REPO / "vda5050" / "schemas" / "2.1.0" / "order.schema.json").read_text())
-    jsonschema.validate(json.loads((out / "orders" / "ok.json").read_text()), schema)
-    assert not (out / "orders" / "walled.json").exists()
-    proc = cli(
-        "export", "vda5050", str(out / "plans" / "ok.json"), "--out", str(tmp_path / "o.json"), cwd=tmp_path
-    )
+    jsonschema.validate(json.loads((out / "orders" / files["ok"].name).read_text()), schema)
+    assert not (out / "orders" / files["walled"].name).exists()
+    proc = cli("export", "vda5050", str(files["ok"]), "--out", str(tmp_path / "o.json"), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     order = json.loads((tmp_path / "o.json").read_text())
     jsonschema.validate(order, schema)
     assert order["nodes"][-1]["nodePosition"]["x"] == pytest.approx(10.0, abs=0.3)
-    proc = cli("export", "vda5050", str(out / "plans" / "walled.json"), cwd=tmp_path)
-    assert proc.returncode == 2 and "walled.json: plan.status: has no path to export" in proc.stderr
+    proc = cli("export", "vda5050", str(files["walled"]), cwd=tmp_path)
+    assert proc.returncode == 2
+    assert f"{files['walled'].name}: plan.status: has no path to export" in proc.stderr
     # An all-solved fleet exits 0; an invalid one exits 2.
     doc = yaml.safe_load(fleet.read_text())
     doc["missions"] = doc["missions"][:1]

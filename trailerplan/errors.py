@@ -36,11 +36,13 @@ close it came:
 from __future__ import annotations
 
 import difflib
+import reprlib
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
 
 __all__ = [
+    "MAX_LABEL",
     "ErrorInfo",
     "GoalInCollision",
     "InvalidInputError",
@@ -51,11 +53,14 @@ __all__ = [
     "PlanningError",
     "PlanningTimeout",
     "StartInCollision",
+    "check_label",
     "closest",
     "error_info",
     "exit_code",
     "http_status",
+    "shown",
     "suggest",
+    "unknown",
     "yaml_problem",
 ]
 
@@ -195,7 +200,8 @@ def closest(value: object, choices: Iterable[str]) -> str | None:
     >>> closest("of_axle", ["off_axle", "on_axle"])
     'off_axle'
     """
-    close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1, cutoff=0.6)
+    # Cut first: difflib indexes the whole word, and a 5 MB value would cost seconds.
+    close = difflib.get_close_matches(str(value)[:200], [str(c) for c in choices], n=1, cutoff=0.6)
     return close[0] if close else None
 
 
@@ -208,7 +214,7 @@ def suggest(value: object, choices: Iterable[str]) -> str:
     '; valid: a, b'
     """
     options = sorted({str(c) for c in choices})
-    close = difflib.get_close_matches(str(value), options, n=3, cutoff=0.6)
+    close = difflib.get_close_matches(str(value)[:200], options, n=3, cutoff=0.6)
     ordered = close + [c for c in options if c not in close]
     hint = f"; did you mean {close[0]!r}?" if close else ";"
     return f"{hint} valid: {', '.join(ordered)}"
@@ -236,3 +242,87 @@ def yaml_problem(exc: Exception) -> str:
     if lineno is not None:
         return f"line {lineno}, column {colno}: {problem}"
     return str(problem)
+
+
+# Longest id or name a user may give (missions, trains, maps): short enough for any message.
+MAX_LABEL = 64
+
+
+def shown(value: object, limit: int = 40) -> str:
+    r"""A user's value as a message may show it: its type and a repr cut to about ``limit`` characters.
+
+    About ``limit + 20`` characters at most (60 for the default), whatever the value (a 5 MB
+    string, a deep list, a lone surrogate), and its cost is bounded too: nothing is rendered
+    in full.
+
+    >>> shown(-3)
+    'int -3'
+    >>> shown("x" * 5_000_000)
+    "str 'xxxxxxxxxxxxxxxxx...xxxxxxxxxxxxxxxxxx' (5000000 chars)"
+    >>> shown([1.5, [2, [3, [4]]], "a"])
+    "list [1.5, [2, [...]], 'a']"
+    >>> shown("\ud800")
+    "str '\\ud800'"
+    >>> shown(None)
+    'None'
+    """
+    if value is None:
+        return "None"
+    r = reprlib.Repr()
+    r.maxlevel, r.maxlist, r.maxtuple, r.maxdict, r.maxset = 2, 4, 4, 4, 4
+    r.maxstring = r.maxother = r.maxlong = limit
+    try:
+        text = r.repr(value)
+    except Exception:  # an int of too many digits, a broken __repr__
+        text = "(cannot be shown)"
+    if len(text) > limit + 10:
+        text = text[: limit + 7] + "..."
+    out = f"{type(value).__name__} {text}"
+    if isinstance(value, str) and len(value) > limit:
+        out += f" ({len(value)} chars)"
+    return out
+
+
+def check_label(
+    value: object,
+    field: str,
+    *,
+    error: type[InvalidInputError] = InvalidRequestError,
+    source: str | None = None,
+) -> str:
+    r"""An id or name a user gives (a mission, train or map): 1 to :data:`MAX_LABEL` printable characters.
+
+    Printable excludes control characters (NUL, newlines), lone surrogates (which
+    neither SQLite nor a JSON answer can carry) and other invisible code points.
+    The one check of every such label, at every edge.
+
+    >>> check_label("dock-run 7", "missions[0].id")
+    'dock-run 7'
+    >>> check_label("a\x00b", "missions[0].id")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+      ...
+    trailerplan.errors.InvalidRequestError: missions[0].id: must be 1 to 64 printable ... got str 'a\x00b'
+
+    Raises:
+        InvalidInputError: ``error``, naming ``field``.
+    """
+    if isinstance(value, str) and 0 < len(value) <= MAX_LABEL and value.isprintable():
+        return value
+    raise error(
+        f"must be 1 to {MAX_LABEL} printable characters (no control characters), got {shown(value)}",
+        field=field,
+        source=source,
+    )
+
+
+def unknown(what: str, key: object, choices: Iterable[str]) -> str:
+    """``unknown key 'x'; did you mean ...`` for a key not among ``choices``, the key shown bounded.
+
+    >>> unknown("option", "sed", ["seed", "planner"])
+    "unknown option 'sed'; did you mean 'seed'? valid: seed, planner"
+    >>> unknown("key", "k" * 1000, ["a"])
+    "unknown key str 'kkkkkkkkkkkkkkkkk...kkkkkkkkkkkkkkkkkk' (1000 chars); valid: a"
+    """
+    text = str(key)
+    name = repr(text) if len(text) <= 40 and text.isprintable() else shown(key)
+    return f"unknown {what} {name}{suggest(text, choices)}"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-import threading
+import logging
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -16,14 +16,16 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from trailerplan.fleet.batch import Fleet, FleetError, MissionRunner, fleet_from_doc, run_batch
 from trailerplan.fleet.jobs import JobOutcome, PlanJob, run_plan_job
-from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
-from trailerplan.service.errors import Conflict, QueueFull, request_id
+from trailerplan.service.deps import Answered, RuntimeDep, Ticket, idempotent, require_api_key
+from trailerplan.service.errors import Conflict, QueueFull, request_id, safe_text
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.routes.plans import GeoJSONResponse
 from trailerplan.service.schemas import BatchOut, FeatureCollectionOut
+from trailerplan.service.storage import is_disk_full
 from trailerplan.service.tasks import BatchTask
 
 router = APIRouter(prefix="/batches", tags=["batches"], dependencies=[Depends(require_api_key)])
+log = logging.getLogger("trailerplan.service")
 
 _FLEET_EXAMPLE = {
     "map": "demo-warehouse",
@@ -38,21 +40,45 @@ _FLEET_EXAMPLE = {
 }
 
 
-def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event) -> MissionRunner:
-    """Missions on the server's own pool, as many at once as it has workers (run from a thread)."""
+# A batch's 422 lists at most this many problems (each message cut), so its answer stays small.
+MAX_PROBLEMS_SHOWN = 100
+_MAX_MESSAGE = 500
+# How often a mission waiting for a worker looks whether its batch was cancelled (s).
+_STOP_POLL_S = 0.1
+
+
+def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, task: BatchTask, width: int) -> MissionRunner:
+    """Missions on the server's own pool, ``width`` at once, behind every plan (run from a thread).
+
+    ``width`` is the number of queue places the batch holds; its missions go to the
+    pool as background work, so a plan waits for at most one running mission per
+    worker, never for the batch. Once the batch is cancelled no mission starts, and
+    the running ones are cancelled through ``task.cancel``: they come back
+    ``cancelled`` and stay pending.
+    """
 
     async def one(job: PlanJob) -> JobOutcome:
+        run = asyncio.ensure_future(rt.pool.run(run_plan_job, job, task.cancel, None, background=True))
+        while not run.done():
+            await asyncio.wait({run}, timeout=_STOP_POLL_S)
+            if task.stop.is_set() and not run.done():
+                # Still waiting for a worker (behind plans, or another batch): no worker takes it
+                # now. On a worker already: it stops at the cancel event within about 50 ms.
+                run.cancel()
+                return JobOutcome("cancelled")
         try:
-            outcome: JobOutcome = await rt.pool.run(run_plan_job, job)
+            outcome: JobOutcome = run.result()
         except WorkerDied as exc:
-            outcome = JobOutcome.worker_died(str(exc))
+            return JobOutcome.worker_died(str(exc))
+        if task.stop.is_set() and not outcome.solved:
+            return JobOutcome("cancelled")  # cut short by the cancel: not planned, stays pending
         return outcome
 
     def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
         waiting = list(jobs)
         running: dict[Future[JobOutcome], str] = {}
         while waiting or running:
-            while waiting and len(running) < rt.settings.workers and not stop.is_set():
+            while waiting and len(running) < width and not task.stop.is_set():
                 ident, job = waiting.pop(0)
                 running[asyncio.run_coroutine_threadsafe(one(job), loop)] = ident
             if not running:
@@ -64,28 +90,50 @@ def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event
     return run
 
 
-async def _run(rt: Any, task: BatchTask, fleet: Fleet) -> None:
+async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
     """Plan every mission in the pool with the batch runner the CLI uses, the summary growing."""
     task.status = "running"
-    stop = threading.Event()
-    runner = _pool_runner(rt, asyncio.get_running_loop(), stop)
+    runner = _pool_runner(rt, asyncio.get_running_loop(), task, ticket.count)
 
     def progress(_line: str) -> None:
         task.done += 1
 
     try:
-        await run_in_threadpool(
-            run_batch, fleet, task.folder, runner, progress=progress, partial=True
-        )
-        task.status = "done"
+        await run_in_threadpool(run_batch, fleet, task.folder, runner, progress=progress, partial=True)
+        task.status = "cancelled" if task.stop.is_set() else "done"
     except asyncio.CancelledError:
-        stop.set()  # the thread ends once the missions on the workers are back
+        _stop(task)  # the thread ends once the missions on the workers are back
         task.status = "cancelled"
         raise
     except Exception as exc:  # recorded on the batch; the server goes on
-        task.status, task.error = "failed", f"{type(exc).__name__}: {exc}"
+        task.status = "failed"
+        if is_disk_full(exc):
+            task.error = "the server's disk is full: the batch's files could not be written"
+        else:
+            # The text of an exception may hold server paths or the client's values: the log has it.
+            log.exception("batch %s failed", task.id)
+            task.error = f"internal error; the server's log has the details (batch {task.id})"
     finally:
+        ticket.release()
         task.finished = time.time()
+
+
+def _stop(task: BatchTask) -> None:
+    task.stop.set()
+    if task.cancel is not None:
+        task.cancel.set()
+
+
+def _problems_answer(exc: FleetError, rid: str) -> JSONResponse:
+    """The 422 of an invalid fleet: every problem named by its field, the whole answer bounded."""
+    shown = exc.problems[:MAX_PROBLEMS_SHOWN]
+    items = [
+        {"field": p.field, "message": safe_text(p.message)[:_MAX_MESSAGE], "request_id": rid} for p in shown
+    ]
+    if len(exc.problems) > len(shown):
+        more = len(exc.problems) - len(shown)
+        items.append({"field": None, "message": f"and {more} more problems", "request_id": rid})
+    return JSONResponse({"detail": items}, status_code=422)
 
 
 @router.post(
@@ -104,7 +152,10 @@ async def post_batch(
 ) -> Any:
     """Validate the fleet at once (422 lists every problem), then plan it in the background.
 
-    Over HTTP the map must be bundled and every train an inline spec.
+    Over HTTP the map must be bundled and every train an inline spec. Every mission is
+    admitted as ``POST /plan`` is: the server's time limits and train limits. The batch
+    holds places in the one planning queue (as many as it runs at once: its missions,
+    at most one per worker), and is refused with a 503 when they are not free.
     """
 
     async def start() -> tuple[int, dict[str, Any]]:
@@ -112,20 +163,17 @@ async def post_batch(
         if running >= rt.settings.max_running_batches:
             raise QueueFull(f"{running} batches are planning (limit {rt.settings.max_running_batches})")
         try:
-            fleet = await run_in_threadpool(
-                fleet_from_doc, fleet_doc, "fleet", None, rt.settings.max_batch_missions
-            )
+            fleet = await run_in_threadpool(fleet_from_doc, fleet_doc, "fleet", None, rt.admission)
         except FleetError as exc:
-            rid = request_id(request)
-            items = [
-                {"field": p.split(": ", 1)[0], "message": p.split(": ", 1)[-1], "request_id": rid}
-                for p in exc.problems
-            ]
-            raise Answered(JSONResponse({"detail": items}, status_code=422)) from None
+            raise Answered(_problems_answer(exc, request_id(request))) from None
+        rt.require_space()
+        cancel = rt.manager.Event()
+        width = min(len(fleet.missions), rt.settings.workers, rt.settings.queue_size)
+        ticket = rt.slots.take(width)  # nothing awaited from here on: the places are the batch's
         ident = rt.tasks.new_id()
-        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.missions))
+        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.missions), cancel=cancel)
         rt.tasks.add_batch(task)
-        task.task = asyncio.ensure_future(_run(rt, task, fleet))
+        task.task = asyncio.ensure_future(_run(rt, task, fleet, ticket))
         return 202, {"batch_id": ident}
 
     try:
@@ -134,6 +182,23 @@ async def post_batch(
         return bad.response
     task = rt.tasks.batch(ref["batch_id"])
     return JSONResponse(task.view(), status_code=code, headers={"Location": f"/batches/{task.id}"})
+
+
+@router.delete("/{batch_id}", response_model=BatchOut, summary="Cancel a batch")
+async def delete_batch(batch_id: str, rt: RuntimeDep) -> Any:
+    """Cancel a queued or running batch: no further mission starts, the running ones stop.
+
+    Missions not planned stay ``pending``; the batch ends ``cancelled`` with the summary
+    of what it finished. A finished batch stays as it is.
+    """
+    task = rt.tasks.batch(batch_id)
+    if task.finished is None:
+        _stop(task)
+        if task.task is not None:
+            # Wait for the running missions to let go (within about 50 ms each), so that the
+            # answer, and /health, show the batch's places free.
+            await asyncio.wait({task.task}, timeout=10.0)
+    return await run_in_threadpool(task.view)
 
 
 @router.get("/{batch_id}", response_model=BatchOut, summary="A batch: status and the summary so far")

@@ -1,4 +1,4 @@
-"""``GET /health``: liveness and the planning pool's real state."""
+"""``GET /health``: liveness, the planning pool's real state and the data dir's free space."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
 from trailerplan.service.deps import RuntimeDep
-from trailerplan.service.schemas import HealthOut, PoolOut
+from trailerplan.service.schemas import DiskOut, HealthOut, PoolOut
 
 router = APIRouter(tags=["health"])
 
@@ -14,21 +14,30 @@ router = APIRouter(tags=["health"])
 @router.get(
     "/health",
     response_model=HealthOut,
-    summary="Liveness and the planning pool's state (503 while it is rebuilt)",
-    responses={503: {"model": HealthOut, "description": "the pool is being rebuilt after a worker died"}},
+    summary="Liveness, the planning pool's state and free disk (503 while degraded)",
+    responses={
+        503: {
+            "model": HealthOut,
+            "description": "degraded: workers still starting, a worker that died being replaced, "
+            "or the disk low",
+        }
+    },
 )
 async def health(rt: RuntimeDep) -> JSONResponse:
-    """The pool's state, workers, restarts and queue; never behind the API key."""
+    """The pool's state, workers, restarts and queue, and the disk's free bytes; never behind the key."""
     state = rt.pool.state
+    free = rt.store.free_bytes()  # one statvfs: microseconds, fine on the loop
+    low = free < rt.store.min_free_bytes
     out = HealthOut(
-        status="ok" if state == "ok" else "degraded",
+        status="ok" if state == "ok" and not low else "degraded",
         pool=PoolOut(
-            state="ok" if state == "ok" else "rebuilding",
+            state=state if state in ("ok", "starting") else "rebuilding",
             workers=rt.settings.workers,
             worker_pids=rt.pool.pids(),
             restarts=rt.pool.restarts,
             in_flight=rt.in_flight,
             queue_size=rt.settings.queue_size,
         ),
+        disk=DiskOut(state="low" if low else "ok", free_bytes=free, min_free_bytes=rt.store.min_free_bytes),
     )
-    return JSONResponse(out.model_dump(), status_code=200 if state == "ok" else 503)
+    return JSONResponse(out.model_dump(), status_code=200 if out.status == "ok" else 503)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import time
 from collections.abc import AsyncIterator
 from typing import Any
@@ -14,20 +15,21 @@ from fastapi.responses import JSONResponse, StreamingResponse
 
 from trailerplan.errors import InvalidInputError, error_info
 from trailerplan.fleet.jobs import JobOutcome, run_plan_job
-from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
+from trailerplan.service.deps import RuntimeDep, Ticket, idempotent, require_api_key
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.schemas import JobOut, PlanRequest
+from trailerplan.service.storage import is_disk_full
 from trailerplan.service.tasks import FINAL, PlanTask
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], dependencies=[Depends(require_api_key)])
+log = logging.getLogger("trailerplan.service")
 
 # How often the event stream looks at a job (s).
 EVENT_PERIOD_S = 0.25
 
 
-async def _run(rt: Any, task: PlanTask) -> None:
-    """Plan a job in the pool and record how it ended."""
-    rt.in_flight += 1
+async def _run(rt: Any, task: PlanTask, ticket: Ticket) -> None:
+    """Plan a job in the pool and record how it ended (always: a job never stays ``running``)."""
     try:
         outcome: JobOutcome = await rt.pool.run(run_plan_job, task.job, task.cancel, task.progress)
         if outcome.status == "cancelled" or task.cancel.is_set():
@@ -45,8 +47,15 @@ async def _run(rt: Any, task: PlanTask) -> None:
             if isinstance(exc, InvalidInputError)
             else {"message": str(exc), "field": None}
         )
+    except Exception as exc:  # the plan could not be stored (a full disk), or worse: said, not hidden
+        task.status = "error"
+        if is_disk_full(exc):
+            task.error = {"message": "the server's disk is full: the plan could not be stored", "field": None}
+        else:
+            log.exception("job %s failed", task.id)
+            task.error = {"message": "internal error; the log has the details", "field": None}
     finally:
-        rt.in_flight -= 1
+        ticket.release()
         task.finished = time.time()
 
 
@@ -61,9 +70,14 @@ async def post_job(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
     """Queue a plan (same body as ``POST /plan``); answers at once with the job and its ``Location``."""
 
     async def start() -> tuple[int, dict[str, Any]]:
-        task = PlanTask(rt.tasks.new_id(), rt.job_for(req), rt.manager.Event(), rt.manager.dict())
+        job, ticket = rt.job_for(req)
+        try:
+            task = PlanTask(rt.tasks.new_id(), job, rt.manager.Event(), rt.manager.dict())
+        except BaseException:
+            ticket.release()  # the job never started: its place is free again
+            raise
         rt.tasks.add_job(task)
-        task.task = asyncio.ensure_future(_run(rt, task))
+        task.task = asyncio.ensure_future(_run(rt, task, ticket))
         return 202, {"job_id": task.id}
 
     code, ref = await idempotent(request, rt, "jobs", req.model_dump(mode="json"), start)

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from trailerplan.errors import InvalidRequestError
+from trailerplan.errors import InvalidRequestError, check_label
 from trailerplan.kinematics.train import MAX_NAME
 from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import BUNDLED
@@ -41,11 +41,12 @@ _UPLOAD_BODY = {
 }
 
 
-def _map_name(raw: Any) -> str:
-    name = str(raw)
-    if not 0 < len(name) <= MAX_NAME or not name.isprintable():
-        raise InvalidRequestError(f"must be 1 to {MAX_NAME} printable characters", field="name")
-    return name
+def _map_name(given: Any, filename: str | None) -> str:
+    """The map's name: the form's ``name`` (a label, checked), else the YAML file's stem if it is one."""
+    if given:
+        return check_label(given, "name")
+    stem = Path(str(filename or "")).stem
+    return stem if 0 < len(stem) <= MAX_NAME and stem.isprintable() else "map"
 
 
 @router.post("", status_code=201, response_model=MapOut, summary="Store a map", openapi_extra=_UPLOAD_BODY)
@@ -54,6 +55,7 @@ async def post_map(request: Request, rt: RuntimeDep) -> Any:
 
     Decoding, rasterising and validating run in the worker pool, never on the event loop.
     """
+    rt.require_space()
     if request.headers.get("content-type", "").startswith("multipart/form-data"):
         form = await request.form()
         yaml_part, image_part = form.get("yaml"), form.get("image")
@@ -61,7 +63,7 @@ async def post_map(request: Request, rt: RuntimeDep) -> Any:
             raise InvalidRequestError("multipart needs file fields 'yaml' and 'image'", field="body")
         yaml_bytes = await yaml_part.read()  # type: ignore[union-attr]
         image_bytes = await image_part.read()  # type: ignore[union-attr]
-        name = _map_name(form.get("name") or Path(str(getattr(yaml_part, "filename", "") or "map")).stem)
+        name = _map_name(form.get("name"), getattr(yaml_part, "filename", None))
         image_name = getattr(image_part, "filename", None)
         result = await rt.pool.run(ros_upload_job, yaml_bytes, image_bytes, image_name, name)
     else:

@@ -48,10 +48,9 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
     """
 
     async def produce() -> tuple[int, dict[str, Any]]:
-        job = rt.job_for(req)
-        rt.in_flight += 1
-        cancel = rt.manager.Event()
+        job, ticket = rt.job_for(req)
         try:
+            cancel = rt.manager.Event()
             task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
             while True:
                 done, _ = await asyncio.wait({task}, timeout=0.1)
@@ -61,7 +60,7 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
                     cancel.set()  # frees the worker within ~50 ms
             outcome: JobOutcome = task.result()
         finally:
-            rt.in_flight -= 1
+            ticket.release()
         rid = request_id(request)
         if outcome.status == "cancelled" or cancel.is_set():
             # The client is gone: nothing to answer and nothing worth storing.

@@ -17,7 +17,8 @@ router = APIRouter(prefix="/trains", tags=["trains"], dependencies=[Depends(requ
 @router.post("", status_code=201, response_model=TrainOut, summary="Store a train configuration")
 async def post_train(spec: dict[str, Any], rt: RuntimeDep) -> TrainOut:
     """Validate a train spec (every key: docs/trains.md) and store it."""
-    train = train_from_mapping(spec, source="train", max_trailers=rt.settings.max_trailers)
+    train = rt.admission.train(spec, source="train")
+    rt.require_space()
     clean = train_to_mapping(train)
     ident = await run_in_threadpool(rt.store.add_train, train.name, clean)
     return TrainOut(id=ident, name=train.name, spec=clean)

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from tests.checks import check_plan
-from trailerplan.fleet.batch import FleetError, load_fleet, run_batch
+from trailerplan.fleet.batch import FleetError, fleet_from_doc, load_fleet, run_batch
 from trailerplan.planner.document import plan_from_dict
 from trailerplan.planner.problem import Goal
 
@@ -45,7 +45,9 @@ def fleet_file(tmp_path: Path, missions=MISSIONS, **extra) -> Path:
 
 
 def plans(out: Path) -> dict[str, dict]:
-    return {p.stem: json.loads(p.read_text()) for p in (out / "plans").glob("*.json")}
+    """The batch's records by mission id (the id is inside each record; files are named by a digest)."""
+    records = [json.loads(p.read_text()) for p in (out / "plans").glob("*.json")]
+    return {r["id"]: r for r in records}
 
 
 def test_local_batch_outputs_conflicts_and_resume(tmp_path, truths):
@@ -169,13 +171,13 @@ def test_fleet_errors_are_each_reported(tmp_path):
     path = fleet_file(tmp_path, missions, time_margin_s=1e9)
     with pytest.raises(FleetError) as info:
         load_fleet(path)
-    text = "\n".join(info.value.problems)
+    text = "\n".join(map(str, info.value.problems))
     for needle in [
         "mission east: duplicate id",
-        "mission ghost.train: unknown train 't9'",
+        "mission ghost.train: unknown train str 't9'",
         "mission badpose.start: must be [x, y, yaw]",
-        "mission badopt: options.seed",
-        "mission late.depart_at: must be a number of seconds in [0, 604800], got -3",
+        "mission badopt.options.seed: must be a positive integer",
+        "mission late.depart_at: must be a number of seconds in [0, 604800], got int -3",
         "mission rank.priority: must be an integer",
         "time_margin_s: must be a number of seconds in [0, 3600]",
     ]:
@@ -188,6 +190,41 @@ def test_fleet_errors_are_each_reported(tmp_path):
     )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 7 and "Traceback" not in proc.stderr
+
+
+def test_mission_ids_are_labels_and_never_name_files(tmp_path):
+    # Starts inside a rack: each mission is an error at once, no search needed.
+    into_rack = {"train": "t3", "start": [10.0, 11.0, 0.0], "goal": [30.0, 8.2, 0.0]}
+    ids = ["../../outside", ".hidden one", "m" * 64]
+    out = tmp_path / "out"
+    summary = run_batch(
+        load_fleet(fleet_file(tmp_path, [{"id": i, **into_rack} for i in ids])), out, workers=1
+    )
+    assert [r["status"] for r in summary["missions"]] == ["error"] * 3
+    # Every record is in plans/, named by a digest, with its id inside.
+    assert sorted(str(p.relative_to(out).parent) for p in out.rglob("*.json")) == [
+        ".",
+        "plans",
+        "plans",
+        "plans",
+    ]
+    assert not (tmp_path / "outside.json").exists() and not list(tmp_path.glob("*.json"))
+    assert sorted(plans(out)) == sorted(ids)
+    assert {r["file"] for r in summary["missions"]} == {f"plans/{p.name}" for p in (out / "plans").glob("*")}
+    # Not labels: a NUL, a lone surrogate, 65 characters (before, 300 gave "File name too long").
+    bad = ["a\x00b", "\ud800", "m" * 65]
+    with pytest.raises(FleetError) as info:
+        fleet_from_doc(
+            {
+                "map": "demo-warehouse",
+                "trains": {"t3": str(EXAMPLES / "tugger3.yaml")},
+                "missions": [{"id": i, **into_rack} for i in bad],
+            },
+            "fleet",
+            tmp_path,
+        )
+    assert [p.field for p in info.value.problems] == ["missions[0].id", "missions[1].id", "missions[2].id"]
+    assert all("1 to 64 printable characters" in p.message for p in info.value.problems)
 
 
 HEAD_ON = [

@@ -23,7 +23,7 @@ def free_port() -> int:
 class Server:
     """``trailerplan serve`` in a subprocess; ``kill()`` is a SIGKILL, like a crash."""
 
-    def __init__(self, data_dir: Path, workers: int = 2, **env: str):
+    def __init__(self, data_dir: Path, workers: int = 2, log_dir: Path | None = None, **env: str):
         self.data_dir = data_dir
         self.workers = workers
         self.env = {**os.environ, **{f"TRAILERPLAN_{k.upper()}": str(v) for k, v in env.items()}}
@@ -32,7 +32,8 @@ class Server:
         self.url = f"http://127.0.0.1:{self.port}"
         # A file, not a pipe: nobody reads a pipe while the server runs, and a full one
         # (64 kB of access log) would block the server on its next log line.
-        self.log_path = data_dir / f"server-{self.port}.log"
+        # Elsewhere than the data dir where that is to be filled up (a full-disk test).
+        self.log_path = (log_dir or data_dir) / f"server-{self.port}.log"
 
     def start(self) -> Server:
         self.data_dir.mkdir(parents=True, exist_ok=True)

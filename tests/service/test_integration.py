@@ -163,8 +163,8 @@ def test_a_batch_over_http_gives_the_cli_plans(server, tmp_path):
     assert summary["conflicts"] == local["conflicts"]
     assert [m["status"] for m in summary["missions"]] == [m["status"] for m in local["missions"]]
     for m in local["missions"]:
-        ours = json.loads((tmp_path / "cli" / "plans" / f"{m['id']}.json").read_text())["plan"]
-        theirs = server.data_dir / "batches" / batch["id"] / "plans" / f"{m['id']}.json"
+        ours = json.loads((tmp_path / "cli" / m["file"]).read_text())["plan"]
+        theirs = server.data_dir / "batches" / batch["id"] / m["file"]
         assert json.loads(theirs.read_text())["plan"]["poses"] == ours["poses"], m["id"]
     fp = httpx.get(f"{server.url}/batches/{batch['id']}/footprints.geojson")
     assert fp.status_code == 200 and len(fp.json()["features"]) == 3
