@@ -28,9 +28,8 @@ from common import emit, percentile
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from tests.service.missions import QUICK, busy_workers, hopeless_plan
 from tests.service.server import Server
-from tests.service.test_admission import QUICK, hopeless_plan
-from tests.service.test_worker_deaths import busy_workers
 
 
 def _round(srv: Server) -> dict[str, float]:

@@ -302,9 +302,7 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, admission: Admission
         ref = m.get("train")
         if not isinstance(ref, str) or ref not in trains:
             if not isinstance(ref, str) or ref not in names:  # a known train with a bad spec: said above
-                problems.append(
-                    Problem(f"{where}.train", f"unknown train {shown(ref)}{suggest(str(ref)[:200], names)}")
-                )
+                problems.append(Problem(f"{where}.train", f"unknown train {shown(ref)}{suggest(ref, names)}"))
             continue
         start = _pose(m.get("start"), f"{where}.start", problems)
         goal = _pose(m.get("goal"), f"{where}.goal", problems)

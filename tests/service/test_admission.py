@@ -15,63 +15,21 @@ import time
 import httpx
 import pytest
 
-from tests.scenes import TRACTOR, TRAILER_BODY
+from tests.scenes import TRACTOR
+from tests.service.missions import (
+    QUICK,
+    TRAIN,
+    fleet,
+    health,
+    hopeless_mission,
+    hopeless_plan,
+    items,
+    mission,
+    poll,
+)
 from tests.service.server import Server
 from trailerplan.fleet.batch import mission_file
 from trailerplan.service.storage import Store
-
-TRAIN = {
-    "tractor": TRACTOR,
-    "trailers": [{"hitch": "off_axle", "hitch_offset": 0.5, "link_length": 0.5, **TRAILER_BODY}] * 2,
-}
-# Reachable, solved in well under a second.
-QUICK = {
-    "map": {"name": "demo-warehouse"},
-    "train": TRAIN,
-    "start": {"x": 6, "y": 4, "yaw": 0},
-    "goal": {"x": 19.75, "y": 19.5, "yaw": 1.5708},
-}
-# Straight at the west wall, heading east: the train fits, but nothing can have driven in that
-# way, so the search runs its whole time limit (checked: no_path, stop_cause time_limit).
-HOPELESS = [2.5, 8.2, 0.0]
-
-
-def hopeless_plan(time_limit: float) -> dict:
-    return {
-        **QUICK,
-        "goal": {"x": HOPELESS[0], "y": HOPELESS[1], "yaw": HOPELESS[2], "straight_train": True},
-        "options": {"time_limit": time_limit},
-    }
-
-
-def fleet(missions: list[dict], **extra) -> dict:
-    return {"map": "demo-warehouse", "trains": {"t": TRAIN}, "missions": missions, **extra}
-
-
-def mission(ident: str, goal=(19.75, 19.5, 1.5708), **extra) -> dict:
-    return {"id": ident, "train": "t", "start": [6.0, 4.0, 0.0], "goal": list(goal), **extra}
-
-
-def hopeless_mission(ident: str, time_limit: float) -> dict:
-    return mission(ident, HOPELESS, options={"time_limit": time_limit, "straight_train": True})
-
-
-def poll(url: str, until, timeout: float = 60.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while True:
-        doc = httpx.get(url, timeout=10).json()
-        if until(doc) or time.monotonic() > deadline:
-            return doc
-        time.sleep(0.1)
-
-
-def health(srv: Server) -> dict:
-    return httpx.get(srv.url + "/health", timeout=10).json()
-
-
-def items(r: httpx.Response) -> list[dict]:
-    detail = r.json()["detail"]
-    return detail if isinstance(detail, list) else [detail]
 
 
 @pytest.fixture(scope="module")

@@ -21,8 +21,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tests.service.missions import QUICK, TRAIN, fleet, hopeless_mission, hopeless_plan, poll
 from tests.service.server import Server
-from tests.service.test_admission import QUICK, TRAIN, fleet, hopeless_mission, hopeless_plan, poll
 
 
 @pytest.fixture

@@ -16,31 +16,17 @@ import time
 import httpx
 import pytest
 
+from tests.service.missions import (
+    QUICK,
+    busy_workers,
+    fleet,
+    health,
+    hopeless_mission,
+    hopeless_plan,
+    poll,
+    wait_ready,
+)
 from tests.service.server import Server
-from tests.service.test_admission import QUICK, fleet, health, hopeless_mission, hopeless_plan, poll
-
-
-def _cpu_ticks(pid: int) -> int:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return int(fields[11]) + int(fields[12])  # utime + stime
-
-
-def busy_workers(pids: list[int], window_s: float = 0.6) -> list[int]:
-    """The workers that used the CPU over ``window_s`` (a search runs flat out; an idle worker sleeps)."""
-    before = {p: _cpu_ticks(p) for p in pids}
-    time.sleep(window_s)
-    per_s = os.sysconf("SC_CLK_TCK")
-    return [p for p in pids if (_cpu_ticks(p) - before[p]) / per_s > 0.2 * window_s]
-
-
-def wait_ready(srv: Server, timeout: float = 60.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while True:
-        h = health(srv)
-        if h["pool"]["state"] == "ok" or time.monotonic() > deadline:
-            return h
-        time.sleep(0.1)
 
 
 @pytest.fixture(scope="module")
