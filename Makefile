@@ -33,6 +33,7 @@ bench: $(STAMP)
 	cd tests/vda5050/agv && npm ci --no-audit --no-fund --loglevel=error
 	$(BIN)/python bench/vehicle_link.py
 	$(BIN)/python bench/audit.py --sweep
+	$(BIN)/python bench/worker_death.py
 
 clean:
 	rm -rf $(VENV)

@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 __all__ = [
+    "MAX_LABEL",
     "ErrorInfo",
     "GoalInCollision",
     "InvalidInputError",
@@ -52,12 +53,14 @@ __all__ = [
     "PlanningError",
     "PlanningTimeout",
     "StartInCollision",
+    "check_label",
     "closest",
     "error_info",
     "exit_code",
     "http_status",
     "shown",
     "suggest",
+    "unknown",
     "yaml_problem",
 ]
 
@@ -307,3 +310,52 @@ def shown(value: object, limit: int = 40) -> str:
 
 def _count(n: int, unit: str) -> str:
     return f"{n} {unit}{'' if n == 1 else 's'}"
+
+
+# Longest id or name a user may give (missions, trains, maps): short enough for any message.
+MAX_LABEL = 64
+
+
+def check_label(
+    value: object,
+    field: str,
+    *,
+    error: type[InvalidInputError] = InvalidRequestError,
+    source: str | None = None,
+) -> str:
+    r"""An id or name a user gives (a mission, train or map): 1 to :data:`MAX_LABEL` printable characters.
+
+    Printable excludes control characters (NUL, newlines), lone surrogates (which
+    neither SQLite nor a JSON answer can carry) and other invisible code points.
+    The one check of every such label, at every edge.
+
+    >>> check_label("dock-run 7", "missions[0].id")
+    'dock-run 7'
+    >>> check_label("a\x00b", "missions[0].id")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+      ...
+    trailerplan.errors.InvalidRequestError: missions[0].id: must be 1 to 64 printable ... got str 'a\x00b'
+
+    Raises:
+        InvalidInputError: ``error``, naming ``field``.
+    """
+    if isinstance(value, str) and 0 < len(value) <= MAX_LABEL and value.isprintable():
+        return value
+    raise error(
+        f"must be 1 to {MAX_LABEL} printable characters (no control characters), got {shown(value)}",
+        field=field,
+        source=source,
+    )
+
+
+def unknown(what: str, key: object, choices: Iterable[str]) -> str:
+    """``unknown key 'x'; did you mean ...`` for a key not among ``choices``, the key shown bounded.
+
+    >>> unknown("option", "sed", ["seed", "planner"])
+    "unknown option 'sed'; did you mean 'seed'? valid: seed, planner"
+    >>> unknown("key", "k" * 1000, ["a"])
+    "unknown key str 'kkkkkkkkkkkkkkkkk...kkkkkkkkkkkkkkkkkk' (1000 chars); valid: a"
+    """
+    text = str(key)
+    name = repr(text) if len(text) <= 40 and text.isprintable() else shown(key)
+    return f"unknown {what} {name}{suggest(text, choices)}"

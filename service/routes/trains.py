@@ -44,7 +44,8 @@ async def post_train(request: Request, rt: RuntimeDep) -> TrainOut:
     spec = parse_text(
         await request.body(), "yaml" if yaml_body else "json", InvalidTrainError, source="train"
     )
-    train = train_from_mapping(spec, source="train", max_trailers=rt.settings.max_trailers)
+    train = rt.admission.train(spec, source="train")
+    rt.require_space()
     clean = train_to_mapping(train)
     ident = await run_in_threadpool(rt.store.add_train, train.name, clean)
     return TrainOut(id=ident, name=train.name, spec=clean)

@@ -179,8 +179,7 @@ async def plan_from_vehicle(
         goal=body.goal,
         options=body.options,
     )
-    job = rt.job_for(req)
-    rt.in_flight += 1
+    job, ticket = rt.job_for(req)  # a place in the one bounded queue, as POST /plan takes
     cancel = rt.manager.Event()
     try:
         task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
@@ -192,7 +191,7 @@ async def plan_from_vehicle(
                 cancel.set()
         outcome: JobOutcome = task.result()
     finally:
-        rt.in_flight -= 1
+        ticket.release()
     rid = request_id(request)
     if outcome.status == "cancelled" or cancel.is_set():
         return JSONResponse(error_body("cancelled by the client", None, rid), 499)

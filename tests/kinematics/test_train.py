@@ -46,7 +46,23 @@ DELETE = object()
         # 60 was meant in degrees: told so, with the value in radians (60° = 1.0472 rad).
         (("trailers", 0, "max_hitch_angle"), 60, "trailers[0].max_hitch_angle", "degrees: 1.0472 rad)"),
         (("trailers", 0, "max_hitch_angle"), 3.2, "trailers[0].max_hitch_angle", "is in radians"),
-        (("tractor", "min_turning_radius"), 0.0, "tractor.min_turning_radius", "positive for a car"),
+        (
+            ("tractor", "min_turning_radius"),
+            0.0,
+            "tractor.min_turning_radius",
+            "at least 0.001 m (1 mm) for a car",
+        ),
+        # The README's lower end of every length, 1 mm, holds for the turning radius too.
+        (
+            ("tractor", "min_turning_radius"),
+            1e-9,
+            "tractor.min_turning_radius",
+            "at least 0.001 m (1 mm) for a car",
+        ),
+        (("tractor", "name"), 1, "tractor", "unknown key 'name'"),
+        (("name",), "a\x00b", "name", "must be 1 to 64 printable characters"),
+        (("name",), "\ud800", "name", "must be 1 to 64 printable characters"),
+        (("name",), "n" * 65, "name", "must be 1 to 64 printable characters"),
         (("tractor", "wheels"), 4, "tractor", "unknown key 'wheels'"),
         (("trailers", 1, "colour"), "red", "trailers[1]", "unknown key 'colour'"),
         (("trailers", 0, "link_length"), float("nan"), "trailers[0].link_length", "must be finite"),
