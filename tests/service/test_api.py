@@ -310,8 +310,11 @@ def test_a_train_is_stored_from_its_yaml_file(server):
     assert stored["tractor"]["min_turning_radius"] == written["tractor"]["min_turning_radius"]
     assert httpx.delete(server.url + f"/trains/{r.json()['id']}").status_code == 204
     # YAML's hazards are refused as in a file; YAML sent as JSON is told so.
-    alias = b"name: t\ntractor: &t {kind: car}\ntrailers: [*t]\n"
-    r = httpx.post(server.url + "/trains", content=alias, headers=headers)
-    assert r.status_code == 422 and "YAML aliases (*t) are not allowed" in r.text, r.text
+    # Aliases read as copies, within the budget; a billion laughs does not.
+    levels = ["&l0 [" + ",".join(["lol"] * 9) + "]"]
+    levels += [f"&l{k} [" + ",".join([f"*l{k - 1}"] * 9) + "]" for k in range(1, 8)]
+    laughs = "[" + ",".join(levels) + "]"
+    r = httpx.post(server.url + "/trains", content=f"name: t\ntractor: {laughs}\n".encode(), headers=headers)
+    assert r.status_code == 422 and "expand it to over 200000 values" in r.text, r.text
     r = httpx.post(server.url + "/trains", content=yaml_file, headers={"content-type": "application/json"})
     assert r.status_code == 422 and "is not valid JSON" in r.text, r.text
