@@ -6,6 +6,7 @@ and reached by every route through :data:`RuntimeDep`.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import hmac
 import json
@@ -314,3 +315,28 @@ async def idempotent(
         raise
     await run_in_threadpool(rt.store.finish_key, key, route, code, answer)
     return code, answer
+
+
+async def plan_while_connected(
+    rt: Runtime, job: PlanJob, ticket: Ticket, request: Request
+) -> tuple[Any, Any]:
+    """Plan ``job`` in the pool until it ends or the client hangs up (which cancels it).
+
+    The ticket's queue place is given back however it ends. Returns the
+    :class:`~trailerplan.fleet.jobs.JobOutcome` and the cancel event (set if the
+    client went away).
+    """
+    from trailerplan.fleet.jobs import run_plan_job
+
+    try:
+        cancel = rt.manager.Event()
+        task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
+        while True:
+            done, _ = await asyncio.wait({task}, timeout=0.1)
+            if done:
+                break
+            if await request.is_disconnected():
+                cancel.set()  # frees the worker within ~50 ms
+        return task.result(), cancel
+    finally:
+        ticket.release()

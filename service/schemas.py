@@ -141,6 +141,24 @@ class MapRef(BaseModel):
         return self
 
 
+# The benchmark train (examples/tugger3.yaml), the examples' train in the OpenAPI document.
+EXAMPLE_TRAIN: dict[str, Any] = {
+    "tractor": {"kind": "car", "min_turning_radius": 1.2, "front": 0.6, "rear": 0.2, "width": 0.6},
+    "trailers": [
+        {
+            "hitch": "off_axle",
+            "hitch_offset": 0.5,
+            "link_length": 0.5,
+            "front": 0.3,
+            "rear": 0.35,
+            "width": 0.6,
+            "max_hitch_angle": 1.3,
+        }
+    ]
+    * 3,
+}
+
+
 class PlanRequest(BaseModel):
     """``POST /plan``: map, train (a spec, or ``{"id": ...}``), start, goal, options."""
 
@@ -150,27 +168,7 @@ class PlanRequest(BaseModel):
             "examples": [
                 {
                     "map": {"name": "nav2-warehouse"},
-                    "train": {
-                        "tractor": {
-                            "kind": "car",
-                            "min_turning_radius": 1.2,
-                            "front": 0.6,
-                            "rear": 0.2,
-                            "width": 0.6,
-                        },
-                        "trailers": [
-                            {
-                                "hitch": "off_axle",
-                                "hitch_offset": 0.5,
-                                "link_length": 0.5,
-                                "front": 0.3,
-                                "rear": 0.35,
-                                "width": 0.6,
-                                "max_hitch_angle": 1.3,
-                            }
-                        ]
-                        * 3,
-                    },
+                    "train": EXAMPLE_TRAIN,
                     "start": {"x": 6.0, "y": -23.3, "yaw": 0.0},
                     "goal": {"x": -5.5, "y": -8.0, "yaw": 1.5708, "straight_train": True},
                     "options": {"time_limit": 5, "seed": 1},
@@ -472,27 +470,7 @@ class AuditRequest(BaseModel):
             "examples": [
                 {
                     "map": {"name": "nav2-warehouse"},
-                    "train": {
-                        "tractor": {
-                            "kind": "car",
-                            "min_turning_radius": 1.2,
-                            "front": 0.6,
-                            "rear": 0.2,
-                            "width": 0.6,
-                        },
-                        "trailers": [
-                            {
-                                "hitch": "off_axle",
-                                "hitch_offset": 0.5,
-                                "link_length": 0.5,
-                                "front": 0.3,
-                                "rear": 0.35,
-                                "width": 0.6,
-                                "max_hitch_angle": 1.3,
-                            }
-                        ]
-                        * 3,
-                    },
+                    "train": EXAMPLE_TRAIN,
                     "options": {"fallback_time_s": 2},
                 }
             ]

@@ -7,7 +7,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Coroutine, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from typing import Any
 
@@ -49,6 +49,30 @@ _MAX_MESSAGE = 500
 _STOP_POLL_S = 0.1
 
 
+def _feed(
+    loop: asyncio.AbstractEventLoop,
+    one: Callable[[PlanJob], Coroutine[Any, Any, JobOutcome]],
+    width: int,
+    stop: threading.Event,
+) -> MissionRunner:
+    """A runner (for run_batch, from a thread) that keeps ``width`` jobs going through ``one`` on the loop."""
+
+    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
+        waiting = list(jobs)
+        running: dict[Future[JobOutcome], str] = {}
+        while waiting or running:
+            while waiting and len(running) < width and not stop.is_set():
+                ident, job = waiting.pop(0)
+                running[asyncio.run_coroutine_threadsafe(one(job), loop)] = ident
+            if not running:
+                return  # stopped: the rest stay pending
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield running.pop(fut), fut.result()
+
+    return run
+
+
 def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, task: BatchTask, width: int) -> MissionRunner:
     """Missions on the server's own pool, ``width`` at once, behind every plan (run from a thread).
 
@@ -76,20 +100,7 @@ def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, task: BatchTask, widt
             return JobOutcome("cancelled")  # cut short by the cancel: not planned, stays pending
         return outcome
 
-    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
-        waiting = list(jobs)
-        running: dict[Future[JobOutcome], str] = {}
-        while waiting or running:
-            while waiting and len(running) < width and not task.stop.is_set():
-                ident, job = waiting.pop(0)
-                running[asyncio.run_coroutine_threadsafe(one(job), loop)] = ident
-            if not running:
-                return  # stopped: the rest stay pending
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                yield running.pop(fut), fut.result()
-
-    return run
+    return _feed(loop, one, width, task.stop)
 
 
 def pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event) -> MissionRunner:
@@ -106,20 +117,7 @@ def pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event)
             outcome = JobOutcome.worker_died(str(exc))
         return outcome
 
-    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
-        waiting = list(jobs)
-        running: dict[Future[JobOutcome], str] = {}
-        while waiting or running:
-            while waiting and len(running) < rt.settings.workers and not stop.is_set():
-                ident, job = waiting.pop(0)
-                running[asyncio.run_coroutine_threadsafe(one(job), loop)] = ident
-            if not running:
-                return  # stopped: the rest stay pending
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                yield running.pop(fut), fut.result()
-
-    return run
+    return _feed(loop, one, rt.settings.workers, stop)
 
 
 async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:

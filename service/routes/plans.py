@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import asyncio
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from trailerplan.fleet.jobs import JobOutcome, run_plan_job
 from trailerplan.maps import refs as maprefs
-from trailerplan.service.deps import Answered, RuntimeDep, idempotent, require_api_key
+from trailerplan.service.deps import Answered, RuntimeDep, idempotent, plan_while_connected, require_api_key
 from trailerplan.service.errors import error_body, input_error_body, request_id
 from trailerplan.service.schemas import (
     DispatchIn,
@@ -46,19 +44,7 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
     """
 
     async def produce() -> tuple[int, dict[str, Any]]:
-        job, ticket = rt.job_for(req)
-        try:
-            cancel = rt.manager.Event()
-            task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
-            while True:
-                done, _ = await asyncio.wait({task}, timeout=0.1)
-                if done:
-                    break
-                if await request.is_disconnected():
-                    cancel.set()  # frees the worker within ~50 ms
-            outcome: JobOutcome = task.result()
-        finally:
-            ticket.release()
+        outcome, cancel = await plan_while_connected(rt, *rt.job_for(req), request)
         rid = request_id(request)
         if outcome.status == "cancelled" or cancel.is_set():
             # The client is gone: nothing to answer and nothing worth storing.

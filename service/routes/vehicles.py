@@ -5,7 +5,6 @@ A vehicle's view has its last state, connection, position, current order and err
 
 from __future__ import annotations
 
-import asyncio
 import json
 from typing import Annotated, Any
 
@@ -14,8 +13,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from trailerplan.errors import InvalidRequestError
-from trailerplan.fleet.jobs import JobOutcome, run_plan_job
-from trailerplan.service.deps import Runtime, RuntimeDep, require_api_key
+from trailerplan.service.deps import Runtime, RuntimeDep, plan_while_connected, require_api_key
 from trailerplan.service.dispatch import Dispatcher
 from trailerplan.service.errors import error_body, input_error_body, request_id
 from trailerplan.service.routes.orders import NO_BROKER, order_view
@@ -179,19 +177,8 @@ async def plan_from_vehicle(
         goal=body.goal,
         options=body.options,
     )
-    job, ticket = rt.job_for(req)  # a place in the one bounded queue, as POST /plan takes
-    cancel = rt.manager.Event()
-    try:
-        task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
-        while True:
-            done, _ = await asyncio.wait({task}, timeout=0.1)
-            if done:
-                break
-            if await request.is_disconnected():
-                cancel.set()
-        outcome: JobOutcome = task.result()
-    finally:
-        ticket.release()
+    # A place in the one bounded queue, and planning as POST /plan plans.
+    outcome, cancel = await plan_while_connected(rt, *rt.job_for(req), request)
     rid = request_id(request)
     if outcome.status == "cancelled" or cancel.is_set():
         return JSONResponse(error_body("cancelled by the client", None, rid), 499)
