@@ -334,7 +334,7 @@ def check_label(
     >>> check_label("a\x00b", "missions[0].id")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
       ...
-    trailerplan.errors.InvalidRequestError: missions[0].id: must be 1 to 64 printable ... got str 'a\x00b'
+    trailerplan.errors.InvalidRequestError: missions[0].id: must be 1 to 64 printable ... got 'a\x00b'
 
     Raises:
         InvalidInputError: ``error``, naming ``field``.
@@ -354,7 +354,7 @@ def unknown(what: str, key: object, choices: Iterable[str]) -> str:
     >>> unknown("option", "sed", ["seed", "planner"])
     "unknown option 'sed'; did you mean 'seed'? valid: seed, planner"
     >>> unknown("key", "k" * 1000, ["a"])
-    "unknown key str 'kkkkkkkkkkkkkkkkk...kkkkkkkkkkkkkkkkkk' (1000 chars); valid: a"
+    "unknown key 'kkkkkkkkkkkkkkkkkkkkkkkkkkkkkkkkkkk...'; valid: a"
     """
     text = str(key)
     name = repr(text) if len(text) <= 40 and text.isprintable() else shown(key)

@@ -174,10 +174,10 @@ def test_fleet_errors_are_each_reported(tmp_path):
     text = "\n".join(map(str, info.value.problems))
     for needle in [
         "mission east: duplicate id",
-        "mission ghost.train: unknown train str 't9'",
+        "mission ghost.train: unknown train 't9'",
         "mission badpose.start: must be [x, y, yaw]",
         "mission badopt.options.seed: must be a positive integer",
-        "mission late.depart_at: must be a number of seconds in [0, 604800], got int -3",
+        "mission late.depart_at: must be a number of seconds in [0, 604800], got -3",
         "mission rank.priority: must be an integer",
         "time_margin_s: must be a number of seconds in [0, 3600]",
     ]:

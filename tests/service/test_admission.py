@@ -173,7 +173,9 @@ def test_a_5_mb_value_is_not_echoed(server):
         "mission q",
     }
     assert all(len(i["message"]) < 200 for i in items(r))
-    assert "(5000000 chars)" in r.text and "(1000000 chars)" in r.text  # described, not sent back
+    # Described, not sent back: a few quoted characters of each value, never a long run of them.
+    assert "'xxxxxxxxxx" in r.text and "'yyyyyyyyyy" in r.text
+    assert "x" * 60 not in r.text and "y" * 60 not in r.text
 
 
 def test_a_fleet_of_many_problems_gets_a_bounded_answer(server):

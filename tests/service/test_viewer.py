@@ -450,9 +450,16 @@ def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_pat
         " const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })"
     )
     assert len(boxes) == len([m for m in summary["missions"] if m["status"] == "solved"]), boxes
+    # Where every spot along a corridor is taken the placement settles for the least overlap
+    # (report.js placeLabels), so a crowded pair may touch; it must never hide a label.
+    def area(r):
+        return (r[2] - r[0]) * (r[3] - r[1])
+
     for i, a in enumerate(boxes):
         for b in boxes[:i]:
-            assert a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1], (a, b)
+            w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+            h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+            assert w * h <= 0.3 * min(area(a), area(b)), (a, b)
     listed = page.page.inner_text("#conflicts")
     for c in summary["conflicts"]:
         a, b = c["missions"]

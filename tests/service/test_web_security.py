@@ -35,7 +35,8 @@ QUOTES = "\"'><svg onload=document.body.setAttribute('data-xss','quote')>"
 # escapes only "</" in its inlined data loses every script after that block.
 COMMENT = "<!--<script>x"
 # Train names may hold '/' (mission ids may not): the classic way out of an inline script.
-SCRIPT = "</script><script>document.body.setAttribute('data-xss','script')</script>"
+# A name that closes the script it is inlined in (names are at most 64 characters).
+SCRIPT = "</script><script>document.body.dataset.xss='script'</script>"
 HOSTILE = (IMG, QUOTES, COMMENT)
 # A tractor alone: it plans in a moment.
 _TRAIN = {
@@ -81,6 +82,7 @@ def _poll(url: str, until: set[str], timeout: float) -> dict:
 def hostile_batch(server):
     """The example fleet (its missions cross) with hostile mission ids and a hostile train name."""
     assert all(len(i) <= 64 and i.isprintable() and "/" not in i for i in HOSTILE)
+    assert len(SCRIPT) <= 64
     doc = yaml.safe_load((EXAMPLES / "fleet.yaml").read_text())
     train = {**yaml.safe_load((EXAMPLES / "tugger3.yaml").read_text()), "name": SCRIPT}
     doc["trains"] = {SCRIPT: train}
