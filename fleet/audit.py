@@ -42,7 +42,6 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -51,7 +50,7 @@ import numpy as np
 
 from trailerplan.errors import InvalidRequestError
 from trailerplan.fleet.batch import atomic_write
-from trailerplan.fleet.jobs import PlanJob, init_worker, run_plan_job, worker_state
+from trailerplan.fleet.jobs import PlanJob, dask_map, local_map, run_plan_job, worker_state
 from trailerplan.kinematics.analysis import corridor, extended_path, tracking_errors
 from trailerplan.kinematics.path import DEFAULT_SAMPLE_SPACING, FilletedPath, fillet_polyline
 from trailerplan.kinematics.rollout import rollout, wrap_angle
@@ -596,20 +595,7 @@ MoveRunner = Callable[[Sequence[MoveTask]], Iterator[tuple[int, MoveResult]]]
 
 def local_runner(workers: int) -> MoveRunner:
     """Check moves on a pool of ``workers`` local processes."""
-
-    def run(tasks: Sequence[MoveTask]) -> Iterator[tuple[int, MoveResult]]:
-        with ProcessPoolExecutor(workers, initializer=init_worker, initargs=(MapLimits(),)) as pool:
-            pending = {pool.submit(check_move, t): k for k, t in enumerate(tasks)}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        yield pending.pop(fut), fut.result()
-            finally:
-                for fut in pending:
-                    fut.cancel()
-
-    return run
+    return lambda tasks: local_map(check_move, list(enumerate(tasks)), workers)
 
 
 def serial_runner(tasks: Sequence[MoveTask]) -> Iterator[tuple[int, MoveResult]]:
@@ -620,19 +606,7 @@ def serial_runner(tasks: Sequence[MoveTask]) -> Iterator[tuple[int, MoveResult]]
 
 def dask_runner(address: str) -> MoveRunner:
     """Check moves on the Dask cluster whose scheduler is at ``address``."""
-
-    def run(tasks: Sequence[MoveTask]) -> Iterator[tuple[int, MoveResult]]:
-        from distributed import Client, as_completed
-
-        with Client(address, timeout="20s") as client:
-            futures = {
-                client.submit(check_move, t, key=f"trailerplan-audit-{k}-{os.getpid()}", pure=False): k
-                for k, t in enumerate(tasks)
-            }
-            for fut in as_completed(list(futures)):
-                yield futures[fut], fut.result()
-
-    return run
+    return lambda tasks: dask_map(check_move, list(enumerate(tasks)), address, "trailerplan-audit")
 
 
 # -- the audit -----------------------------------------------------------------------------------

@@ -25,7 +25,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +32,7 @@ from typing import Any
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidInputError, InvalidRequestError, check_label, shown, suggest, unknown
 from trailerplan.fleet.admission import Admission
-from trailerplan.fleet.jobs import JobOutcome, PlanJob, init_worker, run_plan_job
+from trailerplan.fleet.jobs import JobOutcome, PlanJob, dask_map, local_map, run_plan_job
 from trailerplan.kinematics.train import Train, load_train
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
@@ -386,37 +385,12 @@ def _solved(record: dict[str, Any]) -> bool:
 
 def local_runner(workers: int) -> MissionRunner:
     """Plan on a pool of ``workers`` local processes."""
-
-    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
-        with ProcessPoolExecutor(workers, initializer=init_worker, initargs=(MapLimits(),)) as pool:
-            pending = {pool.submit(run_plan_job, job): ident for ident, job in jobs}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        yield pending.pop(fut), fut.result()
-            finally:
-                for fut in pending:
-                    fut.cancel()
-
-    return run
+    return lambda jobs: local_map(run_plan_job, jobs, workers)
 
 
 def dask_runner(address: str) -> MissionRunner:
     """Plan on the Dask cluster whose scheduler is at ``address``."""
-
-    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
-        from distributed import Client, as_completed
-
-        with Client(address, timeout="20s") as client:
-            futures = {
-                client.submit(run_plan_job, job, key=f"trailerplan-{ident}-{i}", pure=False): ident
-                for i, (ident, job) in enumerate(jobs)
-            }
-            for fut in as_completed(list(futures)):
-                yield futures[fut], fut.result()
-
-    return run
+    return lambda jobs: dask_map(run_plan_job, jobs, address, "trailerplan-plan")
 
 
 def run_batch(

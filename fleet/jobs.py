@@ -27,11 +27,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from trailerplan.errors import ErrorInfo, InvalidInputError, error_info
 from trailerplan.kinematics.train import Train, train_to_mapping
@@ -46,10 +48,16 @@ __all__ = [
     "PlanDocument",
     "PlanJob",
     "WorkerState",
+    "dask_map",
     "init_worker",
+    "local_map",
     "run_plan_job",
     "worker_state",
 ]
+
+K = TypeVar("K")
+A = TypeVar("A")
+R = TypeVar("R")
 
 # A plan's JSON document (docs: ``trailerplan plan --out``): what is stored and served.
 PlanDocument = dict[str, Any]
@@ -222,3 +230,39 @@ def _reporter(box: Any) -> Callable[[Progress], None]:
         )
 
     return report
+
+
+def local_map(
+    fn: Callable[[A], R], items: Sequence[tuple[K, A]], workers: int
+) -> Iterator[tuple[K, R]]:
+    """``(key, fn(arg))`` for every ``(key, arg)``, on ``workers`` local worker processes, as each ends.
+
+    The one local pool of the batch runner, the audit and the matrix: each worker is
+    initialised as a planning worker (:func:`init_worker`); what is left when the
+    caller stops reading is cancelled.
+    """
+    with ProcessPoolExecutor(workers, initializer=init_worker, initargs=(MapLimits(),)) as pool:
+        pending = {pool.submit(fn, arg): key for key, arg in items}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield pending.pop(fut), fut.result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+def dask_map(
+    fn: Callable[[A], R], items: Sequence[tuple[K, A]], address: str, prefix: str
+) -> Iterator[tuple[K, R]]:
+    """As :func:`local_map`, on the Dask cluster whose scheduler is at ``address``."""
+    from distributed import Client, as_completed
+
+    with Client(address, timeout="20s") as client:
+        futures = {
+            client.submit(fn, arg, key=f"{prefix}-{i}-{os.getpid()}", pure=False): key
+            for i, (key, arg) in enumerate(items)
+        }
+        for fut in as_completed(list(futures)):
+            yield futures[fut], fut.result()
