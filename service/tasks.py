@@ -68,7 +68,22 @@ class PlanTask:
 
 
 @dataclass(eq=False)
-class BatchTask:
+class FolderTask:
+    """Background work written to a folder, in ``total`` parts (a batch's missions, an audit's moves)."""
+
+    id: str
+    folder: Path
+    total: int
+    created: float = field(default_factory=time.time)
+    status: str = "queued"
+    done: int = 0
+    error: str | None = None
+    finished: float | None = None
+    task: asyncio.Task | None = None
+
+
+@dataclass(eq=False)
+class BatchTask(FolderTask):
     """One fleet batch run by the server.
 
     Attributes:
@@ -76,17 +91,8 @@ class BatchTask:
         cancel: A manager event every running mission's worker watches (set with ``stop``).
     """
 
-    id: str
-    folder: Path
-    total: int
     cancel: Any = None
     stop: threading.Event = field(default_factory=threading.Event)
-    created: float = field(default_factory=time.time)
-    status: str = "queued"
-    done: int = 0
-    error: str | None = None
-    finished: float | None = None
-    task: asyncio.Task | None = None
 
     def summary(self) -> dict[str, Any] | None:
         """The latest summary written, if any."""
@@ -107,18 +113,8 @@ class BatchTask:
 
 
 @dataclass(eq=False)
-class AuditTask:
+class AuditTask(FolderTask):
     """One route audit run by the server, written to ``folder`` as ``trailerplan audit`` writes it."""
-
-    id: str
-    folder: Path
-    total: int
-    created: float = field(default_factory=time.time)
-    status: str = "queued"
-    done: int = 0
-    error: str | None = None
-    finished: float | None = None
-    task: asyncio.Task | None = None
 
     def summary(self) -> dict[str, Any] | None:
         """The audit's summary, once it is written."""

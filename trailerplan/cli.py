@@ -206,11 +206,23 @@ def _cmd_maps_stations(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_workers(workers: int | None) -> None:
+    """``--workers``, if given, within 1..256."""
+    if workers is not None and not 1 <= workers <= 256:
+        raise InvalidRequestError(f"must lie in 1..256, got {workers}", field="--workers")
+
+
+def _pool_flags(p: argparse.ArgumentParser, what: str = "") -> None:
+    """``--workers`` and ``--cluster``: where the work runs (``what`` names it, if not the command's own)."""
+    for_what = f" for {what}" if what else ""
+    p.add_argument("--workers", type=int, help=f"local worker processes{for_what} (default: one per core)")
+    p.add_argument("--cluster", help=f"Dask scheduler address{for_what}, e.g. tcp://127.0.0.1:8786")
+
+
 def _runner(workers: int | None, cluster: str | None) -> Any:
     from trailerplan.fleet.batch import dask_runner, local_runner
 
-    if workers is not None and not 1 <= workers <= 256:
-        raise InvalidRequestError(f"must lie in 1..256, got {workers}", field="--workers")
+    _check_workers(workers)
     return dask_runner(cluster) if cluster else local_runner(workers or os.cpu_count() or 1)
 
 
@@ -420,8 +432,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         run_batch,
     )
 
-    if args.workers is not None and not 1 <= args.workers <= 256:
-        raise InvalidRequestError(f"must lie in 1..256, got {args.workers}", field="--workers")
+    _check_workers(args.workers)
     try:
         fleet = load_fleet(args.fleet)
     except FleetError as exc:
@@ -470,8 +481,7 @@ def _cmd_audit(args: argparse.Namespace) -> int:
     from trailerplan.maps.bundled import load_map, route_graph_path
     from trailerplan.maps.routegraph import load_route_graph
 
-    if args.workers is not None and not 1 <= args.workers <= 256:
-        raise InvalidRequestError(f"must lie in 1..256, got {args.workers}", field="--workers")
+    _check_workers(args.workers)
     flags = {"clearance_m": "--clearance", "fallback_time_s": "--fallback-time", "seed": "--seed"}
     try:
         options = AuditOptions(
@@ -713,8 +723,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p = command("batch", "plan every mission of a fleet file")
     p.add_argument("fleet", help="fleet file (YAML or JSON)")
     p.add_argument("--out", required=True, help="output folder (resumable)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
-    p.add_argument("--cluster", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    _pool_flags(p)
     p.add_argument("--png", action="store_true", help="a picture per mission and one of all corridors")
     p.add_argument(
         "--vda5050",
@@ -742,8 +751,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p = command("tour", "plan a milk run: stops at stations, each with a vehicle aligned, as one drive")
     p.add_argument("tour", help="tour file (YAML or JSON): map, train, start, stops")
     p.add_argument("--out", required=True, help="output folder (tour.json)")
-    p.add_argument("--workers", type=int, help="local worker processes for the optimiser's matrix")
-    p.add_argument("--cluster", help="Dask scheduler address for the optimiser's matrix")
+    _pool_flags(p, "the optimiser's matrix")
     p.add_argument("--cache-dir", help="matrix cache folder (default ~/.cache/trailerplan/matrix)")
     p.set_defaults(func=_cmd_tour)
 
@@ -763,8 +771,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--restarts", type=int, default=1, help="new searches per pair for a shorter route")
     p.add_argument("--format", choices=["json", "csv"], default="json", help="output format")
     p.add_argument("--out", help="file to write (default: standard output)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
-    p.add_argument("--cluster", help="Dask scheduler address")
+    _pool_flags(p)
     p.add_argument("--cache-dir", help="matrix cache folder (default ~/.cache/trailerplan/matrix)")
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     p.set_defaults(func=_cmd_matrix)
@@ -774,8 +781,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train", required=True, help="train spec (YAML or JSON)")
     p.add_argument("--graph", help="Nav2 route-server GeoJSON (default: the bundled map's own route graph)")
     p.add_argument("--out", required=True, help="output folder: audit.json/.csv/.geojson, report.html")
-    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
-    p.add_argument("--cluster", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    _pool_flags(p)
     p.add_argument(
         "--clearance", type=float, default=0.0, metavar="X", help="safety margin around every body (m)"
     )
