@@ -329,9 +329,11 @@ class CollisionWorld:
         covers every cell it touches, so a pose within half a cell's diagonal outside it
         counts as inside: the rule is never missed at an edge.
         """
-        poses = np.asarray(poses, dtype=float)
+        return self._against(np.asarray(poses, dtype=float), self._one_way)
+
+    def _against(self, poses: np.ndarray, zones: list[tuple[str, np.ndarray, np.ndarray]]) -> np.ndarray:
         bad = np.zeros(len(poses), dtype=bool)
-        if not self._one_way:
+        if not zones:
             return bad
         m = self.map
         col = np.floor((poses[:, 0, 0] - m.origin[0]) / m.resolution).astype(np.int64)
@@ -340,19 +342,14 @@ class CollisionWorld:
         on = (row >= 0) & (row < h) & (col >= 0) & (col < w)
         row, col = np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)
         heading = np.column_stack([np.cos(poses[:, 0, 2]), np.sin(poses[:, 0, 2])])
-        for _name, mask, direction in self._one_way:
+        for _name, mask, direction in zones:
             bad |= on & mask[row, col] & (heading @ direction <= 0.0)
         return bad
 
     def one_way_zone_against(self, pose: np.ndarray) -> str | None:
         """The name of a one-way zone the train pose (N+1, 3) heads against, if any."""
-        pose = np.asarray(pose, dtype=float)[None]
-        for name, mask, direction in self._one_way:
-            solo = copy.copy(self)
-            solo._one_way = [(name, mask, direction)]
-            if solo.against_one_way(pose)[0]:
-                return name
-        return None
+        poses = np.asarray(pose, dtype=float)[None]
+        return next((z[0] for z in self._one_way if self._against(poses, [z])[0]), None)
 
     def explain(self, pose: np.ndarray) -> list[str]:
         """Why one train pose (N+1, 3) is invalid, vehicle by vehicle; empty if it is valid."""
