@@ -16,6 +16,11 @@ from trailerplan.kinematics.train import Train, train_from_mapping
 from trailerplan.maps.bundled import route_graph_path
 
 BENCH_DIR = Path(__file__).resolve().parent
+# The margin the witness mission sets were built and referenced at (bench/make_missions.py,
+# bench/references/): zero. Some of their starts stand within 0.10 m of a rack, so at the
+# service's 0.10 m default they would be refused; the benches plan at this margin, so that
+# their figures compare with earlier runs (the default's own figures need sets built at it).
+WITNESS_CLEARANCE_M = 0.0
 MISSIONS_DIR = BENCH_DIR / "missions"
 
 

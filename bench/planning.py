@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import BENCH_DIR, MISSIONS_DIR, benchmark_train, emit, percentile
+from common import BENCH_DIR, MISSIONS_DIR, WITNESS_CLEARANCE_M, benchmark_train, emit, percentile
 from references import load as load_references
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -65,7 +65,9 @@ def run(
             train,
             Start(*m["start"]),
             goal,
-            PlanOptions(time_limit=time_limit, seed=seed, **VARIANTS[planner]),
+            PlanOptions(
+                time_limit=time_limit, seed=seed, clearance_m=WITNESS_CLEARANCE_M, **VARIANTS[planner]
+            ),
             cache=cache,
             heuristics=heuristics,
         )

@@ -23,7 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 import httpx
-from common import MISSIONS_DIR, benchmark_train, emit, percentile
+from common import MISSIONS_DIR, WITNESS_CLEARANCE_M, benchmark_train, emit, percentile
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -44,7 +44,7 @@ def _requests() -> list[dict]:
                 "train": train,
                 "start": {"x": sx, "y": sy, "yaw": syaw},
                 "goal": {"x": x, "y": y, "yaw": yaw},
-                "options": {"time_limit": 5, "seed": 1},
+                "options": {"time_limit": 5, "seed": 1, "clearance_m": WITNESS_CLEARANCE_M},
             }
         )
     return out

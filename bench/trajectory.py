@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import MISSIONS_DIR, benchmark_train, emit, percentile
+from common import MISSIONS_DIR, WITNESS_CLEARANCE_M, benchmark_train, emit, percentile
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -48,7 +48,9 @@ def main() -> None:
         row: dict = {"id": m["id"]}
         for name, smooth in (("dubins", False), ("cc", True)):
             t0 = time.perf_counter()
-            options = PlanOptions(time_limit=5.0, seed=args.seed, smooth_curvature=smooth)
+            options = PlanOptions(
+                time_limit=5.0, seed=args.seed, smooth_curvature=smooth, clearance_m=WITNESS_CLEARANCE_M
+            )
             p = plan(grid_map, train, Start(*m["start"]), goal, options, cache=cache)
             wall = time.perf_counter() - t0
             if p.solved:

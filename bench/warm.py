@@ -19,7 +19,7 @@ import json
 import time
 
 import numpy as np
-from common import MISSIONS_DIR, benchmark_train, emit, percentile
+from common import MISSIONS_DIR, WITNESS_CLEARANCE_M, benchmark_train, emit, percentile
 
 import trailerplan
 from trailerplan.planner.plan import STAGES, warm_up
@@ -39,7 +39,7 @@ def main() -> None:
         doc = json.loads((MISSIONS_DIR / f"{name}.json").read_text())
         missions = doc["missions"][: args.missions]
         grid_map = trailerplan.load_map(name)
-        options = PlanOptions(seed=args.seed)
+        options = PlanOptions(seed=args.seed, clearance_m=WITNESS_CLEARANCE_M)
         planner = trailerplan.Planner(grid_map, train, options)
         # One plan first, so that neither side pays for building the compiled kernels.
         planner.plan(Start(*missions[0]["start"]), Goal(*missions[0]["goal"]))
@@ -47,7 +47,9 @@ def main() -> None:
         for m in missions:
             start, goal = Start(*m["start"]), Goal(*m["goal"])
             t = time.perf_counter()
-            a = trailerplan.plan(grid_map, train, start=start, goal=goal, seed=args.seed)
+            a = trailerplan.plan(
+                grid_map, train, start=start, goal=goal, seed=args.seed, clearance_m=WITNESS_CLEARANCE_M
+            )
             cold.append(time.perf_counter() - t)
             t = time.perf_counter()
             b = planner.plan(start, goal)
