@@ -457,7 +457,12 @@ class AuditOptionsIn(BaseModel):
         le=MAX_FALLBACK_TIME_S,
         description="planning time per move that fails as drawn (s; 0: do not ask the planner)",
     )
-    seed: int = Field(1, ge=1, le=2**31 - 1, description="the planner's seed for those plans")
+    seed: int = Field(
+        1,
+        ge=OPTION_RANGES["seed"][0],
+        le=OPTION_RANGES["seed"][1],
+        description="the planner's seed for those plans",
+    )
     reversals: bool = Field(False, description="also audit doubling back at a node onto the lane one came")
 
 
