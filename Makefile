@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint bench clean
+.PHONY: install run test lint bench clean agv
 
 install: $(STAMP)
 
@@ -19,7 +19,16 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/trailerplan serve --host 127.0.0.1 --port 8000
 
-test: $(STAMP)
+# The vehicle tests drive a third-party virtual AGV (vda-5050-lib, pinned by its lock file);
+# without npm they are skipped, and `make test` says so.
+agv:
+	@if command -v npm >/dev/null 2>&1; then \
+		cd tests/vda5050/agv && npm ci --no-audit --no-fund --loglevel=error; \
+	else \
+		echo "npm not found: the vehicle tests will be skipped (apt-get install -y nodejs npm)"; \
+	fi
+
+test: $(STAMP) agv
 	$(BIN)/ruff check trailerplan/__init__.py trailerplan/errors.py trailerplan/_parse.py trailerplan/cli.py kinematics maps planner fleet vda5050 render service tests bench docs
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
@@ -30,7 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/planning.py
 	$(BIN)/python bench/trajectory.py
 	$(BIN)/python bench/service.py
-	cd tests/vda5050/agv && npm ci --no-audit --no-fund --loglevel=error
+	$(MAKE) agv
 	$(BIN)/python bench/vehicle_link.py
 	$(BIN)/python bench/audit.py --sweep
 	$(BIN)/python bench/worker_death.py

@@ -10,6 +10,7 @@ of garbage, a broker restart and a server restart.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
@@ -39,35 +40,36 @@ SECOND_GOAL = {"x": 12.0, "y": 4.0, "yaw": 0.0}
 @pytest.fixture(scope="module")
 def parts(tmp_path_factory):
     folder = tmp_path_factory.mktemp("vehicles")
-    broker = Mosquitto(folder, free_port()).start()
-    start = DEMO["start"]
-    agv = VirtualAgv(
-        broker.url,
-        "acme",
-        "tug-7",
-        start["x"],
-        start["y"],
-        start["yaw"],
-        "demo-warehouse",
-        5.0,
-        folder / "agv.log",
-    ).start()
-    wire = Wire(broker.port)
-    srv = Server(
-        folder / "data",
-        workers=1,
-        mqtt_url=broker.url,
-        vehicles="acme/tug-7@2.0.0",
-        order_ack_timeout_s="2",
-        mqtt_reconnect_max_s="2",
-    ).start()
-    try:
+    # Every part stopped however the set-up ends: without the npm vehicle the set-up skips
+    # after the broker has started, and a broker left running outlives the module.
+    with contextlib.ExitStack() as stack:
+        broker = Mosquitto(folder, free_port()).start()
+        stack.callback(broker.stop)
+        start = DEMO["start"]
+        agv = VirtualAgv(
+            broker.url,
+            "acme",
+            "tug-7",
+            start["x"],
+            start["y"],
+            start["yaw"],
+            "demo-warehouse",
+            5.0,
+            folder / "agv.log",
+        ).start()
+        stack.callback(agv.stop)
+        wire = Wire(broker.port)
+        stack.callback(wire.stop)
+        srv = Server(
+            folder / "data",
+            workers=1,
+            mqtt_url=broker.url,
+            vehicles="acme/tug-7@2.0.0",
+            order_ack_timeout_s="2",
+            mqtt_reconnect_max_s="2",
+        ).start()
+        stack.callback(srv.stop)
         yield {"srv": srv, "broker": broker, "agv": agv, "wire": wire, "plans": {}}
-    finally:
-        srv.stop()
-        wire.stop()
-        agv.stop()
-        broker.stop()
 
 
 class Wire:
