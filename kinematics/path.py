@@ -242,6 +242,8 @@ def fillet_polyline(
     turns = (np.diff(headings) + np.pi) % (2 * np.pi) - np.pi
     reversal = np.abs(turns) > np.pi - _REVERSAL
     straight = np.abs(turns) < 1e-12
+    # Runs straight on (up to rounding): no corner at all, not a zero-radius one.
+    turns = np.where(straight, 0.0, turns)
     asked = np.where(reversal | straight, 0.0, radius * np.tan(np.abs(turns) / 2))
     # Per line: the share of what its two arcs ask for that it can give.
     need = np.concatenate([[0.0], asked]) + np.concatenate([asked, [0.0]])

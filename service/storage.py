@@ -309,11 +309,16 @@ class Store:
 
     def plan(self, ident: str) -> dict[str, Any]:
         """A stored plan document."""
+        doc: dict[str, Any] = json.loads(self.plan_json(ident))
+        return doc
+
+    def plan_json(self, ident: str) -> str:
+        """A stored plan document as the JSON text it is stored as."""
         row = self._one("SELECT doc FROM plans WHERE id = ?", (ident,))
         if row is None:
             raise NotFound("plan", ident)
-        doc: dict[str, Any] = json.loads(row[0])
-        return doc
+        text: str = row[0]
+        return text
 
     def list_plans(self, limit: int, offset: int) -> tuple[int, list[dict[str, Any]]]:
         """``(total, page)``: summaries of stored plans, newest first.

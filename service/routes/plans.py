@@ -60,7 +60,10 @@ async def post_plan(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
         _, answer = await idempotent(request, rt, "plan", req.model_dump(mode="json"), produce)
     except Answered as done:
         return done.response
-    return await run_in_threadpool(rt.store.plan, answer["plan_id"])
+    # The stored JSON text as it is: validating and encoding a plan of thousands of poses
+    # again would take tens of milliseconds of the event loop per answer (and /health waits).
+    text = await run_in_threadpool(rt.store.plan_json, answer["plan_id"])
+    return Response(text, media_type="application/json")
 
 
 @router.get("/plans", response_model=PlanListOut, summary="Stored plans, newest first")
