@@ -1,4 +1,4 @@
-"""``trailerplan batch``: plan every mission of a fleet file, locally or on a Dask cluster.
+"""``trailerplan batch``: plan every mission and tour of a fleet file, locally or on a Dask cluster.
 
 Each finished mission is written at once (atomically) to ``OUT/plans/<name>.json``
 (``<name>`` a digest of the mission's id, see :func:`mission_file`; the id is
@@ -11,6 +11,13 @@ self-contained page: every corridor on the map, the conflicts, and each mission
 to inspect and animate).
 Missions run through the same worker function as the HTTP service
 (:func:`trailerplan.fleet.jobs.run_plan_job`), which calls the same ``plan()`` as the CLI.
+
+A fleet may hold ``tours:`` (milk runs, the schema of ``trailerplan tour`` files,
+each with an ``id``, a ``train`` of the fleet's and ``depart_at``/``priority`` as a
+mission has) beside its ``missions:``. Each tour is planned as one drive by
+:func:`trailerplan.fleet.milkrun.run_tour_job`, written to the same folder as a
+mission is, and counted in the conflicts in time: a tour occupies its stops'
+floor through every dwell.
 """
 
 from __future__ import annotations
@@ -25,9 +32,9 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidInputError, InvalidRequestError, check_label, shown, suggest, unknown
@@ -38,7 +45,10 @@ from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.refs import BundledMap, MapFile, MapRef, load_map_ref
 from trailerplan.planner.document import COORDINATE_SYSTEM, union_feature
-from trailerplan.planner.problem import SETTINGS, Goal, Start
+from trailerplan.planner.problem import SETTINGS, Goal, Start, split_settings
+
+if TYPE_CHECKING:  # milkrun imports this module: its types only, for the annotations
+    from trailerplan.fleet.milkrun import TourJob, TourOutcome
 
 __all__ = [
     "BatchOptions",
@@ -47,6 +57,8 @@ __all__ = [
     "Mission",
     "MissionRunner",
     "Problem",
+    "TourMission",
+    "TourRunner",
     "atomic_write",
     "dask_runner",
     "fleet_from_doc",
@@ -99,18 +111,39 @@ class Mission:
 
 
 @dataclass(frozen=True, slots=True)
+class TourMission:
+    """One tour of a fleet: its job (:class:`~trailerplan.fleet.milkrun.TourJob`), departure and priority."""
+
+    id: str
+    job: TourJob
+    depart_at: float = 0.0
+    priority: int = 0
+
+
+@dataclass(frozen=True, slots=True)
 class Fleet:
-    """A validated fleet file: its missions, each with its job for :func:`run_plan_job`."""
+    """A validated fleet file: its missions, each with its job for :func:`run_plan_job`, and its tours."""
 
     source: str
     map_name: str
     missions: tuple[Mission, ...]
     time_margin_s: float = DEFAULT_TIME_MARGIN_S
+    tours: tuple[TourMission, ...] = ()
 
     @property
     def jobs(self) -> tuple[tuple[str, PlanJob], ...]:
         """``(mission id, job)`` in fleet order."""
         return tuple((m.id, m.job) for m in self.missions)
+
+    @property
+    def entries(self) -> tuple[Mission | TourMission, ...]:
+        """Every mission, then every tour: the order of the summary's rows and of the schedule."""
+        return (*self.missions, *self.tours)
+
+    @property
+    def map_ref(self) -> MapRef | None:
+        """The fleet's one map (``None`` for a fleet of nothing)."""
+        return self.entries[0].job.map if self.entries else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,7 +163,18 @@ class BatchOptions:
     time_margin: float | None = None
 
 
-_FLEET_KEYS = {"map", "trains", "missions", "defaults", "time_margin_s"}
+_FLEET_KEYS = {"map", "trains", "missions", "tours", "defaults", "time_margin_s"}
+# A tour entry: the tour file's keys (start, stops, ...) and a mission's own.
+_TOUR_OWN_KEYS = {"id", "train", "depart_at", "priority"}
+_TOUR_KEYS = _TOUR_OWN_KEYS | {
+    "start",
+    "stops",
+    "return_to_start",
+    "order",
+    "align_tolerance",
+    "straight_tolerance",
+    "options",
+}
 # A fleet file read by the CLI: the domain's own ranges, no server's limits.
 LOCAL = Admission()
 # Clock range of depart_at (s) and of the safety margin between two trains on one floor (s).
@@ -210,10 +254,14 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, admission: Admission
     if not isinstance(doc, dict):
         raise InvalidRequestError("must be a mapping with map, trains, missions", source=src)
     most = admission.max_missions
-    for part in ("missions", "trains"):
+    for part in ("missions", "tours", "trains"):
         # Sizes first, before any of the work they would cause.
         if most is not None and isinstance(doc.get(part), list | dict) and len(doc[part]) > most:
             raise FleetError(src, [Problem(part, f"{len(doc[part])} {part}, over the limit of {most}")])
+    if most is not None:
+        both = sum(len(doc[p]) for p in ("missions", "tours") if isinstance(doc.get(p), list))
+        if both > most:
+            raise FleetError(src, [Problem("tours", f"{both} missions and tours, over the limit of {most}")])
     problems: list[Problem] = []
     problems.extend(_unknown_keys(doc, _FLEET_KEYS, ""))
     map_ref: MapRef | None = None
@@ -273,9 +321,13 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, admission: Admission
     elif set(defaults) - _OPTION_KEYS:
         problems.extend(_unknown_keys(defaults, _OPTION_KEYS, "defaults"))
         defaults = {}
-    missions = doc.get("missions")
-    if not isinstance(missions, list) or not missions:
-        problems.append(Problem("missions", "must be a non-empty list"))
+    missions = doc.get("missions", [])
+    raw_tours = doc.get("tours", [])
+    if not isinstance(raw_tours, list):
+        problems.append(Problem("tours", "must be a list of tours"))
+        raw_tours = []
+    if not isinstance(missions, list) or not (missions or raw_tours):
+        problems.append(Problem("missions", "must be a non-empty list (or give tours)"))
         missions = []
     margin = _seconds(
         doc.get("time_margin_s", DEFAULT_TIME_MARGIN_S), "time_margin_s", MAX_TIME_MARGIN_S, problems
@@ -342,9 +394,93 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, admission: Admission
             problems.append(Problem(f"{where}.options", "has a value of the wrong type"))
             continue
         built.append(Mission(ident, job, depart, priority))
+    tours = _tours(raw_tours, map_ref, trains, names, defaults, seen, len(missions), admission, problems)
     if problems or margin is None:
         raise FleetError(src, problems)
-    return Fleet(src, map_name, tuple(built), margin)
+    return Fleet(src, map_name, tuple(built), margin, tours)
+
+
+def _tours(
+    raw: list[Any],
+    map_ref: MapRef | None,
+    trains: dict[str, Train],
+    names: set[str],
+    defaults: dict[str, Any],
+    seen: set[str],
+    n_missions: int,
+    admission: Admission,
+    problems: list[Problem],
+) -> tuple[TourMission, ...]:
+    """A fleet's ``tours:``, each validated as a tour file is (its errors named ``tour ID.FIELD``)."""
+    if not raw:
+        return ()
+    from trailerplan.fleet.milkrun import tour_job_from_doc
+
+    stations = None
+    if map_ref is not None:
+        try:
+            stations = load_map_ref(map_ref, MapLimits()).stations
+        except InvalidInputError as exc:  # said for the map already, when it was read
+            problems.append(Problem("map", exc.problem))
+    try:
+        # A tour takes the fleet's plan options, not its goal settings: a stop's come from its station.
+        goal_kw, _ = split_settings(defaults)
+        plan_defaults = {k: v for k, v in defaults.items() if k not in goal_kw}
+    except InvalidInputError:
+        plan_defaults = {}  # each mission names the bad default
+    built: list[TourMission] = []
+    for i, t in enumerate(raw):
+        where = f"tours[{i}]"
+        if not isinstance(t, dict):
+            problems.append(Problem(where, "must be a mapping"))
+            continue
+        try:
+            ident = check_label(t.get("id"), f"{where}.id")
+        except InvalidInputError as exc:
+            problems.append(Problem(exc.field, exc.problem))
+            continue
+        where = f"tour {ident}"
+        if ident in seen:
+            problems.append(Problem(where, "duplicate id (missions and tours share ids)"))
+            continue
+        seen.add(ident)
+        extra = _unknown_keys(t, _TOUR_KEYS, where)
+        if extra:
+            problems.extend(extra)
+            continue
+        ref = t.get("train")
+        if not isinstance(ref, str) or ref not in trains:
+            if not isinstance(ref, str) or ref not in names:
+                problems.append(Problem(f"{where}.train", f"unknown train {shown(ref)}{suggest(ref, names)}"))
+            continue
+        depart = _seconds(t.get("depart_at", 0.0), f"{where}.depart_at", MAX_DEPART_S, problems)
+        priority = t.get("priority", n_missions + i)
+        if isinstance(priority, bool) or not isinstance(priority, int) or not -(10**6) <= priority <= 10**6:
+            problems.append(
+                Problem(
+                    f"{where}.priority",
+                    f"must be an integer in ±1000000 (lower goes first), got {shown(priority)}",
+                )
+            )
+            continue
+        own = t.get("options") or {}
+        if not isinstance(own, dict):
+            problems.append(Problem(f"{where}.options", "must be a mapping"))
+            continue
+        if depart is None or map_ref is None or stations is None:
+            continue
+        body = {k: v for k, v in t.items() if k not in _TOUR_OWN_KEYS}
+        try:
+            opts = {**plan_defaults, **own}
+            # The same admission as a mission's: the server's time limits, default and maximum.
+            opts["time_limit"] = admission.time_limit(opts.get("time_limit"))
+            body["options"] = opts
+            job = tour_job_from_doc(body, map_ref, stations, trains[ref])
+        except InvalidInputError as exc:
+            problems.append(_field_of(where, exc))
+            continue
+        built.append(TourMission(ident, job, depart, priority))
+    return tuple(built)
 
 
 def _seconds(value: Any, where: str, most: float, problems: list[Problem]) -> float | None:
@@ -357,6 +493,8 @@ def _seconds(value: Any, where: str, most: float, problems: list[Problem]) -> fl
 # A runner plans ``(mission id, job)`` pairs and yields each outcome as it finishes, in any
 # order: the local process pool, a Dask cluster, or (in the server) the server's own pool.
 MissionRunner = Callable[[Sequence[tuple[str, PlanJob]]], Iterator[tuple[str, JobOutcome]]]
+# The same for a fleet's tours: each one drive, planned leg after leg in one worker.
+TourRunner = Callable[[Sequence[tuple[str, "TourJob"]]], Iterator[tuple[str, "TourOutcome"]]]
 
 
 def atomic_write(path: Path, text: str) -> None:
@@ -379,6 +517,36 @@ def result_record(ident: str, digest: str, outcome: JobOutcome) -> dict[str, Any
     return {"id": ident, "input_hash": digest, "error": outcome.error.as_dict()}
 
 
+def tour_record(ident: str, digest: str, outcome: TourOutcome) -> dict[str, Any]:
+    """A tour's record, as a mission's (``plan`` is the tour's one plan document), ``kind`` ``tour``.
+
+    A tour with no path to a stop has ``no_path`` (the stop's index and why) in place of a plan.
+    """
+    rec: dict[str, Any] = {"id": ident, "kind": "tour", "input_hash": digest}
+    if outcome.document is not None:
+        rec["plan"] = outcome.document
+    elif outcome.error is not None:
+        rec["error"] = outcome.error.as_dict()
+    else:
+        rec["no_path"] = {"failed_stop": outcome.failed_stop, "reason": outcome.reason}
+    return rec
+
+
+def tour_hash(job: TourJob, map_hash: str) -> str:
+    """SHA-256 of everything a tour's plan depends on (a rerun keeps a tour whose hash is unchanged)."""
+    from trailerplan.fleet.tours import tour_to_dict
+    from trailerplan.kinematics.train import train_to_mapping
+
+    canonical = {
+        "map": map_hash,
+        "train": train_to_mapping(job.train),
+        "start": asdict(job.tour.start),
+        "tour": tour_to_dict(job.tour),
+        "options": asdict(job.options),
+    }
+    return hashlib.sha256(json.dumps(canonical, sort_keys=True).encode()).hexdigest()
+
+
 def _solved(record: dict[str, Any]) -> bool:
     return "plan" in record and record["plan"]["status"] == "solved"
 
@@ -393,6 +561,32 @@ def dask_runner(address: str) -> MissionRunner:
     return lambda jobs: dask_map(run_plan_job, jobs, address, "trailerplan-plan")
 
 
+def local_tour_runner(workers: int) -> TourRunner:
+    """Plan tours on a pool of ``workers`` local processes, one tour per worker."""
+    from trailerplan.fleet.milkrun import run_tour_job
+
+    return lambda jobs: local_map(run_tour_job, jobs, workers)
+
+
+def dask_tour_runner(address: str) -> TourRunner:
+    """Plan tours on the Dask cluster whose scheduler is at ``address``."""
+    from trailerplan.fleet.milkrun import run_tour_job
+
+    return lambda jobs: dask_map(run_tour_job, jobs, address, "trailerplan-tour")
+
+
+def _kept(out: Path, ident: str, digest: str) -> bool:
+    """Whether the folder holds this entry's record, made from the same inputs."""
+    f = out / mission_file(ident)
+    if not f.exists():
+        return False
+    try:
+        kept = json.loads(f.read_text())
+    except (json.JSONDecodeError, OSError):
+        return False
+    return bool(kept.get("id") == ident and kept.get("input_hash") == digest)
+
+
 def run_batch(
     fleet: Fleet,
     out: Path,
@@ -403,21 +597,26 @@ def run_batch(
     options: BatchOptions = BatchOptions(),
     progress: Callable[[str], None] = lambda line: None,
     partial: bool = False,
+    tour_runner: TourRunner | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
 ) -> dict[str, Any]:
-    """Plan every mission not already planned with the same inputs; write the outputs.
+    """Plan every mission and tour not already planned with the same inputs; write the outputs.
 
     The one batch loop, for ``trailerplan batch`` and ``POST /batches`` alike.
 
     Args:
         fleet: The validated fleet.
         out: The output folder (resumable: a mission whose inputs are unchanged is kept).
-        runner: Where missions are planned; default a Dask cluster at ``cluster`` if
-            given, else ``workers`` local processes (one per core).
-        workers: Local worker processes for the default runner.
-        cluster: Dask scheduler address for the default runner.
+        runner: Where missions are planned (and the matrices of tours to optimise);
+            default a Dask cluster at ``cluster`` if given, else ``workers`` local
+            processes (one per core).
+        workers: Local worker processes for the default runners.
+        cluster: Dask scheduler address for the default runners.
         options: What else to write (pictures, orders) and how to schedule.
-        progress: Called with a progress line after every mission.
+        progress: Called with a progress line after every mission and tour.
         partial: Rewrite the summary after every mission, so that it can be shown as it grows.
+        tour_runner: Where tours are planned; default as ``runner``'s.
+        should_stop: Asked before the tours start: once true, they stay pending.
 
     With ``options.vda5050`` (a version), every solved mission's order is written to
     ``out/orders/<id>.json`` too. Conflicts are in time (:mod:`.schedule`),
@@ -430,44 +629,69 @@ def run_batch(
     """
     if runner is None:
         runner = dask_runner(cluster) if cluster else local_runner(workers or os.cpu_count() or 1)
+    if tour_runner is None:
+        n = workers or os.cpu_count() or 1
+        tour_runner = dask_tour_runner(cluster) if cluster else local_tour_runner(n)
     plans_dir = out / "plans"
     plans_dir.mkdir(parents=True, exist_ok=True)
     for stale in plans_dir.glob(".*.tmp"):
         stale.unlink()  # left by a process killed mid-write: never a finished plan
     # A fleet has one map: read it once, not once per mission.
-    map_hash = load_map_ref(fleet.missions[0].job.map, MapLimits()).content_hash if fleet.missions else ""
+    ref = fleet.map_ref
+    map_hash = load_map_ref(ref, MapLimits()).content_hash if ref is not None else ""
     digests = {m.id: m.job.input_hash(map_hash) for m in fleet.missions}
-    todo = []
-    for ident, job in fleet.jobs:
-        f = out / mission_file(ident)
-        if f.exists():
-            try:
-                kept = json.loads(f.read_text())
-                if kept.get("id") == ident and kept.get("input_hash") == digests[ident]:
-                    continue
-            except (json.JSONDecodeError, OSError):
-                pass
-        todo.append((ident, job))
-    reused = len(fleet.missions) - len(todo)
+    digests.update({t.id: tour_hash(t.job, map_hash) for t in fleet.tours})
+    todo = [(ident, job) for ident, job in fleet.jobs if not _kept(out, ident, digests[ident])]
+    tours_todo = [(t.id, t.job) for t in fleet.tours if not _kept(out, t.id, digests[t.id])]
+    total = len(todo) + len(tours_todo)
+    reused = len(fleet.entries) - total
     t0 = time.monotonic()
-    solved = failed = 0
-    for done, (ident, outcome) in enumerate(runner(todo), start=1):
-        if outcome.status == "cancelled":
-            continue  # nothing planned: no record, the mission stays pending
-        record = result_record(ident, digests[ident], outcome)
+    count = {"done": 0, "solved": 0, "failed": 0}
+
+    def finished(ident: str, record: dict[str, Any]) -> None:
         atomic_write(out / mission_file(ident), json.dumps(record))
         ok = _solved(record)
-        solved += ok
-        failed += not ok
+        count["done"] += 1
+        count["solved"] += ok
+        count["failed"] += not ok
+        done = count["done"]
         rate = done / max(1e-9, time.monotonic() - t0)
-        eta = (len(todo) - done) / rate if rate else 0.0
+        eta = (total - done) / rate if rate else 0.0
         progress(
-            f"[{done}/{len(todo)}] solved {solved} failed {failed} "
+            f"[{done}/{total}] solved {count['solved']} failed {count['failed']} "
             f"{rate:.2f}/s ETA {eta:.0f}s (kept {reused})"
         )
         if partial:
             write_outputs(fleet, out, reused, final=False)
+
+    for ident, outcome in runner(todo):
+        if outcome.status == "cancelled":
+            continue  # nothing planned: no record, the mission stays pending
+        finished(ident, result_record(ident, digests[ident], outcome))
+    if tours_todo and not should_stop():
+        ordered, reports = _order_tours(tours_todo, map_hash, runner)
+        for ident, tour_outcome in tour_runner(ordered):
+            if tour_outcome.status != "solved" and should_stop():
+                continue  # cut short by a cancel: not planned, the tour stays pending
+            if tour_outcome.status == "solved" and ident in reports and tour_outcome.document is not None:
+                report = {**reports[ident], "planned_length_m": tour_outcome.document["metrics"]["length_m"]}
+                tour_outcome.document["tour"]["order"] = report
+            finished(ident, tour_record(ident, digests[ident], tour_outcome))
     return write_outputs(fleet, out, reused, options=options)
+
+
+def _order_tours(
+    tours: list[tuple[str, TourJob]], map_hash: str, runner: MissionRunner
+) -> tuple[list[tuple[str, TourJob]], dict[str, dict[str, Any]]]:
+    """Each ``order: optimise`` tour in its best order by the matrix (planned on ``runner``)."""
+    from trailerplan.fleet.milkrun import order_tour
+
+    out, reports = [], {}
+    for ident, job in tours:
+        if job.tour.order == "optimise":
+            job, reports[ident] = order_tour(job, map_hash, runner)
+        out.append((ident, job))
+    return out, reports
 
 
 def write_outputs(
@@ -484,9 +708,9 @@ def write_outputs(
     server can call this after every mission and show the summary as it grows.
     """
     records = []
-    for ident, _ in fleet.jobs:
-        f = out / mission_file(ident)
-        records.append(json.loads(f.read_text()) if f.exists() else {"id": ident, "pending": True})
+    for entry in fleet.entries:
+        f = out / mission_file(entry.id)
+        records.append(json.loads(f.read_text()) if f.exists() else {"id": entry.id, "pending": True})
     overlaps = mission_conflicts(records)
     margin = fleet.time_margin_s if options.time_margin is None else options.time_margin
     schedule = _schedule(fleet, records, margin, options.resolve)
@@ -496,13 +720,14 @@ def write_outputs(
     atomic_write(out / "footprints.geojson", json.dumps(_footprints(records)))
     if not final:
         return summary
-    grid_map = load_map_ref(fleet.missions[0].job.map, MapLimits()) if fleet.missions else None
+    ref = fleet.map_ref
+    grid_map = load_map_ref(ref, MapLimits()) if ref is not None else None
     if grid_map is not None:
         from trailerplan.render.report import batch_report
 
         atomic_write(out / "report.html", batch_report(grid_map, summary, records, overlaps))
     if options.png and grid_map is not None:
-        _pictures(grid_map, fleet, records, overlaps, out)
+        _pictures(grid_map, records, overlaps, out)
     if options.vda5050:
         _orders(records, out / "orders", options.vda5050)
     return summary
@@ -550,7 +775,8 @@ def _schedule(fleet: Fleet, records: list[dict[str, Any]], margin: float, resolv
     from trailerplan.fleet.schedule import occupancy, time_conflicts
     from trailerplan.fleet.schedule import resolve as least_delays
 
-    wanted = [m.depart_at for m in fleet.missions]
+    entries = fleet.entries
+    wanted = [m.depart_at for m in entries]
     occupied = [
         (k, occupancy(rec["id"], rec["plan"]))
         for k, rec in enumerate(records)
@@ -558,7 +784,7 @@ def _schedule(fleet: Fleet, records: list[dict[str, Any]], margin: float, resolv
     ]
     departures = list(wanted)
     if resolve and occupied:
-        priority = [fleet.missions[k].priority for k, _ in occupied]
+        priority = [entries[k].priority for k, _ in occupied]
         order = sorted(range(len(occupied)), key=lambda i: (priority[i], occupied[i][0]))
         moved = least_delays([(occ, wanted[k]) for k, occ in occupied], order, margin)
         for (k, _), d in zip(occupied, moved, strict=True):
@@ -596,6 +822,7 @@ def _summarise(
     for k, rec in enumerate(records):
         row: dict[str, Any] = {
             "id": rec["id"],
+            "kind": rec.get("kind", "mission"),
             "file": mission_file(rec["id"]),
             "depart_at": round(schedule["depart_at"][k], 3),
             "delay_s": schedule["delay_s"][k],
@@ -615,6 +842,8 @@ def _summarise(
                 corridor_width_m=m.get("corridor_width_m"),
                 error=p.get("reason", ""),
             )
+        elif "no_path" in rec:  # a tour with no path to one of its stops
+            row.update(unplanned, status="no_path", error=rec["no_path"]["reason"])
         else:
             row.update(unplanned, status="error", error=rec["error"]["message"])
         rows.append(row)
@@ -661,6 +890,7 @@ def _csv(rows: list[dict[str, Any]]) -> str:
             "error",
             "file",
         ],
+        extrasaction="ignore",  # the kind is in summary.json; the CSV keeps its columns
     )
     w.writeheader()
     w.writerows(rows)
@@ -679,7 +909,6 @@ def _footprints(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _pictures(
     grid_map: Any,
-    fleet: Fleet,
     records: list[dict[str, Any]],
     overlaps: list[tuple[str, str, Any]],
     out: Path,
@@ -688,7 +917,8 @@ def _pictures(
     from trailerplan.render.plot import render_corridors, render_plan
 
     plans = []
-    for (ident, _job), rec in zip(fleet.jobs, records, strict=True):
+    for rec in records:
+        ident = rec["id"]
         if "plan" not in rec:
             continue
         plan = plan_from_dict(rec["plan"])

@@ -35,6 +35,7 @@ from trailerplan.maps.stations import Station
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 __all__ = [
+    "MAX_MATRIX_PAIRS",
     "MAX_MATRIX_POINTS",
     "Matrix",
     "MatrixCache",
@@ -47,6 +48,7 @@ __all__ = [
 
 # 40 points are 1,560 plans: minutes on a small pool. More belongs in a batch of its own.
 MAX_MATRIX_POINTS = 40
+MAX_MATRIX_PAIRS = MAX_MATRIX_POINTS * (MAX_MATRIX_POINTS - 1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,7 +205,11 @@ def compute_matrix(
     cache: MatrixCache | None = None,
     progress: Callable[[int, int], None] = lambda done, total: None,
 ) -> Matrix:
-    """Plan every ordered pair of ``points`` on ``runner`` (or take the matrix from ``cache``)."""
+    """Plan every ordered pair of ``points`` on ``runner`` (or take the matrix from ``cache``).
+
+    ``progress(done, total)`` is called after every pair. A runner stopped before it
+    planned every pair (a cancelled job) gives a matrix that is never cached.
+    """
     key = matrix_key(map_hash, train, points, options)
     if cache is not None:
         hit = cache.get(key)
@@ -221,6 +227,7 @@ def compute_matrix(
     duration: list[list[float | None]] = [[0.0 if i == j else None for j in range(n)] for i in range(n)]
     bound: list[list[float | None]] = [[0.0 if i == j else None for j in range(n)] for i in range(n)]
     reasons = [["" for _ in range(n)] for _ in range(n)]
+    done = 0
     for done, (ident, outcome) in enumerate(runner(jobs), start=1):
         i, j = map(int, ident.split(":"))
         doc = outcome.document
@@ -245,7 +252,7 @@ def compute_matrix(
         key,
         round(time.perf_counter() - t0, 3),
     )
-    if cache is not None:
+    if cache is not None and done == len(jobs):
         cache.put(matrix)
     return matrix
 

@@ -5,8 +5,9 @@ cut into pieces of about a second of driving, each piece the union of every
 vehicle's swept hull over it, with the time window its samples span. Two
 missions conflict where a piece of one overlaps a piece of the other in
 space *and* their windows, widened by the safety margin, overlap in time.
-Where a train waits before it departs, or stands after it arrives, is the
-dispatcher's to reserve; it is not counted here.
+A tour's dwells are counted: the train stands at its stop, its footprint
+held from arrival to departure. Where a train waits before it departs, or
+stands after it arrives, is the dispatcher's to reserve; it is not counted here.
 """
 
 from __future__ import annotations
@@ -75,9 +76,18 @@ def occupancy(mission: str, plan: dict[str, Any]) -> Occupancy:
     t = np.asarray(plan["t"], dtype=float)
     s = np.asarray(plan["s"], dtype=float)
     corners = body_corners(poses, train)  # (K, V, 4, 2)
+    # A standstill (a tour's dwell: the same pose twice, the clock on) is a piece of its own:
+    # the train's footprint at the stop, held from its arrival to its departure.
+    stand_at = set(np.flatnonzero((np.diff(t) > 0) & (np.abs(np.diff(s)) <= 1e-9)).tolist())
     cuts = [0]
     for k in range(1, len(t)):
-        if t[k] - t[cuts[-1]] >= PIECE_S or s[k] - s[cuts[-1]] >= PIECE_M or k == len(t) - 1:
+        if (
+            t[k] - t[cuts[-1]] >= PIECE_S
+            or s[k] - s[cuts[-1]] >= PIECE_M
+            or k == len(t) - 1
+            or k in stand_at
+            or k - 1 in stand_at
+        ):
             cuts.append(k)
     if len(cuts) == 1:
         cuts.append(0)
@@ -89,6 +99,18 @@ def occupancy(mission: str, plan: dict[str, Any]) -> Occupancy:
         pieces.append(shapely.union_all(hulls))
         start.append(t[a])
         end.append(t[b])
+    tour = plan.get("tour") or {}
+    for stop, leg in zip(tour.get("stops", []), tour.get("legs", []), strict=False):
+        # Each dwell on its own, the last stop's too (the plan's clock ends at its arrival).
+        if stop["depart_s"] > stop["arrive_s"]:
+            pts = corners[leg["last"]]
+            pieces.append(shapely.union_all(shapely.convex_hull(shapely.multipoints(pts))))
+            start.append(stop["arrive_s"])
+            end.append(stop["depart_s"])
+    order = np.argsort(end, kind="stable")  # ``duration`` is the last end: the last departure
+    pieces = [pieces[k] for k in order]
+    start = [start[k] for k in order]
+    end = [end[k] for k in order]
     return Occupancy(mission, np.array(pieces, dtype=object), np.array(start), np.array(end))
 
 

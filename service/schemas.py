@@ -382,6 +382,20 @@ class MatrixOut(BaseModel):
     cached: bool
 
 
+class MatrixJobOut(BaseModel):
+    """A large matrix run as a job: ``progress`` is pairs done of all; ``matrix`` comes when it is done."""
+
+    id: str
+    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    created: float = Field(description="when it was submitted (Unix time, s)")
+    elapsed_s: float
+    pairs: int = Field(description="ordered pairs of stations to plan")
+    done: int = Field(description="pairs planned so far")
+    progress: float = Field(ge=0, le=1, description="done / pairs")
+    error: str | None = None
+    matrix: MatrixOut | None = Field(None, description="POST /matrix's answer, once done")
+
+
 class PlanSummaryOut(BaseModel):
     """One stored plan in a list."""
 

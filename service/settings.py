@@ -12,6 +12,7 @@ from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from trailerplan.fleet.admission import Admission
+from trailerplan.fleet.matrix import MAX_MATRIX_PAIRS
 from trailerplan.planner.problem import MAX_TIME_LIMIT
 
 __all__ = ["DEFAULT_PLAN_RETENTION", "Settings", "is_loopback"]
@@ -81,6 +82,13 @@ class Settings(BaseSettings):
     max_batch_missions: int = Field(500, ge=1, le=100_000, description="missions one POST /batches may hold")
     max_running_batches: int = Field(4, ge=1, le=1000, description="batches planning at once before 503")
     max_running_audits: int = Field(2, ge=1, le=1000, description="route audits running at once before 503")
+    matrix_job_pairs: int = Field(
+        64,
+        ge=1,
+        le=MAX_MATRIX_PAIRS,
+        description="POST /matrix of more ordered pairs than this runs as a job (202, /matrix/jobs/{id})",
+    )
+    max_running_matrices: int = Field(2, ge=1, le=1000, description="matrix jobs running at once before 503")
     max_audit_moves: int = Field(
         20_000, ge=1, le=60_000, description="edges plus turns one POST /audits may check"
     )

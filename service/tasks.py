@@ -1,4 +1,4 @@
-"""Work the server runs in the background: async planning jobs and fleet batches.
+"""Work the server runs in the background: async planning jobs, fleet batches, audits, matrices.
 
 A job is one ``POST /plan`` body run without holding the request open; its
 progress comes from the worker through a manager dict. A batch is a fleet
@@ -22,7 +22,7 @@ from typing import Any
 from trailerplan.fleet.jobs import PlanJob
 from trailerplan.service.storage import NotFound
 
-__all__ = ["AuditTask", "BatchTask", "PlanTask", "TaskRegistry"]
+__all__ = ["AuditTask", "BatchTask", "MatrixTask", "PlanTask", "TaskRegistry"]
 
 FINAL = frozenset({"solved", "no_path", "error", "cancelled"})
 
@@ -144,14 +144,61 @@ class AuditTask(FolderTask):
         }
 
 
+@dataclass(eq=False)
+class MatrixTask(FolderTask):
+    """One distance matrix run as a job, its pairs counted as they come; ``matrix.json`` once done.
+
+    Attributes:
+        stop: Set when the job is cancelled: no further pair starts.
+    """
+
+    stop: threading.Event = field(default_factory=threading.Event)
+
+    def result(self) -> dict[str, Any] | None:
+        """The matrix (``POST /matrix``'s answer), once the job is done."""
+        path = self.folder / "matrix.json"
+        return json.loads(path.read_text()) if self.status == "done" and path.exists() else None
+
+    def view(self) -> dict[str, Any]:
+        """The job as ``GET /matrix/jobs/{id}`` shows it: progress is pairs done of all."""
+        end = self.finished or time.time()
+        return {
+            "id": self.id,
+            "status": self.status,
+            "created": self.created,
+            "elapsed_s": round(end - self.created, 3),
+            "pairs": self.total,
+            "done": self.done,
+            "progress": round(self.done / self.total, 4) if self.total else 1.0,
+            "error": self.error,
+            "matrix": self.result(),
+        }
+
+
 class TaskRegistry:
-    """Jobs, batches and audits by id, the oldest finished dropped past ``capacity``."""
+    """Jobs, batches, audits and matrix jobs by id, the oldest finished dropped past ``capacity``."""
 
     def __init__(self, capacity: int):
         self.capacity = capacity
         self.jobs: dict[str, PlanTask] = {}
         self.batches: dict[str, BatchTask] = {}
         self.audits: dict[str, AuditTask] = {}
+        self.matrices: dict[str, MatrixTask] = {}
+
+    def add_matrix(self, task: MatrixTask) -> None:
+        """Remember a matrix job."""
+        self._make_room(self.matrices)
+        self.matrices[task.id] = task
+
+    def matrix(self, ident: str) -> MatrixTask:
+        """A matrix job by id.
+
+        Raises:
+            NotFound: no such matrix job.
+        """
+        if ident not in self.matrices:
+            raise NotFound("matrix job", ident)
+        return self.matrices[ident]
 
     @staticmethod
     def new_id() -> str:
@@ -211,12 +258,15 @@ class TaskRegistry:
             del table[t.id]
 
     def cancel_all(self) -> None:
-        """Cancel every running job, batch and audit (at shutdown)."""
-        tasks: list[PlanTask | BatchTask | AuditTask] = [
+        """Cancel every running job, batch, audit and matrix (at shutdown)."""
+        tasks: list[PlanTask | BatchTask | AuditTask | MatrixTask] = [
             *self.jobs.values(),
             *self.batches.values(),
             *self.audits.values(),
+            *self.matrices.values(),
         ]
         for t in tasks:
+            if isinstance(t, MatrixTask):
+                t.stop.set()
             if t.task is not None and not t.task.done():
                 t.task.cancel()

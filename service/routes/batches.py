@@ -9,14 +9,15 @@ import threading
 import time
 from collections.abc import Callable, Coroutine, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from typing import Any
+from typing import Any, TypeVar
 
 from fastapi import APIRouter, Body, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
-from trailerplan.fleet.batch import Fleet, FleetError, MissionRunner, fleet_from_doc, run_batch
+from trailerplan.fleet.batch import Fleet, FleetError, MissionRunner, TourRunner, fleet_from_doc, run_batch
 from trailerplan.fleet.jobs import JobOutcome, PlanJob, run_plan_job
+from trailerplan.fleet.milkrun import TourJob, TourOutcome, run_tour_job
 from trailerplan.render.report import report_policy
 from trailerplan.service.deps import Answered, RuntimeDep, Ticket, idempotent, require_api_key
 from trailerplan.service.errors import Conflict, QueueFull, request_id, safe_text
@@ -49,17 +50,21 @@ _MAX_MESSAGE = 500
 _STOP_POLL_S = 0.1
 
 
+J = TypeVar("J")
+R = TypeVar("R")
+
+
 def _feed(
     loop: asyncio.AbstractEventLoop,
-    one: Callable[[PlanJob], Coroutine[Any, Any, JobOutcome]],
+    one: Callable[[J], Coroutine[Any, Any, R]],
     width: int,
     stop: threading.Event,
-) -> MissionRunner:
+) -> Callable[[Sequence[tuple[str, J]]], Iterator[tuple[str, R]]]:
     """A runner (for run_batch, from a thread) that keeps ``width`` jobs going through ``one`` on the loop."""
 
-    def run(jobs: Sequence[tuple[str, PlanJob]]) -> Iterator[tuple[str, JobOutcome]]:
+    def run(jobs: Sequence[tuple[str, J]]) -> Iterator[tuple[str, R]]:
         waiting = list(jobs)
-        running: dict[Future[JobOutcome], str] = {}
+        running: dict[Future[R], str] = {}
         while waiting or running:
             while waiting and len(running) < width and not stop.is_set():
                 ident, job = waiting.pop(0)
@@ -103,6 +108,29 @@ def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, task: BatchTask, widt
     return _feed(loop, one, width, task.stop)
 
 
+def _tour_runner(rt: Any, loop: asyncio.AbstractEventLoop, task: BatchTask, width: int) -> TourRunner:
+    """A batch's tours on the server's pool, ``width`` at once, as background work (run from a thread).
+
+    A tour is one drive, planned leg after leg in one worker: once the batch is
+    cancelled no tour starts, and one waiting for a worker is dropped (it stays pending).
+    """
+
+    async def one(job: TourJob) -> TourOutcome:
+        run = asyncio.ensure_future(rt.pool.run(run_tour_job, job, background=True))
+        while not run.done():
+            await asyncio.wait({run}, timeout=_STOP_POLL_S)
+            if task.stop.is_set() and not run.done():
+                run.cancel()
+                return TourOutcome("no_path", reason="cancelled")  # dropped by run_batch: stays pending
+        try:
+            outcome: TourOutcome = run.result()
+        except WorkerDied as exc:
+            return TourOutcome("no_path", reason=f"the worker planning it died: {exc}")
+        return outcome
+
+    return _feed(loop, one, width, task.stop)
+
+
 def pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event) -> MissionRunner:
     """Pairs or legs on the server's own pool (a matrix's, a tour's), one per worker at once (from a thread).
 
@@ -123,13 +151,24 @@ def pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event)
 async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
     """Plan every mission in the pool with the batch runner the CLI uses, the summary growing."""
     task.status = "running"
-    runner = _pool_runner(rt, asyncio.get_running_loop(), task, ticket.count)
+    loop = asyncio.get_running_loop()
+    runner = _pool_runner(rt, loop, task, ticket.count)
+    tours = _tour_runner(rt, loop, task, ticket.count)
 
     def progress(_line: str) -> None:
         task.done += 1
 
     try:
-        await run_in_threadpool(run_batch, fleet, task.folder, runner, progress=progress, partial=True)
+        await run_in_threadpool(
+            run_batch,
+            fleet,
+            task.folder,
+            runner,
+            progress=progress,
+            partial=True,
+            tour_runner=tours,
+            should_stop=task.stop.is_set,
+        )
         task.status = "cancelled" if task.stop.is_set() else "done"
     except asyncio.CancelledError:
         _stop(task)  # the thread ends once the missions on the workers are back
@@ -198,10 +237,10 @@ async def post_batch(
             raise Answered(_problems_answer(exc, request_id(request))) from None
         rt.require_space()
         cancel = rt.manager.Event()
-        width = min(len(fleet.missions), rt.settings.workers, rt.settings.queue_size)
+        width = min(len(fleet.entries), rt.settings.workers, rt.settings.queue_size)
         ticket = rt.slots.take(width)  # nothing awaited from here on: the places are the batch's
         ident = rt.tasks.new_id()
-        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.missions), cancel=cancel)
+        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.entries), cancel=cancel)
         rt.tasks.add_batch(task)
         task.task = asyncio.ensure_future(_run(rt, task, fleet, ticket))
         return 202, {"batch_id": ident}
