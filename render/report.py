@@ -62,12 +62,30 @@ _PAGE = """<!doctype html>
 
 
 def _thin(plan: dict[str, Any]) -> dict[str, Any]:
-    """The plan with at most ``MAX_REPORT_SAMPLES`` poses (always keeping both ends)."""
+    """The plan with at most ``MAX_REPORT_SAMPLES`` poses (always keeping both ends).
+
+    A tour keeps both ends of every leg too (its stops, and the dwell between two
+    legs), its legs' index ranges renumbered to the poses kept.
+    """
     n = len(plan["poses"])
     if n <= MAX_REPORT_SAMPLES:
         return plan
-    keep = np.unique(np.linspace(0, n - 1, MAX_REPORT_SAMPLES).round().astype(int)).tolist()
+    legs = (plan.get("tour") or {}).get("legs", [])
+    ends = [k for leg in legs for k in (leg["first"], leg["last"])]
+    picked = np.linspace(0, n - 1, MAX_REPORT_SAMPLES).round().astype(int)
+    keep = np.unique(np.concatenate([picked, np.asarray(ends, dtype=int)])).tolist()
     out = {**plan, "poses": [plan["poses"][k] for k in keep], "s": [plan["s"][k] for k in keep]}
+    if legs:
+        where = np.asarray(keep)
+        renumbered = [
+            {
+                **leg,
+                "first": int(np.searchsorted(where, leg["first"])),
+                "last": int(np.searchsorted(where, leg["last"])),
+            }
+            for leg in legs
+        ]
+        out["tour"] = {**plan["tour"], "legs": renumbered}
     if "t" in plan:
         out["t"] = [plan["t"][k] for k in keep]
     cor = plan["corridor"]

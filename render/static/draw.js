@@ -16,6 +16,10 @@
   var MISSION_COLOURS = ["#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4",
     "#0f9fbf", "#f032e6", "#9a6324", "#469990", "#800000", "#808000", "#000075",
     "#2f4f4f", "#b8860b", "#556b2f", "#c71585", "#1e90ff", "#ff4500", "#6a5acd", "#008b8b"];
+  // A tour's legs, one colour each (the first is the single plan's path colour's neighbour).
+  var LEG_COLOURS = ["#1f4fd1", "#d1401f", "#1f9d55", "#8e3bd1", "#d18a1f", "#0f8f9f",
+    "#c2185b", "#6d4c1f", "#3f6f00", "#37474f", "#b8860b", "#00695c"];
+  var STOP_COLOUR = "#111111";
   var PATH_COLOUR = "#0b1f66";
   var START_COLOUR = "#1a9850";
   var GOAL_COLOUR = "#7b2d8e";
@@ -29,6 +33,82 @@
   function vehicleColour(v) { return VEHICLE_COLOURS[v % VEHICLE_COLOURS.length]; }
 
   function missionColour(k) { return MISSION_COLOURS[k % MISSION_COLOURS.length]; }
+
+  function legColour(k) { return LEG_COLOURS[k % LEG_COLOURS.length]; }
+
+  /* A stop's label: "3 line-2 · trailer 2", its number first; names as text, never HTML. */
+  function stopLabel(stop, k) {
+    return (k + 1) + " " + stop.station + " · " + stop.vehicle + (stop["return"] ? " (return)" : "");
+  }
+
+  /* A tour's legs as polylines, each in its own colour: [{key, label, colour, layer, on}]. */
+  function legLayers(doc) {
+    var stops = doc.tour.stops, from = (doc.inputs.tour && doc.inputs.tour.start_station) || "start";
+    return doc.tour.legs.map(function (leg, k) {
+      var pts = [];
+      for (var i = leg.first; i <= leg.last && i < doc.poses.length; i++) pts.push(ll(doc.poses[i][0][0], doc.poses[i][0][1]));
+      var to = stops[leg.to_stop] ? stops[leg.to_stop].station : "";
+      var label = "leg " + (k + 1) + ": " + (k ? stops[k - 1].station : from) + " → " + to;
+      var c = legColour(k);
+      return {
+        key: "leg-" + k, label: label, colour: c, on: true,
+        layer: L.polyline(pts, { color: c, weight: 4, opacity: 1, interactive: false, smoothFactor: 0, className: "tp-leg" })
+      };
+    });
+  }
+
+  /* A tour's stops, numbered on the map at their stations, each labelled with its station and vehicle. */
+  function stopsLayer(doc) {
+    var group = L.featureGroup();
+    doc.tour.stops.forEach(function (stop, k) {
+      var el = document.createElement("span");
+      el.className = "tp-stop";
+      el.dataset.stop = String(k);
+      var num = document.createElement("b");
+      num.textContent = String(k + 1);
+      var name = document.createElement("span");
+      name.className = "tp-stop-name";
+      name.textContent = stopLabel(stop, k).slice(String(k + 1).length + 1);
+      el.appendChild(num);
+      el.appendChild(name);
+      group.addLayer(L.marker(ll(stop.x, stop.y), {
+        icon: L.divIcon({ html: el, className: "tp-stop-icon", iconSize: null }), keyboard: false, interactive: false
+      }));
+    });
+    return group;
+  }
+
+  /* Under a tour's slider: its legs as coloured spans and each dwell as a band, on the plan's clock. */
+  function timeline(after, doc, end) {
+    var old = after.parentNode.querySelector(".tp-timeline");
+    if (old) old.remove();
+    if (!doc.tour || !(end > 0)) return null;
+    var bar = document.createElement("div");
+    bar.className = "tp-timeline";
+    bar.setAttribute("aria-label", "timeline: legs and dwells");
+    function span(cls, from, to, colour, title) {
+      var d = document.createElement("div");
+      d.className = cls;
+      d.style.left = (100 * from / end) + "%";
+      d.style.width = Math.max(0.3, 100 * (to - from) / end) + "%";
+      if (colour) d.style.background = colour;
+      d.title = title;
+      bar.appendChild(d);
+      return d;
+    }
+    var clock = 0;
+    doc.tour.stops.forEach(function (stop, k) {
+      span("tp-tl-leg", clock, stop.arrive_s, legColour(k), "leg " + (k + 1) + ": " + clock.toFixed(1) + "–" + stop.arrive_s.toFixed(1) + " s");
+      if (stop.depart_s > stop.arrive_s) {
+        var band = span("tp-dwell", stop.arrive_s, Math.min(end, stop.depart_s), null,
+          stopLabel(stop, k) + ": dwell " + stop.arrive_s.toFixed(1) + "–" + stop.depart_s.toFixed(1) + " s");
+        band.dataset.stop = String(k);
+      }
+      clock = stop.depart_s;
+    });
+    after.parentNode.insertBefore(bar, after.nextSibling);
+    return bar;
+  }
 
   function vehicleNames(n) {
     var names = ["tractor"];
@@ -253,7 +333,8 @@
     this.group = L.featureGroup();
     this.polys = this.bodies.map(function (b, v) {
       var poly = L.polygon(corners(b, doc.poses[0][v]), {
-        color: "#111", weight: 1, fillColor: vehicleColour(v), fillOpacity: 0.85, interactive: false
+        color: "#111", weight: 1, fillColor: vehicleColour(v), fillOpacity: 0.85, interactive: false,
+        className: "tp-train-body tp-vehicle-" + v
       });
       this.group.addLayer(poly);
       return poly;
@@ -269,6 +350,11 @@
     this.train = train;
     this.keys = train.keys;
     this.end = this.keys[this.keys.length - 1] || 0;
+    var tour = useTime && train.doc.tour;
+    if (tour && tour.stops.length) {
+      // The train stands through its last stop's dwell too: the clock runs on to its departure.
+      this.end = Math.max(this.end, tour.stops[tour.stops.length - 1].depart_s);
+    }
     this.useTime = useTime;
     this.key = 0;
     this.playing = false;
@@ -281,11 +367,14 @@
     controls.slider.oninput = function () { self.pause(); self.seek(parseFloat(controls.slider.value)); };
     controls.play.onclick = function () { if (self.playing) self.pause(); else self.play(); };
     controls.play.disabled = controls.slider.disabled = !(this.end > 0);
+    this.timeline = timeline(controls.slider.parentNode, useTime ? train.doc : {}, this.end);
     this.seek(0);
   }
   Player.prototype.seek = function (key) {
     this.key = Math.max(0, Math.min(this.end, key));
+    // Inside a dwell the plan's two samples are the same pose: the train stands still.
     this.train.moveTo(this.key);
+    if (this.timeline) this.timeline.style.setProperty("--at", (100 * this.key / this.end) + "%");
     this.controls.slider.value = this.key;
     this.controls.label.textContent = this.useTime
       ? "t " + this.key.toFixed(1) + " s of " + this.end.toFixed(1)
@@ -338,7 +427,10 @@
         });
       }
     });
-    if (doc.poses.length) {
+    if (doc.poses.length && doc.tour && doc.tour.legs) {
+      out = out.concat(legLayers(doc));
+      out.push({ key: "stops", label: "stops (numbered: station · vehicle aligned)", colour: STOP_COLOUR, on: true, layer: stopsLayer(doc) });
+    } else if (doc.poses.length) {
       var path = doc.poses.map(function (p) { return ll(p[0][0], p[0][1]); });
       out.push({
         key: "path", label: "tractor path", colour: PATH_COLOUR, on: true,
@@ -431,6 +523,13 @@
     if (m.corridor_width_m !== undefined) rows.push(["corridor width", fmt(m.corridor_width_m, 2, "m")]);
     if (m.closest_approach_m !== undefined && m.closest_approach_m !== null) rows.push(["closest approach", fmt(m.closest_approach_m, 2, "m")]);
     if (m.stop_cause) rows.push(["stopped by", m.stop_cause]);
+    if (doc.tour && doc.tour.stops) {
+      rows.push(["legs", String(doc.tour.legs.length)]);
+      rows.push(["driving, dwelling", fmt(m.drive_s, 1, "s") + ", " + fmt(m.dwell_s, 1, "s")]);
+      doc.tour.stops.forEach(function (st, k) {
+        rows.push([stopLabel(st, k), fmt(st.arrive_s, 1) + "–" + fmt(st.depart_s, 1, "s") + " (±" + fmt(st.align_error_m, 3, "m") + ")"]);
+      });
+    }
     return rows;
   }
 
@@ -452,7 +551,7 @@
     ll: ll, createMap: createMap, mapImage: mapImage, layoutLayer: layoutLayer, arrow: arrow, zonesLayer: zonesLayer,
     mapLabels: mapLabels,
     planLayers: planLayers, legend: legend, mapKey: mapKey, swatch: swatch, text: text, metricRows: metricRows, fillTable: fillTable,
-    Train: Train, Player: Player, vehicleColour: vehicleColour, missionColour: missionColour,
+    Train: Train, Player: Player, vehicleColour: vehicleColour, missionColour: missionColour, legColour: legColour,
     PATH_COLOUR: PATH_COLOUR, START_COLOUR: START_COLOUR, GOAL_COLOUR: GOAL_COLOUR
   };
 })(window);

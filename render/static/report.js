@@ -214,5 +214,14 @@
     document.body.dataset.state = "error";
     $("state-line").textContent = e.message;
   });
-  window.report = { map: leaf, select: select };
+  // For tests: map metres to page pixels, and the selected mission's player.
+  window.report = {
+    map: leaf,
+    select: select,
+    player: function () { return selected.player; },
+    toPixel: function (x, y) {
+      var p = leaf.latLngToContainerPoint(TP.ll(x, y)), r = leaf.getContainer().getBoundingClientRect();
+      return [r.left + p.x, r.top + p.y];
+    }
+  };
 })();

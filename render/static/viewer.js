@@ -7,6 +7,8 @@
   "use strict";
   var TP = window.TP;
   function $(id) { return document.getElementById(id); }
+  // A plan file opened in the page: a tour of hundreds of stops is a few MB.
+  var MAX_FILE_BYTES = 50e6;
   var KEY_STORE = "trailerplan-api-key";
   var PAGE = 10;
   var state = {
@@ -522,8 +524,32 @@
     var id = new URLSearchParams(location.search).get("plan");
     if (id) openPlan(id, false);
   };
-  // For tests and the console: map metres to page pixels, and the Leaflet map.
+  /* A plan or tour document from a file (trailerplan plan/tour --out ...): shown, not stored. */
+  $("open-file").onchange = function () {
+    var file = $("open-file").files[0];
+    if (!file) return;
+    showError("");
+    if (file.size > MAX_FILE_BYTES) {
+      showError("the file is " + (file.size / 1e6).toFixed(1) + " MB, over the limit of " + MAX_FILE_BYTES / 1e6 + " MB");
+      return;
+    }
+    setState("loading", "opening " + file.name + "…");
+    file.text().then(function (text) {
+      var doc = JSON.parse(text);
+      if (!doc || !Array.isArray(doc.poses) || !doc.inputs) throw new Error("not a plan document (no poses and inputs)");
+      return showPlan(doc).then(function () {
+        setState("ready", (doc.tour ? "tour" : "plan") + " from " + file.name + ": " + doc.status);
+      });
+    }).catch(function (e) {
+      showError(file.name + ": " + e.message);
+      setState("error", "could not open the file");
+    });
+  };
+  // For tests and the console: map metres to page pixels, the Leaflet map, a document
+  // shown as it is, and the drive's player.
   window.viewer = {
+    showPlan: showPlan,
+    player: function () { return state.player; },
     map: leaf,
     toPixel: function (x, y) {
       var p = leaf.latLngToContainerPoint(TP.ll(x, y)), r = leaf.getContainer().getBoundingClientRect();
