@@ -221,6 +221,10 @@ async def post_batch(
 ) -> Any:
     """Validate the fleet at once (422 lists every problem), then plan it in the background.
 
+    The fleet may hold ``tours`` beside its ``missions`` (each a ``POST /tours`` tour with
+    an ``id``, a ``train`` of the fleet's, ``depart_at`` and ``priority``): each is planned
+    as one drive on a worker, and its dwells count in the conflicts in time.
+
     Over HTTP the map must be bundled and every train an inline spec. Every mission is
     admitted as ``POST /plan`` is: the server's time limits and train limits. The batch
     holds places in the one planning queue (as many as it runs at once: its missions,

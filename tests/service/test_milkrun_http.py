@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from tests.checks import MapTruth, check_plan
+from tests.service.missions import poll
 from tests.service.server import Server
 from trailerplan.maps.bundled import load_map
 from trailerplan.planner.document import plan_from_dict
@@ -102,3 +103,44 @@ def test_a_stop_that_cannot_be_aligned_is_a_422_naming_the_stop(server):
     detail = detail[0] if isinstance(detail, list) else detail
     assert detail["field"] == "stops[0]", detail
     assert "'line-3'" in detail["message"] and "trailer 3 aligned" in detail["message"], detail
+
+
+def test_a_batch_over_http_plans_its_tour_on_the_pool_and_counts_its_dwell(server):
+    fleet = {
+        "map": "demo-warehouse",
+        "trains": {"t3": TRAIN},
+        "missions": [
+            {
+                "id": "aisle-west",
+                "train": "t3",
+                "start": [36.0, 7.5, 3.1416],
+                "goal": [14.0, 7.5, 3.1416],
+                "depart_at": 30,
+            }
+        ],
+        "tours": [
+            {
+                "id": "line-1-run",
+                "train": "t3",
+                "start": "supermarket",
+                "return_to_start": False,
+                "stops": [{"station": "line-1", "align": 1, "dwell_s": 60}],
+            }
+        ],
+        "defaults": {"time_limit": 5, "seed": 1},
+    }
+    r = httpx.post(server.url + "/batches", json=fleet, timeout=60)
+    assert r.status_code == 202, r.text
+    assert r.json()["missions"] == 2
+    done = poll(server.url + r.headers["location"], lambda b: b["status"] not in ("queued", "running"), 240)
+    assert done["status"] == "done" and done["done"] == 2, done
+    rows = {row["id"]: row for row in done["summary"]["missions"]}
+    assert rows["line-1-run"]["kind"] == "tour" and rows["line-1-run"]["status"] == "solved"
+    # The same conflict as the CLI's batch (test_fleet_tours): the mission passes the standing train.
+    (conflict,) = done["summary"]["conflicts"]
+    assert conflict["missions"] == ["aisle-west", "line-1-run"]
+    # A tour in a fleet is validated as a tour file is, naming the tour and field.
+    bad = {**fleet, "tours": [{**fleet["tours"][0], "stops": [{"station": "lin-1"}]}]}
+    r = httpx.post(server.url + "/batches", json=bad, timeout=60)
+    assert r.status_code == 422
+    assert any(d["field"] == "tour line-1-run.stops[0].station" for d in r.json()["detail"]), r.text
