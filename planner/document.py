@@ -52,7 +52,26 @@ def geojson_polygon(geom: shapely.Geometry) -> dict[str, Any]:
     every point of ``geom``.
     """
     grown = shapely.set_precision(shapely.buffer(geom, 2e-4), 1e-4)
-    return dict(shapely.geometry.mapping(shapely.orient_polygons(grown, exterior_cw=False)))
+    return _geojson_geometry(shapely.orient_polygons(grown, exterior_cw=False))
+
+
+def _polygon_rings(polygon: shapely.Geometry) -> list[list[list[float]]]:
+    rings = shapely.get_rings(polygon)
+    coords, index = shapely.get_coordinates(rings, return_index=True)
+    cut = np.flatnonzero(np.diff(index)) + 1
+    return [part.tolist() for part in np.split(coords, cut)]
+
+
+def _geojson_geometry(geom: shapely.Geometry) -> dict[str, Any]:
+    """GeoJSON of a (multi)polygon: what ``shapely.geometry.mapping`` gives, in lists.
+
+    Each ring's coordinates come from one array, not from a loop over every vertex in Python.
+    """
+    if isinstance(geom, shapely.Polygon):
+        return {"type": "Polygon", "coordinates": _polygon_rings(geom) if not geom.is_empty else []}
+    if isinstance(geom, shapely.MultiPolygon):
+        return {"type": "MultiPolygon", "coordinates": [_polygon_rings(g) for g in geom.geoms]}
+    return dict(shapely.geometry.mapping(geom))
 
 
 def corridor_polygon(path: np.ndarray, left: np.ndarray, right: np.ndarray) -> shapely.Geometry | None:
