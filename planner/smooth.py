@@ -36,7 +36,7 @@ def shortcut(
         waypoints: (3+N,) states from the start to the lane state, joined by Dubins curves.
         end: The straight leg's end state, or ``None`` if the last waypoint is the goal.
         rng: Chooses the pairs to try (seeded: the same plan every time).
-        iterations: Attempts.
+        iterations: Attempts, at most: they stop after :data:`_PATIENCE` in a row find nothing.
         time_cap: Seconds at most.
         repose: Then re-pose each waypoint along its neighbours' chord.
 
@@ -46,8 +46,9 @@ def shortcut(
     w = list(waypoints)
     lengths = [model.length(a, b) for a, b in itertools.pairwise(w)]
     deadline = time.perf_counter() + time_cap
+    last_gain = 0
     for attempt in range(iterations):
-        if len(w) < 3 or time.perf_counter() > deadline:
+        if len(w) < 3 or time.perf_counter() > deadline or attempt - last_gain > _PATIENCE:
             break
         if attempt == 0:
             i, j = 0, len(w) - 1
@@ -62,6 +63,7 @@ def shortcut(
             continue
         w, end = _spliced(w, end, i + 1, result)
         lengths = [model.length(a, b) for a, b in itertools.pairwise(w)]
+        last_gain = attempt
     # Then each waypoint's own pose: an RRT waypoint keeps the random heading it was sampled
     # with, which bends the curves on both sides of it. Try it along its neighbours' chord.
     for _ in range(_HEADING_PASSES if repose else 0):
@@ -95,6 +97,11 @@ def _spliced(
     tail, rejoined, new_end = result
     return w[:keep] + tail, (end if rejoined else new_end)
 
+
+# Shortcut attempts in a row that may find nothing before the rest are given up. On 18 bench
+# missions (10 warehouse, 8 depot), stopping after 30 in a row left every length as it was
+# and saved a fifth of the shortcut time; after 15, one came out 0.6 m longer. 40 keeps a margin.
+_PATIENCE = 40
 
 # Passes of the waypoint-heading improvement over the whole path.
 _HEADING_PASSES = 2
