@@ -7,7 +7,10 @@ heuristic's graphs and the collision world rebuilt per call); the new method is
 :class:`trailerplan.Planner`, which keeps them. Both give the same poses (the
 caches change no verdict): the script checks it. Prints JSON: per-call time
 percentiles of each, their ratio, and the median seconds per stage
-(``metrics.timings_s``) of the warm plans.
+(``metrics.timings_s``) of the warm plans, with the plan's JSON text
+(``to_json``: ``json.dumps(plan.to_dict())``, what the service sends) after them;
+``stage_table`` has the same medians as the README's table, a row per stage and a
+column per map.
 
     python bench/warm.py [--maps nav2-warehouse,nav2-depot] [--missions 12]
 """
@@ -43,7 +46,7 @@ def main() -> None:
         planner = trailerplan.Planner(grid_map, train, options)
         # One plan first, so that neither side pays for building the compiled kernels.
         planner.plan(Start(*missions[0]["start"]), Goal(*missions[0]["goal"]))
-        cold, warm, stages, same = [], [], [], 0
+        cold, warm, stages, same, texts = [], [], [], 0, []
         for m in missions:
             start, goal = Start(*m["start"]), Goal(*m["goal"])
             t = time.perf_counter()
@@ -57,6 +60,9 @@ def main() -> None:
             same += bool(a.status == b.status and np.array_equal(a.poses, b.poses))
             if b.solved:
                 stages.append(b.metrics["timings_s"])
+                t = time.perf_counter()
+                json.dumps(b.to_dict())
+                texts.append(time.perf_counter() - t)
         out["maps"][name] = {
             "missions": len(missions),
             "same_plans": same,
@@ -64,9 +70,20 @@ def main() -> None:
             "planner_s": {"p50": percentile(warm, 50), "p90": percentile(warm, 90)},
             "ratio_p50": round(percentile(warm, 50) / max(1e-9, percentile(cold, 50)), 3),
             "stage_p50_s": {k: round(float(np.median([s[k] for s in stages])), 4) for k in STAGES}
+            | {"to_json": round(float(np.median(texts)), 4)}
             if stages
             else {},
         }
+    names = list(out["maps"])
+    out["stage_table"] = {
+        "unit": "s, median over the solved warm plans",
+        "columns": ["stage", *names],
+        "rows": [
+            [stage, *(out["maps"][n]["stage_p50_s"].get(stage) for n in names)]
+            for stage in (*STAGES, "to_json")
+        ]
+        + [["plan (Planner.plan, whole call)", *(out["maps"][n]["planner_s"]["p50"] for n in names)]],
+    }
     emit(out)
 
 
