@@ -305,14 +305,19 @@ class CollisionWorld:
             if self._one_way:
                 ok &= ~self.against_one_way(poses)
             return ok
-        ok, state, centres = _screen(
+        ok, state, centres, counts = _screen(
             poses, self._limits, self._shape, self._pairs, self._pair_reach, *self._precheck_args()
         )
         if self._one_way:
             ok &= ~self.against_one_way(poses)  # before FCL: a wrong-way pose needs no FCL call
-        self.stats.bodies += int((state >= 0).sum())
-        self.stats.pre_free += int((state == _FREE).sum())
-        self.stats.pre_hit += int((state == _HIT).sum())
+        # The kernel counts its states itself: four array reductions per call cost more
+        # than a short motion's whole screen.
+        looked, free, hit, undecided = counts
+        self.stats.bodies += int(looked)
+        self.stats.pre_free += int(free)
+        self.stats.pre_hit += int(hit)
+        if not undecided:
+            return ok
         calls = 0
         for k, v in zip(*np.nonzero(state == _UNDECIDED), strict=True):
             if ok[k]:
@@ -582,14 +587,17 @@ def _screen(
     oy: float,
     res: float,
     half_diag: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Screen (M, V, 3) poses: (M,) verdicts so far, (M, V) pre-check states and (M, V, 2) centres.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Screen (M, V, 3) poses: verdicts, pre-check states, centres and counts.
 
+    Returns (M,) verdicts so far, (M, V) states, (M, V, 2) body centres and (4,)
+    counts of the bodies looked at, found free, found hit and left undecided.
     Per pose, in order: hitch limits, self-overlap of non-adjacent bodies
     (separating axes), then each body's map pre-check as in :func:`_classify`,
     stopping at the first failure. States are -1 for bodies not looked at.
     """
     m, v = poses.shape[0], poses.shape[1]
+    counts = np.zeros(4, dtype=np.int64)
     ok = np.ones(m, dtype=np.bool_)
     state = np.full((m, v), -1, dtype=np.int8)
     centres = np.zeros((m, v, 2))
@@ -647,10 +655,12 @@ def _screen(
                 half_diag,
             )
             state[i, j] = st
+            counts[0] += 1
+            counts[1 + st] += 1  # _FREE, _HIT, _UNDECIDED are 0, 1, 2
             if st == _HIT:
                 ok[i] = False
                 break
-    return ok, state, centres
+    return ok, state, centres, counts
 
 
 @numba.njit(cache=True)
