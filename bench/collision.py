@@ -2,7 +2,11 @@
 
 The poses are planner-shaped: a third on open floor, a third near racks and
 walls (within half a metre), a third in collision. Both worlds run in the
-same process on the same poses, and must agree. Prints JSON.
+same process on the same poses, and must agree. Then whole motions from those
+poses (0.3-4 m Dubins curves to random targets ahead): the compiled motion pass
+(``MotionModel.motion``) against the step-by-step reference
+(``MotionModel.motion_reference``), by turns on the same motions, which must give
+the same verdicts and poses. Prints JSON.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from trailerplan.kinematics.rollout import chain_positions
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.geometry import GeometryCache
 from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.motion import MotionModel
 
 
 def planner_shaped_poses(world: CollisionWorld, n: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
@@ -62,9 +67,11 @@ def main(n: int = 6000) -> None:
     t = time.perf_counter()
     b = np.concatenate([fast.valid(c) for c in chunks])
     t_pre = time.perf_counter() - t
+    motions = motion_figures(fast, poses, np.random.default_rng(1))
     emit(
         {
             "benchmark": "collision",
+            "motions": motions,
             "map": m.name,
             "poses": len(poses),
             "mix": mix,
@@ -78,6 +85,39 @@ def main(n: int = 6000) -> None:
             "verdicts_agree": bool((a == b).all()),
         }
     )
+
+
+def motion_figures(world: CollisionWorld, poses: np.ndarray, rng: np.random.Generator) -> dict:
+    """Motions per second of the compiled pass and of the reference, on the same motions."""
+    fused = MotionModel(world, 0.05)
+    reference = MotionModel(world, 0.05)
+    reference.fused = False
+    states = np.array([fused.state_of(p) for p in poses])
+    d = rng.uniform(0.3, 4.0, len(states))
+    heading = states[:, 2] + rng.uniform(-1.5, 1.5, len(states))
+    targets = np.column_stack(
+        [states[:, 0] + d * np.cos(heading), states[:, 1] + d * np.sin(heading), heading + rng.uniform(-1, 1, len(d))]
+    )
+    fused.motion(states[0], targets[0])  # loads (or compiles) the pass
+    spent = {"fused": 0.0, "reference": 0.0}
+    same_verdicts = same_poses = 0
+    for chunk in np.array_split(np.arange(len(states)), 10):  # by turns, so noise falls on both
+        got = {}
+        for name, model in (("fused", fused), ("reference", reference)):
+            t = time.perf_counter()
+            got[name] = [model.motion(states[i], targets[i]) for i in chunk]
+            spent[name] += time.perf_counter() - t
+        for a, b in zip(got["fused"], got["reference"], strict=True):
+            same_verdicts += a[0] == b[0]
+            same_poses += bool(np.array_equal(a[1], b[1]))
+    return {
+        "motions": len(states),
+        "fused_motions_per_s": round(len(states) / spent["fused"]),
+        "reference_motions_per_s": round(len(states) / spent["reference"]),
+        "ratio_fused_to_reference": round(spent["reference"] / spent["fused"], 2),
+        "verdicts_agree": same_verdicts == len(states),
+        "poses_agree": same_poses == len(states),
+    }
 
 
 if __name__ == "__main__":

@@ -293,8 +293,8 @@ class CollisionWorld:
         :meth:`map_hits` together.
         """
         poses = np.ascontiguousarray(poses, dtype=float)
-        self.stats.poses += len(poses)
         if not self.use_prechecks:
+            self.stats.poses += len(poses)
             ok: np.ndarray = np.asarray(~self.hitch_violations(poses).any(axis=1))
             if ok.any():
                 idx = np.flatnonzero(ok)
@@ -305,9 +305,22 @@ class CollisionWorld:
             if self._one_way:
                 ok &= ~self.against_one_way(poses)
             return ok
-        ok, state, centres, counts = _screen(
-            poses, self._limits, self._shape, self._pairs, self._pair_reach, *self._precheck_args()
-        )
+        return self.finish(poses, *_screen(poses, *self.screen_args()))
+
+    def screen_args(self) -> tuple[Any, ...]:
+        """The compiled screen's arguments after the poses (its per-train and per-map constants)."""
+        return (self._limits, self._shape, self._pairs, self._pair_reach, *self._precheck_args())
+
+    def finish(
+        self, poses: np.ndarray, ok: np.ndarray, state: np.ndarray, centres: np.ndarray, counts: np.ndarray
+    ) -> np.ndarray:
+        """(M,) verdicts of poses from the compiled screen's results (:meth:`valid`'s second half).
+
+        The one-way rule, then FCL for the bodies the screen left undecided in
+        still-valid poses. :class:`~trailerplan.planner.motion.MotionModel` screens
+        inside its own compiled pass and finishes here.
+        """
+        self.stats.poses += len(poses)
         if self._one_way:
             ok &= ~self.against_one_way(poses)  # before FCL: a wrong-way pose needs no FCL call
         # The kernel counts its states itself: four array reductions per call cost more

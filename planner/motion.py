@@ -15,11 +15,17 @@ import numba
 import numpy as np
 import ompl.base as ob
 
-from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
+from trailerplan.kinematics.rollout import (
+    _chain_kernel,
+    _tractrix_kernel,
+    rollout,
+    subdivide,
+    wrap_angle,
+)
 from trailerplan.kinematics.train import Train
-from trailerplan.planner.collision import CollisionWorld
-from trailerplan.planner.dubins import sample_dubins
-from trailerplan.planner.heuristic import Field
+from trailerplan.planner.collision import CollisionWorld, _screen
+from trailerplan.planner.dubins import _TURNS, _sample_shortest, sample_dubins
+from trailerplan.planner.heuristic import Field, _all_open
 
 __all__ = ["MIN_DUBINS_RADIUS", "MotionModel"]
 
@@ -74,6 +80,11 @@ class MotionModel:
         # The goal's obstacle heuristic, if set: motions whose tractor crosses its blocked
         # cells are refused before any rollout (planner.plan sets it).
         self.field: Field | None = None
+        # One compiled pass per motion (:func:`_motion_pass`) where the rollout is the
+        # closed-form tractrix and the pre-check is on; else, and when ``fused`` is set
+        # False (the benches' baseline), :meth:`motion_reference`.
+        self.fused = not self.train.steered and world.use_prechecks
+        self._kernel_args: tuple | None = None
 
     # -- tractor curves ------------------------------------------------------------
     def length(self, a: np.ndarray, b: np.ndarray) -> float:
@@ -206,6 +217,78 @@ class MotionModel:
         Returns:
             ``(valid, poses)`` with poses (K, N+1, 3); ``poses[-1]`` holds the
             trailer headings the motion ends with.
+
+        One compiled pass samples the curve, asks the field, rolls the trailers out
+        and screens the train (:func:`_motion_pass`); FCL then decides the bodies the
+        screen left undecided, as :meth:`motion_reference` does, with the same
+        verdicts, poses and counters (tests/planner/test_motion.py). A motion whose
+        trailers need a finer rollout goes the reference's way from the rollout on.
+        """
+        if not self.fused:
+            return self.motion_reference(start, target)
+        self.motions_checked += 1
+        if self._kernel_args is None:
+            hitch, link = self.train.hitch_offsets, self.train.link_lengths
+            reach = max((t.hitch_offset for t in self.train.trailers), default=0.0)
+            self._kernel_args = (
+                link,
+                hitch,
+                self.rollout_step,
+                reach,
+                self.resolution,
+                *self._extents,
+                _STRIDE,
+                *self.world.screen_args(),
+            )
+        field = self.field
+        dist, fx, fy, cell = (
+            (field.dist, field.origin[0], field.origin[1], field.cell)
+            if field is not None
+            else (_NO_FIELD, 0.0, 0.0, 1.0)
+        )
+        code, tractor, poses, done, *screens = _motion_pass(
+            np.ascontiguousarray(start[:3], dtype=float),
+            np.ascontiguousarray(target[:3], dtype=float),
+            np.ascontiguousarray(start[3:], dtype=float),
+            self.radius,
+            _TURNS,
+            self.spacing,
+            self.line_spacing,
+            field is not None,
+            dist,
+            fx,
+            fy,
+            cell,
+            *self._kernel_args,
+        )
+        if code == _REFUSED:
+            return False, np.zeros((0, self.train.n_vehicles, 3))
+        if code == _FINER:
+            return self._checked(self.roll(tractor, start[3:]), ())
+        return self._checked(poses, tuple(screens[:done]))
+
+    def _checked(self, poses: np.ndarray, screens: tuple) -> tuple[bool, np.ndarray]:
+        """The reference's checks of a rolled-out motion, each from the compiled pass's screen if it made one.
+
+        In order, as :meth:`motion_reference`: the last pose, every ``_STRIDE``-th
+        (a long motion), then every pose; the first that fails ends it.
+        """
+        world = self.world
+        looks = [poses[-1:]]
+        if len(poses) > 2 * _STRIDE:
+            looks.append(np.ascontiguousarray(poses[::_STRIDE]))
+        looks.append(poses)
+        for i, look in enumerate(looks):
+            ok = world.finish(look, *screens[i]) if i < len(screens) else world.valid(look)
+            if not ok.all():
+                return False, poses
+        return True, poses
+
+    def motion_reference(self, start: np.ndarray, target: np.ndarray) -> tuple[bool, np.ndarray]:
+        """:meth:`motion` step by step in Python, each step its own compiled kernel: the baseline.
+
+        bench/collision.py times the two on the same motions, and the tests hold
+        them to the same verdicts and poses.
         """
         self.motions_checked += 1
         tractor = self.curve(start[:3], target[:3])
@@ -228,6 +311,11 @@ class MotionModel:
         if self.field is not None:
             self.field.all_open(tractor[:, :2])
         self.world.valid(self.roll(tractor, state[3:]))
+        if self.fused:
+            # The compiled motion pass, on a motion of a millimetre (counted as none).
+            ahead = state[:3] + np.array([1e-3 * math.cos(state[2]), 1e-3 * math.sin(state[2]), 0.0])
+            self.motion(state, ahead)
+            self.motions_checked -= 1
 
     def state_of(self, pose: np.ndarray) -> np.ndarray:
         """(3+N,) state vector of a train pose (N+1, 3), headings wrapped."""
@@ -293,3 +381,108 @@ def _largest_corner_move(
                     if d > best:
                         best = d
     return best
+
+
+# What the compiled motion pass did: the field refused the curve; the trailers need a finer
+# rollout than one step per sample (Python rolls them out); or it rolled the motion out.
+_REFUSED, _FINER, _ROLLED = 0, 1, 2
+# The field a motion without one passes (never read).
+_NO_FIELD = np.zeros((1, 1))
+
+
+@numba.njit(cache=True)
+def _motion_pass(
+    a: np.ndarray,
+    b: np.ndarray,
+    trailers: np.ndarray,
+    radius: float,
+    turns: np.ndarray,
+    spacing: float,
+    line_spacing: float,
+    use_field: bool,
+    dist: np.ndarray,
+    fx: float,
+    fy: float,
+    cell: float,
+    link: np.ndarray,
+    hitch: np.ndarray,
+    rollout_step: float,
+    reach: float,
+    resolution: float,
+    front: np.ndarray,
+    rear: np.ndarray,
+    width: np.ndarray,
+    stride: int,
+    limits: np.ndarray,
+    shape: np.ndarray,
+    pairs: np.ndarray,
+    pair_reach: np.ndarray,
+    offsets: np.ndarray,
+    circ: np.ndarray,
+    inr: np.ndarray,
+    along: np.ndarray,
+    half_r: np.ndarray,
+    step_l: np.ndarray,
+    step_w: np.ndarray,
+    ninth_r: np.ndarray,
+    free_d: np.ndarray,
+    hit_d: np.ndarray,
+    ox: float,
+    oy: float,
+    res: float,
+    half_diag: float,
+) -> tuple:  # pragma: no cover - compiled
+    """One motion in one pass: the Dubins samples, the field, the trailer rollout and the screens.
+
+    The same kernels :meth:`MotionModel.motion_reference` calls one by one, in its
+    order, so the samples and poses are the same to the bit. Returns ``(code,
+    tractor, poses, screens)``: ``screens`` holds the compiled screen's results of
+    the last pose, then every ``stride``-th pose (a motion longer than two strides),
+    then every pose, up to and including the first that fails or leaves a body
+    undecided (FCL's part, in Python).
+    """
+    consts = (limits, shape, pairs, pair_reach, offsets, circ, inr, along, half_r, step_l, step_w, ninth_r)
+    tractor = _sample_shortest(a[0], a[1], a[2], b[0], b[1], b[2], radius, turns, spacing, line_spacing)
+    k = tractor.shape[0]
+    poses = np.zeros((0, link.shape[0] + 1, 3))
+    # The results of screening no pose: what a screen not made returns in its place.
+    s0 = s1 = s2 = _screen(poses, *consts, free_d, hit_d, ox, oy, res, half_diag)
+    if use_field and not _all_open(dist, fx, fy, cell, np.ascontiguousarray(tractor[:, :2])):
+        return _REFUSED, tractor, poses, 0, s0, s1, s2
+    # One rollout step per sample, as kinematics.rollout's substeps find it; a motion near
+    # the step's bound (where the two might round apart) goes the reference's way too.
+    worst = 0.0
+    for i in range(k - 1):
+        turn = abs((tractor[i + 1, 2] - tractor[i, 2] + math.pi) % (2 * math.pi) - math.pi)
+        move = math.hypot(tractor[i + 1, 0] - tractor[i, 0], tractor[i + 1, 1] - tractor[i, 1])
+        worst = max(worst, move + turn * reach)
+    if worst > rollout_step * (1.0 - 1e-6):
+        return _FINER, tractor, poses, 0, s0, s1, s2
+    th0 = np.empty((1, trailers.shape[0]))
+    th0[0] = trailers
+    headings = _tractrix_kernel(
+        np.ascontiguousarray(tractor[:, 0]).reshape(1, k),
+        np.ascontiguousarray(tractor[:, 1]).reshape(1, k),
+        np.ascontiguousarray(tractor[:, 2]).reshape(1, k),
+        th0,
+        link,
+        hitch,
+    )[0]
+    poses = _chain_kernel(tractor, headings, hitch, link)
+    if _largest_corner_move(poses, front, rear, width) > resolution:
+        return _FINER, tractor, poses, 0, s0, s1, s2
+    # As the reference: the last pose, every stride-th (a long motion), every pose; the
+    # first look that fails or leaves a body to FCL is the last made here.
+    s0 = _screen(np.ascontiguousarray(poses[k - 1 :]), *consts, free_d, hit_d, ox, oy, res, half_diag)
+    if s0[3][3] > 0 or not s0[0].all():
+        return _ROLLED, tractor, poses, 1, s0, s1, s2
+    done = 1
+    if k > 2 * stride:
+        s1 = _screen(np.ascontiguousarray(poses[::stride]), *consts, free_d, hit_d, ox, oy, res, half_diag)
+        done = 2
+        if s1[3][3] > 0 or not s1[0].all():
+            return _ROLLED, tractor, poses, 2, s0, s1, s2
+    s2 = _screen(poses, *consts, free_d, hit_d, ox, oy, res, half_diag)
+    if done == 1:
+        s1 = s2  # a short motion has no stride look: the whole motion's comes second
+    return _ROLLED, tractor, poses, done + 1, s0, s1, s2

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from tests.scenes import TRACTOR, tractor_in_hall
+from tests.scenes import TRACTOR, benchmark_train, make_train, tractor_in_hall
+from trailerplan.kinematics.rollout import chain_positions
+from trailerplan.maps.bundled import load_map
+from trailerplan.maps.geometry import build_geometry
+from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.heuristic import HeuristicCache
 from trailerplan.planner.motion import VERIFY_SLACK_M, MotionModel
 
 
@@ -35,3 +40,85 @@ def test_the_strict_model_counts_its_own_motions():
     model.motion(np.array([4.0, 2.0, 0.0]), np.array([8.0, 2.0, 0.0]))
     strict.motion(np.array([4.0, 2.0, 0.0]), np.array([8.0, 2.0, 0.0]))
     assert (model.motions_checked, strict.motions_checked, model.all_motions) == (1, 1, 2)
+
+
+def _planner_shaped(world, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(3n, 3+N) states as bench/collision.py draws its poses: a third on open floor, a third
+    within half a metre of racks and walls, a third in collision."""
+    m, train = world.map, world.train
+    x0, y0, x1, y1 = m.bounds
+    got: dict[str, list[np.ndarray]] = {"open": [], "near": [], "hit": []}
+    while any(len(v) < n for v in got.values()):
+        tractor = np.column_stack(
+            [rng.uniform(x0, x1, 500), rng.uniform(y0, y1, 500), rng.uniform(-np.pi, np.pi, 500)]
+        )
+        yaws = tractor[:, 2:3] + rng.uniform(-0.5, 0.5, (500, len(train.trailers)))
+        poses = chain_positions(tractor, yaws, train)
+        valid, clear = world.valid(poses), world.clearance_of(poses)
+        for key, mask in (("open", valid & (clear > 1.0)), ("near", valid & (clear < 0.5)), ("hit", ~valid)):
+            got[key].extend(np.concatenate([tractor[mask], yaws[mask]], axis=1)[: n - len(got[key])])
+    return np.array([s for v in got.values() for s in v])
+
+
+def test_the_compiled_motion_pass_gives_the_reference_verdicts_poses_and_counts():
+    m = load_map("nav2-warehouse")
+    train = benchmark_train()
+    geometry = build_geometry(m)
+    fused, reference = (MotionModel(CollisionWorld(m, geometry, train), 0.05) for _ in range(2))
+    reference.fused = False
+    assert fused.fused
+    rng = np.random.default_rng(7)
+    states = _planner_shaped(fused.world, 100, rng)
+    d = rng.uniform(0.3, 4.0, len(states))
+    heading = states[:, 2] + rng.uniform(-1.5, 1.5, len(states))
+    targets = np.column_stack(
+        [
+            states[:, 0] + d * np.cos(heading),
+            states[:, 1] + d * np.sin(heading),
+            heading + rng.uniform(-1, 1, len(d)),
+        ]
+    )
+    field = HeuristicCache(2).get(m, 0.3, (5.0, -20.0))
+    fused.world.stats.__init__()  # count only the motions' checks
+    refused = 0
+    for use_field in (False, True):
+        for model in (fused, reference):
+            model.field = field if use_field else None
+        for s, q in zip(states, targets, strict=True):
+            a, b = fused.motion(s, q), reference.motion(s, q)
+            assert a[0] == b[0]
+            assert np.array_equal(a[1], b[1])
+            refused += len(b[1]) == 0
+    assert fused.world.stats == reference.world.stats
+    assert fused.motions_checked == reference.motions_checked == 2 * len(states)
+    # Every way through the pass was taken: the field's refusals, FCL's undecided bodies,
+    # and motions valid and not.
+    assert refused > 10 and reference.world.stats.fcl > 0
+    verdicts = [reference.motion(s, q)[0] for s, q in zip(states[:100], targets[:100], strict=True)]
+    assert 5 < sum(verdicts) < 95
+
+
+def test_a_steered_train_takes_the_reference_way():
+    m = load_map("nav2-warehouse")
+    model = MotionModel(CollisionWorld(m, build_geometry(m), make_train("three_point", n=2)), 0.05)
+    assert not model.fused
+
+
+def test_a_motion_whose_trailers_swing_fast_is_rolled_out_finer_the_same_way():
+    # Short links swing faster than the tractor turns: their corners outrun the resolution.
+    train = make_train("on_axle", n=2, link=0.25)
+    m = load_map("demo-warehouse")
+    geometry = build_geometry(m)
+    fused, reference = (MotionModel(CollisionWorld(m, geometry, train), 0.05) for _ in range(2))
+    reference.fused = False
+    rng = np.random.default_rng(3)
+    finer = 0
+    for _ in range(40):
+        s = np.array([6.0, 4.0, 0.0, *rng.uniform(-1.0, 1.0, 2)])
+        q = np.array([6.0 + rng.uniform(1, 3), 4.0 + rng.uniform(-1, 1), rng.uniform(-1, 1)])
+        a, b = fused.motion(s, q), reference.motion(s, q)
+        assert a[0] == b[0]
+        assert np.array_equal(a[1], b[1])
+        finer += len(b[1]) > len(reference.curve(s[:3], q[:3]))
+    assert finer > 5
+    assert fused.world.stats == reference.world.stats
