@@ -367,10 +367,18 @@ def _largest_corner_move(
     the largest move over the rectangle is at a corner.
     """
     best = 0.0
+    n = poses.shape[1]
+    if poses.shape[0] < 2:
+        return best
+    # Each pose's cosine and sine, computed once and kept for the next interval.
+    cos_next, sin_next = np.empty(n), np.empty(n)
+    for v in range(n):
+        cos_next[v], sin_next[v] = math.cos(poses[0, v, 2]), math.sin(poses[0, v, 2])
     for k in range(poses.shape[0] - 1):
-        for v in range(poses.shape[1]):
-            c0, s0 = math.cos(poses[k, v, 2]), math.sin(poses[k, v, 2])
+        for v in range(n):
+            c0, s0 = cos_next[v], sin_next[v]
             c1, s1 = math.cos(poses[k + 1, v, 2]), math.sin(poses[k + 1, v, 2])
+            cos_next[v], sin_next[v] = c1, s1
             dx0 = poses[k + 1, v, 0] - poses[k, v, 0]
             dy0 = poses[k + 1, v, 1] - poses[k, v, 1]
             for lx in (-rear[v], front[v]):
