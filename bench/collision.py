@@ -96,7 +96,11 @@ def motion_figures(world: CollisionWorld, poses: np.ndarray, rng: np.random.Gene
     d = rng.uniform(0.3, 4.0, len(states))
     heading = states[:, 2] + rng.uniform(-1.5, 1.5, len(states))
     targets = np.column_stack(
-        [states[:, 0] + d * np.cos(heading), states[:, 1] + d * np.sin(heading), heading + rng.uniform(-1, 1, len(d))]
+        [
+            states[:, 0] + d * np.cos(heading),
+            states[:, 1] + d * np.sin(heading),
+            heading + rng.uniform(-1, 1, len(d)),
+        ]
     )
     fused.motion(states[0], targets[0])  # loads (or compiles) the pass
     spent = {"fused": 0.0, "reference": 0.0}
