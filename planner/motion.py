@@ -85,6 +85,7 @@ class MotionModel:
         # False (the benches' baseline), :meth:`motion_reference`.
         self.fused = not self.train.steered and world.use_prechecks
         self._kernel_args: tuple | None = None
+        self._no_field = np.zeros((1, 1))  # what the pass gets for a field when there is none (unread)
 
     # -- tractor curves ------------------------------------------------------------
     def length(self, a: np.ndarray, b: np.ndarray) -> float:
@@ -244,7 +245,7 @@ class MotionModel:
         dist, fx, fy, cell = (
             (field.dist, field.origin[0], field.origin[1], field.cell)
             if field is not None
-            else (_NO_FIELD, 0.0, 0.0, 1.0)
+            else (self._no_field, 0.0, 0.0, 1.0)
         )
         code, tractor, poses, done, *screens = _motion_pass(
             np.ascontiguousarray(start[:3], dtype=float),
@@ -394,8 +395,6 @@ def _largest_corner_move(
 # What the compiled motion pass did: the field refused the curve; the trailers need a finer
 # rollout than one step per sample (Python rolls them out); or it rolled the motion out.
 _REFUSED, _FINER, _ROLLED = 0, 1, 2
-# The field a motion without one passes (never read).
-_NO_FIELD = np.zeros((1, 1))
 
 
 @numba.njit(cache=True)
