@@ -85,3 +85,15 @@ def test_one_sample_and_a_train_standing_still():
     footprints, swept = _swept(still, train)
     assert _uncovered(still, train, footprints, 1e-6) == 0
     assert swept.area == pytest.approx(sum(b.length * b.width for b in train.bodies), rel=0.01)
+
+
+def test_footprint_geojson_is_what_shapely_maps_it_to():
+    import json
+
+    import shapely.geometry
+
+    from trailerplan.planner.document import _geojson_geometry
+
+    ring = shapely.box(0, 0, 3, 3).difference(shapely.box(1, 1, 2, 2))  # a hole
+    for geom in (ring, shapely.MultiPolygon([ring, shapely.box(5, 5, 6, 7)]), shapely.Polygon()):
+        assert json.dumps(_geojson_geometry(geom)) == json.dumps(shapely.geometry.mapping(geom))
