@@ -615,6 +615,7 @@ def _screen(
     state = np.full((m, v), -1, dtype=np.int8)
     centres = np.zeros((m, v, 2))
     corners = np.empty((v, 4, 2))
+    cos_v, sin_v = np.empty(v), np.empty(v)
     for i in range(m):
         for j in range(v - 1):
             d = (poses[i, j, 2] - poses[i, j + 1, 2] + math.pi) % _TAU - math.pi
@@ -623,9 +624,12 @@ def _screen(
                 break
         if not ok[i]:
             continue
+        # Each body's cosine and sine once per pose, for its corners and its pre-check alike.
+        for j in range(v):
+            cos_v[j], sin_v[j] = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
         if pairs.shape[0]:
             for j in range(v):
-                c, s = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
+                c, s = cos_v[j], sin_v[j]
                 front, rear, hw = shape[j, 0], shape[j, 1], shape[j, 2]
                 for q in range(4):
                     lx = front if q == 1 or q == 2 else -rear
@@ -634,9 +638,12 @@ def _screen(
                     corners[j, q, 1] = poses[i, j, 1] + s * lx + c * ly
             for p in range(pairs.shape[0]):
                 a, b = pairs[p, 0], pairs[p, 1]
-                ca = 0.5 * (corners[a, 0] + corners[a, 2])
-                cb = 0.5 * (corners[b, 0] + corners[b, 2])
-                if math.hypot(ca[0] - cb[0], ca[1] - cb[1]) > reach[p]:
+                # Centres as scalars: an array per pair and pose was an allocation in the loop.
+                cax = 0.5 * (corners[a, 0, 0] + corners[a, 2, 0])
+                cay = 0.5 * (corners[a, 0, 1] + corners[a, 2, 1])
+                cbx = 0.5 * (corners[b, 0, 0] + corners[b, 2, 0])
+                cby = 0.5 * (corners[b, 0, 1] + corners[b, 2, 1])
+                if math.hypot(cax - cbx, cay - cby) > reach[p]:
                     continue
                 if not _separated(corners[a], corners[b]):
                     ok[i] = False
@@ -644,7 +651,7 @@ def _screen(
             if not ok[i]:
                 continue
         for j in range(v):
-            c, s = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
+            c, s = cos_v[j], sin_v[j]
             x = poses[i, j, 0] + offsets[j] * c
             y = poses[i, j, 1] + offsets[j] * s
             centres[i, j, 0], centres[i, j, 1] = x, y
