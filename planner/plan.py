@@ -18,7 +18,7 @@ from trailerplan.errors import GoalInCollision, InvalidRequestError, NoPathFound
 from trailerplan.kinematics.analysis import extended_path, path_coordinates, tracking_errors
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.rollout import chain_positions, wrap_angle
-from trailerplan.kinematics.train import Train, train_to_mapping
+from trailerplan.kinematics.train import Body, Train, train_to_mapping
 from trailerplan.maps.geometry import GeometryCache, build_geometry
 from trailerplan.maps.model import GridMap
 from trailerplan.planner.collision import CollisionWorld
@@ -226,16 +226,16 @@ def _check_start_goal(world: CollisionWorld, start: np.ndarray, goal: Goal) -> N
             raise GoalInCollision(f"the tractor heads against the one-way zone {zone!r}", vehicle=0)
 
 
-# Samples per strip of the swept footprints (at most; a strip also ends where its vehicle
-# reverses or turns the other way). 128 samples are about 3 m, under a half-turn of the
-# tightest curve, so a strip never overlaps itself.
+# Samples per strip of the swept footprints, at most: a strip also ends where its vehicle
+# reverses, turns the other way or has turned half round since the strip began (so that no
+# strip can wind round onto itself). Fewer, longer strips make less work for the union.
 _STRIP_SAMPLES = 128
 # The strips' outlines are thinned to this many metres (Douglas-Peucker): thousands of
 # samples a few centimetres apart give the union little work where the train runs straight.
 _SWEPT_TOLERANCE_M = 5e-4
 
 
-def _sections(poses: np.ndarray, body: Any) -> np.ndarray:
+def _sections(poses: np.ndarray, body: Body) -> np.ndarray:
     """(K, 3, 2, 2): the body's front, axle and rear cross-sections' left and right ends per sample.
 
     The axle's section is clamped into the body (an axle ahead of or behind the body
@@ -254,7 +254,8 @@ def _runs(poses: np.ndarray, sec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Where a vehicle's strips end, and which steps no strip may span.
 
     Returns ``(cuts, pivots)``: sample indices (its ends, every :data:`_STRIP_SAMPLES`,
-    each reversal, each change of the side it turns to, both ends of every pivot), and
+    each reversal, each change of the side it turns to, each half turn of heading, both
+    ends of every pivot), and
     ``(K-1,)`` flags of the steps in which some cross-section's end does not move on
     along the body the way the vehicle goes: a trailer swinging about its axle on a
     turn tighter than its half width, a tractor turning in place, a standstill. A
@@ -264,12 +265,15 @@ def _runs(poses: np.ndarray, sec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     step = np.diff(poses[:, :2], axis=0)
     c, s = np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])
     along = np.sign(step[:, 0] * c + step[:, 1] * s)
-    turn = np.sign(wrap_angle(np.diff(poses[:, 2]))) * along
+    dyaw = wrap_angle(np.diff(poses[:, 2]))
+    turn = np.sign(dyaw) * along
+    half_turns = np.floor(np.cumsum(np.abs(dyaw)) / math.pi)
     ends = np.diff(sec, axis=0)  # (K-1, 3, 2, 2): every section end's step
     advance = (ends[..., 0] * c[:, None, None] + ends[..., 1] * s[:, None, None]) * along[:, None, None]
     pivots = (advance <= 1e-9).any(axis=(1, 2))
     at = np.flatnonzero(pivots)
-    cuts = [np.array([0, k - 1]), np.arange(0, k, _STRIP_SAMPLES), at, at + 1]
+    turned = np.flatnonzero(np.diff(half_turns)) + 1
+    cuts = [np.array([0, k - 1]), np.arange(0, k, _STRIP_SAMPLES), at, at + 1, turned]
     for sign in (along, turn):
         moving = np.flatnonzero(sign)  # a standstill or a straight step changes neither
         cuts.append(moving[1:][sign[moving[1:]] != sign[moving[:-1]]])

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import shapely
 
-from tests.scenes import benchmark_train, make_train
+from tests.scenes import TRACTOR, benchmark_train, make_train
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.path import Arc, Line, sample_segments
 from trailerplan.kinematics.rollout import chain_positions, rollout
@@ -97,3 +97,11 @@ def test_footprint_geojson_is_what_shapely_maps_it_to():
     ring = shapely.box(0, 0, 3, 3).difference(shapely.box(1, 1, 2, 2))  # a hole
     for geom in (ring, shapely.MultiPolygon([ring, shapely.box(5, 5, 6, 7)]), shapely.Polygon()):
         assert json.dumps(_geojson_geometry(geom)) == json.dumps(shapely.geometry.mapping(geom))
+
+
+def test_a_tight_circle_driven_round_more_than_once():
+    # 2.8 m round a 0.4 m radius: more than a whole turn within one strip's 128 samples,
+    # and a trailer swinging in tighter still.
+    train = make_train("off_axle", n=1, link=0.5, tractor={**TRACTOR, "min_turning_radius": 0.4})
+    poses = _drive(train, [Line(0.5), Arc(0.4, 2.25 * math.pi), Line(0.5)])
+    _check(poses, train)
