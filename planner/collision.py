@@ -293,8 +293,8 @@ class CollisionWorld:
         :meth:`map_hits` together.
         """
         poses = np.ascontiguousarray(poses, dtype=float)
-        self.stats.poses += len(poses)
         if not self.use_prechecks:
+            self.stats.poses += len(poses)
             ok: np.ndarray = np.asarray(~self.hitch_violations(poses).any(axis=1))
             if ok.any():
                 idx = np.flatnonzero(ok)
@@ -305,14 +305,32 @@ class CollisionWorld:
             if self._one_way:
                 ok &= ~self.against_one_way(poses)
             return ok
-        ok, state, centres = _screen(
-            poses, self._limits, self._shape, self._pairs, self._pair_reach, *self._precheck_args()
-        )
+        return self.finish(poses, *_screen(poses, *self.screen_args()))
+
+    def screen_args(self) -> tuple[Any, ...]:
+        """The compiled screen's arguments after the poses (its per-train and per-map constants)."""
+        return (self._limits, self._shape, self._pairs, self._pair_reach, *self._precheck_args())
+
+    def finish(
+        self, poses: np.ndarray, ok: np.ndarray, state: np.ndarray, centres: np.ndarray, counts: np.ndarray
+    ) -> np.ndarray:
+        """(M,) verdicts of poses from the compiled screen's results (:meth:`valid`'s second half).
+
+        The one-way rule, then FCL for the bodies the screen left undecided in
+        still-valid poses. :class:`~trailerplan.planner.motion.MotionModel` screens
+        inside its own compiled pass and finishes here.
+        """
+        self.stats.poses += len(poses)
         if self._one_way:
             ok &= ~self.against_one_way(poses)  # before FCL: a wrong-way pose needs no FCL call
-        self.stats.bodies += int((state >= 0).sum())
-        self.stats.pre_free += int((state == _FREE).sum())
-        self.stats.pre_hit += int((state == _HIT).sum())
+        # The kernel counts its states itself: four array reductions per call cost more
+        # than a short motion's whole screen.
+        looked, free, hit, undecided = counts
+        self.stats.bodies += int(looked)
+        self.stats.pre_free += int(free)
+        self.stats.pre_hit += int(hit)
+        if not undecided:
+            return ok
         calls = 0
         for k, v in zip(*np.nonzero(state == _UNDECIDED), strict=True):
             if ok[k]:
@@ -582,18 +600,22 @@ def _screen(
     oy: float,
     res: float,
     half_diag: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Screen (M, V, 3) poses: (M,) verdicts so far, (M, V) pre-check states and (M, V, 2) centres.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Screen (M, V, 3) poses: verdicts, pre-check states, centres and counts.
 
+    Returns (M,) verdicts so far, (M, V) states, (M, V, 2) body centres and (4,)
+    counts of the bodies looked at, found free, found hit and left undecided.
     Per pose, in order: hitch limits, self-overlap of non-adjacent bodies
     (separating axes), then each body's map pre-check as in :func:`_classify`,
     stopping at the first failure. States are -1 for bodies not looked at.
     """
     m, v = poses.shape[0], poses.shape[1]
+    counts = np.zeros(4, dtype=np.int64)
     ok = np.ones(m, dtype=np.bool_)
     state = np.full((m, v), -1, dtype=np.int8)
     centres = np.zeros((m, v, 2))
     corners = np.empty((v, 4, 2))
+    cos_v, sin_v = np.empty(v), np.empty(v)
     for i in range(m):
         for j in range(v - 1):
             d = (poses[i, j, 2] - poses[i, j + 1, 2] + math.pi) % _TAU - math.pi
@@ -602,9 +624,12 @@ def _screen(
                 break
         if not ok[i]:
             continue
+        # Each body's cosine and sine once per pose, for its corners and its pre-check alike.
+        for j in range(v):
+            cos_v[j], sin_v[j] = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
         if pairs.shape[0]:
             for j in range(v):
-                c, s = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
+                c, s = cos_v[j], sin_v[j]
                 front, rear, hw = shape[j, 0], shape[j, 1], shape[j, 2]
                 for q in range(4):
                     lx = front if q == 1 or q == 2 else -rear
@@ -613,9 +638,12 @@ def _screen(
                     corners[j, q, 1] = poses[i, j, 1] + s * lx + c * ly
             for p in range(pairs.shape[0]):
                 a, b = pairs[p, 0], pairs[p, 1]
-                ca = 0.5 * (corners[a, 0] + corners[a, 2])
-                cb = 0.5 * (corners[b, 0] + corners[b, 2])
-                if math.hypot(ca[0] - cb[0], ca[1] - cb[1]) > reach[p]:
+                # Centres as scalars: an array per pair and pose was an allocation in the loop.
+                cax = 0.5 * (corners[a, 0, 0] + corners[a, 2, 0])
+                cay = 0.5 * (corners[a, 0, 1] + corners[a, 2, 1])
+                cbx = 0.5 * (corners[b, 0, 0] + corners[b, 2, 0])
+                cby = 0.5 * (corners[b, 0, 1] + corners[b, 2, 1])
+                if math.hypot(cax - cbx, cay - cby) > reach[p]:
                     continue
                 if not _separated(corners[a], corners[b]):
                     ok[i] = False
@@ -623,7 +651,7 @@ def _screen(
             if not ok[i]:
                 continue
         for j in range(v):
-            c, s = math.cos(poses[i, j, 2]), math.sin(poses[i, j, 2])
+            c, s = cos_v[j], sin_v[j]
             x = poses[i, j, 0] + offsets[j] * c
             y = poses[i, j, 1] + offsets[j] * s
             centres[i, j, 0], centres[i, j, 1] = x, y
@@ -647,10 +675,12 @@ def _screen(
                 half_diag,
             )
             state[i, j] = st
+            counts[0] += 1
+            counts[1 + st] += 1  # _FREE, _HIT, _UNDECIDED are 0, 1, 2
             if st == _HIT:
                 ok[i] = False
                 break
-    return ok, state, centres
+    return ok, state, centres, counts
 
 
 @numba.njit(cache=True)
