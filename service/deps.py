@@ -10,10 +10,10 @@ import asyncio
 import hashlib
 import hmac
 import json
-import multiprocessing
-import os
+import logging
+import time
+import weakref
 from collections.abc import Awaitable, Callable
-from multiprocessing.managers import SyncManager
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
@@ -28,14 +28,15 @@ from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.summary import map_summary
 from trailerplan.service.dispatch import Dispatcher
-from trailerplan.service.errors import Conflict, QueueFull, Unauthorized
-from trailerplan.service.pool import ClusterPool, PlanningPool, guard_worker
+from trailerplan.service.errors import Conflict, QueueFull, ShuttingDown, Unauthorized
+from trailerplan.service.pool import ClusterPool, Control, PlanningPool
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, StorageFull, Store
 from trailerplan.service.tasks import TaskRegistry
 
 __all__ = [
+    "SHUTDOWN_REASON",
     "Answered",
     "Runtime",
     "RuntimeDep",
@@ -48,6 +49,14 @@ __all__ = [
 
 # Longest Idempotency-Key accepted.
 MAX_KEY = 200
+
+# Why work the server's shutdown cut short ends ``interrupted`` (a job's, a batch's reason).
+SHUTDOWN_REASON = "the server stopped while this ran"
+# After the grace period's cut, how long background work has to record how it ended (s):
+# a worker lets go of a cancelled plan within about 50 ms.
+_SETTLE_S = 5.0
+
+log = logging.getLogger("trailerplan.service")
 
 
 class Answered(Exception):
@@ -119,7 +128,13 @@ class Runtime:
             if settings.cluster
             else PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
         )
-        self.manager = _manager()
+        # Every cancel flag handed out (plans held open, jobs, batches): the shutdown's cut sets them.
+        self.controls: weakref.WeakSet[Control] = weakref.WeakSet()
+        # Set by the lifespan: where a signal handler hands the drain to.
+        self.loop: asyncio.AbstractEventLoop | None = None
+        # When draining (after SIGTERM): the monotonic time the grace period ends.
+        self.drain_deadline: float | None = None
+        self._cut: asyncio.TimerHandle | None = None
         self.slots = Slots(settings.queue_size)
         self.tasks = TaskRegistry(settings.max_jobs)
         self._key = settings.api_key.encode() if settings.api_key is not None else None
@@ -231,26 +246,73 @@ class Runtime:
             await run_in_threadpool(self.store.prune_plans, self.settings.plan_retention)
         return ident
 
+    def control(self) -> Control:
+        """A fresh cancel flag and progress box for a request, cut short by the shutdown's grace period."""
+        c = Control()
+        self.controls.add(c)
+        return c
+
+    @property
+    def draining(self) -> bool:
+        """Whether the server is shutting down (no new connections; the running work has its grace)."""
+        return self.drain_deadline is not None
+
+    def request_drain(self) -> None:
+        """Begin draining, from a signal handler (the drain itself runs on the event loop)."""
+        if self.loop is not None:
+            self.loop.call_soon_threadsafe(self.begin_drain)
+
+    def begin_drain(self, grace_s: float | None = None) -> None:
+        """Give the running work ``grace_s`` (default: the ``shutdown_grace_s`` setting), then cut it.
+
+        On the event loop; a second call does nothing. Uvicorn has closed the
+        listening socket by now, so no new connection comes in.
+        """
+        if self.drain_deadline is not None:
+            return
+        grace = self.settings.shutdown_grace_s if grace_s is None else grace_s
+        self.drain_deadline = time.monotonic() + grace
+        if self.slots.used:
+            log.info("shutting down: %d plans and missions have %.3g s to finish", self.slots.used, grace)
+        self._cut = asyncio.get_running_loop().call_later(grace, self.cut)
+
+    def cut(self) -> None:
+        """The grace period is over: cancel every plan, job, batch and audit still running."""
+        running = [c for c in self.controls if not c.is_set()]
+        if running:
+            log.warning("shutting down: cancelling %d plans still running", len(running))
+        for c in running:
+            c.set(SHUTDOWN_REASON)
+        for audit in self.tasks.audits.values():
+            if audit.task is not None and not audit.task.done():
+                audit.task.cancel()
+
+    async def aclose(self) -> None:
+        """At shutdown: let background work finish within the grace period, then stop everything.
+
+        Without a drain begun by a signal (an in-process client's exit), the work is cut at once.
+        """
+        self.begin_drain(0.0)  # nothing if a signal began it already
+        assert self.drain_deadline is not None
+        pending = self.tasks.running()
+        if pending:
+            left = max(0.0, self.drain_deadline - time.monotonic())
+            await asyncio.wait(pending, timeout=left + _SETTLE_S)
+        self.tasks.cancel_all()
+        pending = self.tasks.running()
+        if pending:
+            await asyncio.wait(pending, timeout=_SETTLE_S)
+        if self._cut is not None:
+            self._cut.cancel()
+        self.close()
+
     def close(self) -> None:
         """Stop the background work and the workers, and close the database."""
         self.tasks.cancel_all()
         if self.dispatcher is not None:
             self.dispatcher.close()
         self.pool.shutdown()
-        self.manager.shutdown()
         self.store.close()
-
-
-def _manager() -> SyncManager:
-    """The process holding the jobs' cancel events and progress boxes.
-
-    It watches the server as the planning workers do, so a SIGKILLed server
-    leaves neither it nor (its last user gone) multiprocessing's resource
-    tracker behind: ``multiprocessing.Manager()`` would outlive the server.
-    """
-    manager = SyncManager(ctx=multiprocessing.get_context("spawn"))
-    manager.start(guard_worker, (None, os.getpid()))
-    return manager
 
 
 def get_runtime(request: Request) -> Runtime:
@@ -323,13 +385,16 @@ async def plan_while_connected(
     """Plan ``job`` in the pool until it ends or the client hangs up (which cancels it).
 
     The ticket's queue place is given back however it ends. Returns the
-    :class:`~trailerplan.fleet.jobs.JobOutcome` and the cancel event (set if the
+    :class:`~trailerplan.fleet.jobs.JobOutcome` and the cancel flag (set if the
     client went away).
+
+    Raises:
+        ShuttingDown: the server's shutdown cut the plan short (it ran past the grace period).
     """
     from trailerplan.fleet.jobs import run_plan_job
 
     try:
-        cancel = rt.manager.Event()
+        cancel = rt.control()
         task = asyncio.ensure_future(rt.pool.run(run_plan_job, job, cancel))
         while True:
             done, _ = await asyncio.wait({task}, timeout=0.1)
@@ -337,6 +402,11 @@ async def plan_while_connected(
                 break
             if await request.is_disconnected():
                 cancel.set()  # frees the worker within ~50 ms
+        if cancel.reason == SHUTDOWN_REASON:
+            raise ShuttingDown(
+                f"the server is shutting down and this plan ran past its grace period "
+                f"({rt.settings.shutdown_grace_s:g} s); retry"
+            )
         return task.result(), cancel
     finally:
         ticket.release()

@@ -49,6 +49,7 @@ __all__ = [
     "CrossSite",
     "QueueFull",
     "ReadOnly",
+    "ShuttingDown",
     "Unauthorized",
     "UnsupportedMediaType",
     "error_body",
@@ -63,6 +64,10 @@ log = logging.getLogger("trailerplan.service")
 
 class QueueFull(RuntimeError):
     """Every planning slot is taken; the client should retry later."""
+
+
+class ShuttingDown(RuntimeError):
+    """The server's shutdown cut this request's work short (503 with ``Retry-After``: ask another replica)."""
 
 
 class Conflict(RuntimeError):
@@ -266,6 +271,10 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(QueueFull)
     async def _full(request: Request, exc: QueueFull) -> JSONResponse:
         return answer(request, 503, str(exc), headers={"Retry-After": "2"})
+
+    @app.exception_handler(ShuttingDown)
+    async def _stopping(request: Request, exc: ShuttingDown) -> JSONResponse:
+        return answer(request, 503, str(exc), headers={"Retry-After": "1", "Connection": "close"})
 
     @app.exception_handler(BrokerUnreachable)
     async def _broker(request: Request, exc: BrokerUnreachable) -> JSONResponse:

@@ -22,12 +22,19 @@ Workers also guard themselves: each caps its own address space (the
 ``worker_memory_mb`` setting) and exits when the server process that started
 it is gone, so a killed server leaves no orphans. ``/health`` reads
 :attr:`PlanningPool.state`.
+
+A request's cancel flag and progress travel over the same pipe (a
+:class:`Control` among its arguments): the server sends ``cancel`` to the
+worker running it, and the worker sends ``progress`` messages back while it
+runs. They used to go through a ``multiprocessing`` Manager, one more process
+of about 140 MB that each server kept and that outlived a killed server.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import itertools
 import logging
 import multiprocessing
@@ -44,7 +51,7 @@ from typing import Any
 from trailerplan.errors import InvalidRequestError
 from trailerplan.maps.model import MapLimits
 
-__all__ = ["ClusterPool", "PlanningPool", "WorkerDied", "guard_worker"]
+__all__ = ["ClusterPool", "Control", "PlanningPool", "WorkerDied", "guard_worker"]
 
 log = logging.getLogger("trailerplan.service")
 
@@ -81,12 +88,82 @@ def guard_worker(memory_mb: int | None, parent: int) -> None:
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
 
 
+class Control:
+    """A request's cancel flag and its latest progress, carried over its worker's own pipe.
+
+    Given among a request's arguments (``pool.run(run_plan_job, job, control,
+    control)``), it reaches the worker as a stand-in with the same two faces:
+    ``is_set()``, true once the server has called :meth:`set`, and
+    ``update(**fields)``, whose fields come back as :attr:`progress`. One control
+    may go with several requests at once (a batch's missions): :meth:`set`
+    reaches every worker running one. Used like a ``threading.Event`` on the
+    server's side.
+
+    Attributes:
+        progress: The last fields the worker reported (replaced whole, never mutated).
+        reason: Why it was set (``None``: by the client; else e.g. the server's shutdown).
+    """
+
+    def __init__(self) -> None:
+        self._flag = threading.Event()
+        self._lock = threading.Lock()
+        self._listeners: dict[int, Callable[[], None]] = {}
+        self.progress: dict[str, Any] = {}
+        self.reason: str | None = None
+
+    def set(self, reason: str | None = None) -> None:
+        """Cancel: every worker running a request with this control is told at once."""
+        if not self._flag.is_set():
+            self.reason = reason
+        self._flag.set()
+        with self._lock:
+            listeners = list(self._listeners.values())
+        for notify in listeners:
+            notify()
+
+    def is_set(self) -> bool:
+        """Whether it was cancelled."""
+        return self._flag.is_set()
+
+    def _attach(self, key: int, notify: Callable[[], None]) -> bool:
+        """Call ``notify`` on :meth:`set` from now on; ``True`` if it is set already."""
+        with self._lock:
+            self._listeners[key] = notify
+        return self._flag.is_set()
+
+    def _detach(self, key: int) -> None:
+        with self._lock:
+            self._listeners.pop(key, None)
+
+
+@dataclass(frozen=True, slots=True)
+class _Slot:
+    """Stands for a :class:`Control` among the arguments sent to a worker."""
+
+
+class _Live:
+    """In a worker: what a request's controls become (cancelled by the server, progress sent back)."""
+
+    def __init__(self, send: Callable[[tuple[str, Any]], None]):
+        self.cancelled = threading.Event()
+        self._send = send
+
+    def is_set(self) -> bool:
+        return self.cancelled.is_set()
+
+    def update(self, **fields: Any) -> None:
+        self._send(("progress", fields))
+
+
 def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
     from trailerplan.fleet.jobs import init_worker
     from trailerplan.planner.plan import warm_up
 
-    # Ctrl-C in a terminal reaches the whole process group; the server stops its workers itself.
+    # Ctrl-C in a terminal reaches the whole process group, and systemd's stop sends SIGTERM
+    # to the whole control group: the server stops its workers itself, once the plans they
+    # run have had their grace period.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     guard_worker(memory_mb, parent)
     init_worker(limits)
     # Build the compiled kernels now, so that no request pays for them (about 9 s after
@@ -98,20 +175,55 @@ def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
         log.exception("worker %d: warm-up failed", os.getpid())
 
 
-def _serve(conn: Connection, limits: MapLimits, memory_mb: int | None, parent: int) -> None:
-    """A worker process: say ``ready``, then run each ``(fn, args)`` it is sent, one at a time."""
-    _init(limits, memory_mb, parent)
-    conn.send(("ready", os.getpid()))
+def _read(conn: Connection, inbox: queue.SimpleQueue[Any], lives: dict[int, _Live], send: Any) -> None:
+    """A worker's reader thread: requests go to ``inbox``; a ``cancel`` reaches its request at once."""
     while True:
         try:
-            fn, args = conn.recv()
+            msg = conn.recv()
         except EOFError:
-            os._exit(0)  # the server closed our pipe
+            inbox.put(None)  # the server closed our pipe
+            return
         except Exception as exc:  # arguments that do not unpickle here
-            conn.send(("started", None))
-            conn.send(("error", RuntimeError(f"the worker could not read the request: {type(exc).__name__}")))
+            inbox.put(("bad", exc))
             continue
-        conn.send(("started", None))
+        if msg[0] == "cancel":
+            live = lives.get(msg[1])
+            if live is not None:  # else that request has ended already
+                live.cancelled.set()
+            continue
+        _, seq, fn, args = msg
+        live = lives[seq] = _Live(send)
+        inbox.put(("run", seq, fn, tuple(live if isinstance(a, _Slot) else a for a in args)))
+
+
+def _serve(conn: Connection, limits: MapLimits, memory_mb: int | None, parent: int) -> None:
+    """A worker process: say ``ready``, then run each request it is sent, one at a time.
+
+    A reader thread takes everything the server sends, so that a ``cancel``
+    reaches the running request while this thread plans; sends (the result
+    here, progress from the planner) share one lock.
+    """
+    _init(limits, memory_mb, parent)
+    sending = threading.Lock()
+
+    def send(msg: tuple[str, Any]) -> None:
+        with sending:
+            conn.send(msg)
+
+    inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    lives: dict[int, _Live] = {}
+    threading.Thread(target=_read, args=(conn, inbox, lives, send), daemon=True).start()
+    send(("ready", os.getpid()))
+    while True:
+        item = inbox.get()
+        if item is None:
+            os._exit(0)
+        if item[0] == "bad":
+            send(("started", None))
+            send(("error", RuntimeError(f"the worker could not read the request: {type(item[1]).__name__}")))
+            continue
+        _, seq, fn, args = item
+        send(("started", None))
         reply: tuple[str, Any]
         try:
             reply = ("ok", fn(*args))
@@ -119,12 +231,14 @@ def _serve(conn: Connection, limits: MapLimits, memory_mb: int | None, parent: i
             reply = ("memory", None)
         except Exception as exc:
             reply = ("error", exc)
+        finally:
+            lives.pop(seq, None)
         try:
-            conn.send(reply)
+            send(reply)
         except MemoryError:
-            conn.send(("memory", None))
+            send(("memory", None))
         except Exception as exc:  # a result or an exception that does not pickle
-            conn.send(("error", RuntimeError(f"the worker could not send its answer: {type(exc).__name__}")))
+            send(("error", RuntimeError(f"the worker could not send its answer: {type(exc).__name__}")))
 
 
 @dataclass(eq=False)
@@ -185,6 +299,8 @@ class _Worker:
     started_once: bool = False
     replacing: bool = False
     thread: threading.Thread = field(init=False)
+    # Sends on the pipe: the request from this worker's thread, a cancel from the event loop's.
+    sending: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
         self.thread = threading.Thread(target=self._drive, name=f"planning-worker-{self.index}", daemon=True)
@@ -220,7 +336,8 @@ class _Worker:
                 self.proc.kill()
             self.proc.join(timeout=5)
         if self.conn is not None:
-            self.conn.close()
+            with self.sending:  # not while a cancel is being sent
+                self.conn.close()
         self.proc = self.conn = self.pid = None
 
     def _drive(self) -> None:
@@ -265,12 +382,24 @@ class _Worker:
             if req.abandoned:
                 continue
             started = False
+            seq = next(pool.sequence)
+            controls = list({id(a): a for a in req.args if isinstance(a, Control)}.values())
+            args = tuple(_Slot() if isinstance(a, Control) else a for a in req.args)
             try:
-                self.conn.send((req.fn, req.args))
+                with self.sending:
+                    self.conn.send(("run", seq, req.fn, args))
+                # After the request, so that the worker knows it when a cancel comes.
+                for c in controls:
+                    if c._attach(seq, functools.partial(self._cancel, seq)):
+                        self._cancel(seq)
                 kind, value = self.conn.recv()
                 if kind == "started":
                     started = True
                     kind, value = self.conn.recv()
+                    while kind == "progress":
+                        for c in controls:
+                            c.progress = value
+                        kind, value = self.conn.recv()
             except (EOFError, OSError):
                 if pool.closing.is_set():  # stopped by shutdown, not dead
                     req.settle("error", WorkerDied("the server is shutting down"))
@@ -280,12 +409,23 @@ class _Worker:
             except Exception as exc:  # arguments that do not pickle, an answer that does not unpickle
                 req.settle("error", exc)
                 continue
+            finally:
+                for c in controls:
+                    c._detach(seq)
             if kind == "ok":
                 req.settle("ok", value)
             elif kind == "memory":
                 req.settle("error", MemoryError())
             else:
                 req.settle("error", value)
+
+    def _cancel(self, seq: int) -> None:
+        """Tell the worker to cancel request ``seq`` (from any thread; a gone worker is not told)."""
+        conn = self.conn
+        if conn is None:
+            return
+        with self.sending, contextlib.suppress(OSError, ValueError):
+            conn.send(("cancel", seq))
 
     def _died(self, req: _Request, started: bool) -> None:
         if started or req.requeued:
@@ -320,6 +460,7 @@ class PlanningPool:
         self.counting = threading.Lock()
         self.queue = _Queue()
         self.closing = threading.Event()
+        self.sequence = itertools.count()  # request numbers, for cancels over the pipes
         self._workers = [_Worker(self, i) for i in range(workers)]
         for w in self._workers:  # start the workers now, not on the first requests
             w.thread.start()
@@ -340,7 +481,7 @@ class PlanningPool:
 
         Args:
             fn: A module-level function (it is pickled by name).
-            *args: Its arguments (pickled; manager proxies work).
+            *args: Its arguments (pickled; a :class:`Control` reaches the worker as its stand-in).
             background: Queue behind every other request (batch missions).
 
         Raises:
@@ -379,8 +520,8 @@ class ClusterPool:
     """The pool's interface over a Dask distributed scheduler (``TRAILERPLAN_CLUSTER``).
 
     The same worker functions run on the cluster's workers, so the same seeds
-    give the same plans. What does not cross the network: the cancel event and
-    the progress box (manager proxies of this server), so a job on a cluster
+    give the same plans. What does not cross the network: the request's
+    :class:`Control` (its cancel flag and progress box), so a job on a cluster
     reports no progress and runs to its time limit when cancelled; its result
     is then dropped.
     """
@@ -405,7 +546,7 @@ class ClusterPool:
         Raises:
             WorkerDied: the cluster lost the task's worker.
         """
-        local = tuple(None if type(a).__module__.startswith("multiprocessing") else a for a in args)
+        local = tuple(None if isinstance(a, Control) else a for a in args)
         future = self._client.submit(fn, *local, pure=False)
         try:
             return await asyncio.to_thread(future.result)

@@ -419,24 +419,26 @@ class JobOut(BaseModel):
     """An async planning job."""
 
     id: str
-    status: Literal["queued", "running", "solved", "no_path", "error", "cancelled"]
+    status: Literal["queued", "running", "solved", "no_path", "error", "cancelled", "interrupted"]
     created: float = Field(description="when it was posted (Unix time, s)")
     elapsed_s: float = Field(description="since it was posted, to now or to its end (s)")
     progress: JobProgressOut
     plan_id: str | None = Field(None, description="the stored plan, once solved or no_path")
     plan_url: str | None = None
     error: dict[str, Any] | None = Field(None, description="for status error: field and message")
+    reason: str | None = Field(None, description="for status interrupted: why (the server stopped)")
 
 
 class BatchOut(BaseModel):
     """A fleet batch run by the server; ``summary`` grows as missions finish."""
 
     id: str
-    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    status: Literal["queued", "running", "done", "failed", "cancelled", "interrupted"]
     created: float
     missions: int
     done: int
     error: str | None = None
+    reason: str | None = Field(None, description="for status interrupted: why (the server stopped)")
     summary: dict[str, Any] | None = Field(
         None, description="the summary trailerplan batch writes (summary.json), as far as it has got"
     )

@@ -120,6 +120,13 @@ class Settings(BaseSettings):
     mqtt_reconnect_max_s: int = Field(
         10, ge=1, le=300, description="longest wait between two reconnects to the broker (s)"
     )
+    shutdown_grace_s: float = Field(
+        30.0,
+        ge=0,
+        le=3600,
+        description="on SIGTERM, how long running plans, jobs and batches may go on before they are "
+        "cancelled (and jobs and batches marked interrupted) and the server exits (s)",
+    )
     vehicle_persist_s: float = Field(
         1.0, ge=0, le=3600, description="a vehicle's state is stored at most this often (s); orders always"
     )

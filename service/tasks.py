@@ -1,7 +1,7 @@
 """Work the server runs in the background: async planning jobs and fleet batches.
 
 A job is one ``POST /plan`` body run without holding the request open; its
-progress comes from the worker through a manager dict. A batch is a fleet
+progress comes from the worker through its :class:`~trailerplan.service.pool.Control`. A batch is a fleet
 document run mission by mission through the same pool, written to
 ``data_dir/batches/ID/`` in the layout ``trailerplan batch`` writes, with the
 same summary after every mission. Both are kept in memory (a restart forgets
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -20,11 +19,12 @@ from pathlib import Path
 from typing import Any
 
 from trailerplan.fleet.jobs import PlanJob
+from trailerplan.service.pool import Control
 from trailerplan.service.storage import NotFound
 
 __all__ = ["AuditTask", "BatchTask", "PlanTask", "TaskRegistry"]
 
-FINAL = frozenset({"solved", "no_path", "error", "cancelled"})
+FINAL = frozenset({"solved", "no_path", "error", "cancelled", "interrupted"})
 
 
 @dataclass(eq=False)
@@ -33,18 +33,18 @@ class PlanTask:
 
     id: str
     job: PlanJob
-    cancel: Any
-    progress: Any
+    cancel: Control
     created: float = field(default_factory=time.time)
     status: str = "queued"
     plan_id: str | None = None
     error: dict[str, Any] | None = None
+    reason: str | None = None
     finished: float | None = None
     task: asyncio.Task | None = None
 
     def view(self) -> dict[str, Any]:
         """The job as ``GET /jobs/{id}`` shows it."""
-        box = dict(self.progress) if self.progress is not None else {}
+        box = self.cancel.progress
         status = self.status
         if status == "queued" and box:
             status = "running"  # the worker has picked it up
@@ -64,6 +64,7 @@ class PlanTask:
             "plan_id": self.plan_id,
             "plan_url": f"/plans/{self.plan_id}" if self.plan_id else None,
             "error": self.error,
+            "reason": self.reason,
         }
 
 
@@ -78,6 +79,7 @@ class FolderTask:
     status: str = "queued"
     done: int = 0
     error: str | None = None
+    reason: str | None = None
     finished: float | None = None
     task: asyncio.Task | None = None
 
@@ -87,12 +89,11 @@ class BatchTask(FolderTask):
     """One fleet batch run by the server.
 
     Attributes:
-        stop: Set when the batch is cancelled: no further mission starts.
-        cancel: A manager event every running mission's worker watches (set with ``stop``).
+        cancel: Set when the batch is cancelled (by the client, or the shutdown's cut):
+            no further mission starts, and every running mission's worker stops.
     """
 
-    cancel: Any = None
-    stop: threading.Event = field(default_factory=threading.Event)
+    cancel: Control = field(default_factory=Control)
 
     def summary(self) -> dict[str, Any] | None:
         """The latest summary written, if any."""
@@ -108,6 +109,7 @@ class BatchTask(FolderTask):
             "missions": self.total,
             "done": self.done,
             "error": self.error,
+            "reason": self.reason,
             "summary": self.summary(),
         }
 
@@ -209,6 +211,12 @@ class TaskRegistry:
         done = sorted((t for t in table.values() if t.finished is not None), key=lambda t: t.finished)
         for t in done[: len(table) - self.capacity + 1]:
             del table[t.id]
+
+    def running(self) -> set[asyncio.Task]:
+        """The asyncio tasks of every job, batch and audit not ended yet."""
+        tables: list[dict[str, Any]] = [self.jobs, self.batches, self.audits]
+        tasks = (t.task for table in tables for t in table.values())
+        return {t for t in tasks if t is not None and not t.done()}
 
     def cancel_all(self) -> None:
         """Cancel every running job, batch and audit (at shutdown)."""

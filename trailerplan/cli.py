@@ -413,13 +413,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     exposure = settings.unprotected_exposure()
     if exposure is not None:
         raise InvalidRequestError(exposure, field="--host")
-    import uvicorn
-
-    from trailerplan.service.app import create_app
+    from trailerplan.service.app import serve
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
-    return 0
+    return serve(settings)
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:

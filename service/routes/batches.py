@@ -18,9 +18,16 @@ from fastapi.responses import FileResponse, JSONResponse
 from trailerplan.fleet.batch import Fleet, FleetError, MissionRunner, fleet_from_doc, run_batch
 from trailerplan.fleet.jobs import JobOutcome, PlanJob, run_plan_job
 from trailerplan.render.report import report_policy
-from trailerplan.service.deps import Answered, RuntimeDep, Ticket, idempotent, require_api_key
+from trailerplan.service.deps import (
+    SHUTDOWN_REASON,
+    Answered,
+    RuntimeDep,
+    Ticket,
+    idempotent,
+    require_api_key,
+)
 from trailerplan.service.errors import Conflict, QueueFull, request_id, safe_text
-from trailerplan.service.pool import WorkerDied
+from trailerplan.service.pool import Control, WorkerDied
 from trailerplan.service.routes.plans import GeoJSONResponse
 from trailerplan.service.schemas import BatchOut, FeatureCollectionOut
 from trailerplan.service.storage import is_disk_full
@@ -53,7 +60,7 @@ def _feed(
     loop: asyncio.AbstractEventLoop,
     one: Callable[[PlanJob], Coroutine[Any, Any, JobOutcome]],
     width: int,
-    stop: threading.Event,
+    stop: threading.Event | Control,
 ) -> MissionRunner:
     """A runner (for run_batch, from a thread) that keeps ``width`` jobs going through ``one`` on the loop."""
 
@@ -87,7 +94,7 @@ def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, task: BatchTask, widt
         run = asyncio.ensure_future(rt.pool.run(run_plan_job, job, task.cancel, None, background=True))
         while not run.done():
             await asyncio.wait({run}, timeout=_STOP_POLL_S)
-            if task.stop.is_set() and not run.done():
+            if task.cancel.is_set() and not run.done():
                 # Still waiting for a worker (behind plans, or another batch): no worker takes it
                 # now. On a worker already: it stops at the cancel event within about 50 ms.
                 run.cancel()
@@ -96,11 +103,11 @@ def _pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, task: BatchTask, widt
             outcome: JobOutcome = run.result()
         except WorkerDied as exc:
             return JobOutcome.worker_died(str(exc))
-        if task.stop.is_set() and not outcome.solved:
+        if task.cancel.is_set() and not outcome.solved:
             return JobOutcome("cancelled")  # cut short by the cancel: not planned, stays pending
         return outcome
 
-    return _feed(loop, one, width, task.stop)
+    return _feed(loop, one, width, task.cancel)
 
 
 def pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event) -> MissionRunner:
@@ -130,7 +137,10 @@ async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
 
     try:
         await run_in_threadpool(run_batch, fleet, task.folder, runner, progress=progress, partial=True)
-        task.status = "cancelled" if task.stop.is_set() else "done"
+        if task.cancel.reason == SHUTDOWN_REASON:
+            task.status, task.reason = "interrupted", SHUTDOWN_REASON
+        else:
+            task.status = "cancelled" if task.cancel.is_set() else "done"
     except asyncio.CancelledError:
         _stop(task)  # the thread ends once the missions on the workers are back
         task.status = "cancelled"
@@ -149,9 +159,7 @@ async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
 
 
 def _stop(task: BatchTask) -> None:
-    task.stop.set()
-    if task.cancel is not None:
-        task.cancel.set()
+    task.cancel.set()
 
 
 def _problems_answer(exc: FleetError, rid: str) -> JSONResponse:
@@ -197,7 +205,7 @@ async def post_batch(
         except FleetError as exc:
             raise Answered(_problems_answer(exc, request_id(request))) from None
         rt.require_space()
-        cancel = rt.manager.Event()
+        cancel = rt.control()
         width = min(len(fleet.missions), rt.settings.workers, rt.settings.queue_size)
         ticket = rt.slots.take(width)  # nothing awaited from here on: the places are the batch's
         ident = rt.tasks.new_id()

@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse, StreamingResponse
 
 from trailerplan.errors import InvalidInputError, error_info
 from trailerplan.fleet.jobs import JobOutcome, run_plan_job
-from trailerplan.service.deps import RuntimeDep, Ticket, idempotent, require_api_key
+from trailerplan.service.deps import SHUTDOWN_REASON, RuntimeDep, Ticket, idempotent, require_api_key
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.schemas import JobOut, PlanRequest
 from trailerplan.service.storage import is_disk_full
@@ -31,8 +31,10 @@ EVENT_PERIOD_S = 0.25
 async def _run(rt: Any, task: PlanTask, ticket: Ticket) -> None:
     """Plan a job in the pool and record how it ended (always: a job never stays ``running``)."""
     try:
-        outcome: JobOutcome = await rt.pool.run(run_plan_job, task.job, task.cancel, task.progress)
-        if outcome.status == "cancelled" or task.cancel.is_set():
+        outcome: JobOutcome = await rt.pool.run(run_plan_job, task.job, task.cancel, task.cancel)
+        if task.cancel.reason == SHUTDOWN_REASON:
+            task.status, task.reason = "interrupted", SHUTDOWN_REASON
+        elif outcome.status == "cancelled" or task.cancel.is_set():
             task.status = "cancelled"
         elif outcome.document is not None:
             task.plan_id = await rt.store_plan(outcome.document)
@@ -72,7 +74,7 @@ async def post_job(req: PlanRequest, request: Request, rt: RuntimeDep) -> Any:
     async def start() -> tuple[int, dict[str, Any]]:
         job, ticket = rt.job_for(req)
         try:
-            task = PlanTask(rt.tasks.new_id(), job, rt.manager.Event(), rt.manager.dict())
+            task = PlanTask(rt.tasks.new_id(), job, rt.control())
         except BaseException:
             ticket.release()  # the job never started: its place is free again
             raise
@@ -126,6 +128,10 @@ async def job_events(job_id: str, request: Request, rt: RuntimeDep) -> Streaming
                 last = shown
                 yield f"event: progress\ndata: {json.dumps(view)}\n\n"
             if await request.is_disconnected():
+                return
+            if rt.draining:
+                # The server stops: end the stream now, so that it does not hold the shutdown
+                # up; a client follows the job again elsewhere (or polls it).
                 return
             await asyncio.sleep(EVENT_PERIOD_S)
 

@@ -388,14 +388,15 @@ def test_killed_worker_gives_json_503_and_the_pool_recovers(tmp_path):
 
 
 def test_nothing_outlives_a_killed_server(tmp_path):
-    # The workers, the multiprocessing manager (cancel events, progress boxes) and the
-    # resource tracker: every process the server started, counted by its session.
+    # The workers and multiprocessing's resource tracker: every process the server started,
+    # counted by its session. (No manager any more: cancels and progress go over the
+    # workers' own pipes.)
     srv = Server(tmp_path, workers=2).start()
     pids = httpx.get(srv.url + "/health", timeout=5).json()["pool"]["worker_pids"]
     assert len(pids) == 2
     assert srv.proc is not None
     started = srv.leftovers(wait_s=0)
-    assert len(started) >= 5, started  # server, 2 workers, manager, resource tracker
+    assert len(started) >= 4, started  # server, 2 workers, resource tracker
     os.kill(srv.proc.pid, signal.SIGKILL)  # the server alone, not its process group
     srv.proc.wait(timeout=10)
     left = srv.leftovers(wait_s=10)
