@@ -113,7 +113,9 @@ class Runtime:
             max_features=settings.max_map_features,
             max_vertices=settings.max_map_vertices,
         )
-        self.store = Store(settings.sqlite_path(), min_free_bytes=settings.min_free_mb * 1024 * 1024)
+        self.store = Store(
+            settings.database(), min_free_bytes=settings.min_free_mb * 1024 * 1024, data_dir=settings.data_dir
+        )
         self.pool: PlanningPool | ClusterPool = (
             ClusterPool(settings.cluster)
             if settings.cluster
@@ -300,7 +302,9 @@ async def idempotent(
     canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), default=str)
     digest = hashlib.sha256(canonical.encode()).hexdigest()
     ttl = rt.settings.idempotency_ttl_s
-    state, first = await run_in_threadpool(rt.store.claim_key, key, route, digest, ttl)
+    state, first = await run_in_threadpool(
+        rt.store.claim_key, key, route, digest, ttl, rt.settings.replica_id
+    )
     if state == "mismatch":
         raise InvalidRequestError("was already used with a different request body", field="Idempotency-Key")
     if state == "pending":

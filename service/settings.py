@@ -5,10 +5,11 @@ from __future__ import annotations
 import ipaddress
 import os
 import re
+import socket
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from trailerplan.fleet.admission import Admission
@@ -33,7 +34,19 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Path("data")
-    database_url: str = Field("", description="sqlite:///PATH; default: sqlite under data_dir")
+    database_url: str = Field(
+        "",
+        max_length=2000,
+        description="sqlite:///PATH or postgresql://USER:PASSWORD@HOST[:PORT]/DB (replicas share one); "
+        "default: sqlite under data_dir",
+    )
+    replica_id: str = Field(
+        "",
+        max_length=200,
+        pattern=r"^[A-Za-z0-9_.:@-]*$",
+        description="this server's name among replicas, owner of the work it runs "
+        "(default: HOSTNAME:PORT, the same again after a restart)",
+    )
     workers: int = Field(default_factory=lambda: max(1, os.cpu_count() or 1), ge=1, le=64)
     queue_size: int = Field(
         16, ge=1, le=100_000, description="plans, jobs and batch missions waiting or running before 503"
@@ -194,12 +207,26 @@ class Settings(BaseSettings):
             max_missions=self.max_batch_missions,
         )
 
-    def sqlite_path(self) -> Path:
-        """The SQLite file the database URL names."""
-        url = self.database_url or f"sqlite:///{self.data_dir / 'trailerplan.db'}"
-        if not url.startswith("sqlite:///"):
-            raise ValueError(f"only sqlite:/// database URLs are supported, got {url!r}")
-        return Path(url[len("sqlite:///") :])
+    @field_validator("database_url")
+    @classmethod
+    def _database_url(cls, v: str) -> str:
+        # A wrong URL fails at start-up with one line, not at the first request.
+        if v:
+            from trailerplan.service.storage import database_url
+
+            database_url(v)
+        return v
+
+    @model_validator(mode="after")
+    def _default_replica(self) -> Settings:
+        # Stable across restarts of one server, so that its restart finds the work it owned.
+        if not self.replica_id:
+            self.replica_id = f"{socket.gethostname()}:{self.port}"[:200]
+        return self
+
+    def database(self) -> str:
+        """The database URL: ``database_url``, or the SQLite file ``trailerplan.db`` in ``data_dir``."""
+        return self.database_url or f"sqlite:///{self.data_dir / 'trailerplan.db'}"
 
 
 def is_loopback(host: str) -> bool:

@@ -20,11 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from trailerplan.fleet.jobs import PlanJob
-from trailerplan.service.storage import NotFound
+from trailerplan.service.storage import FINAL, NotFound
 
-__all__ = ["AuditTask", "BatchTask", "PlanTask", "TaskRegistry"]
-
-FINAL = frozenset({"solved", "no_path", "error", "cancelled"})
+# FINAL: the statuses after which work runs no more (one definition, in storage.py).
+__all__ = ["FINAL", "AuditTask", "BatchTask", "PlanTask", "TaskRegistry"]
 
 
 @dataclass(eq=False)

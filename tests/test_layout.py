@@ -83,6 +83,10 @@ def test_the_leaf_modules_import_nothing_of_ours():
         ("pydantic", {"service", "cli"}),
         ("pydantic_settings", {"service"}),
         ("uvicorn", {"cli"}),
+        # The store's SQL layer, its migrations and its PostgreSQL driver.
+        ("sqlalchemy", {"service"}),
+        ("alembic", {"service"}),
+        ("psycopg", {"service"}),
         ("matplotlib", {"render"}),
         ("paho", {"vda5050"}),
         # PIL draws in render and decodes map images in maps; nowhere else.
