@@ -25,6 +25,7 @@ from trailerplan.service.deps import Runtime, require_api_key
 from trailerplan.service.errors import install_handlers
 from trailerplan.service.guards import guard_writes
 from trailerplan.service.middleware import AccessLog, BodyLimit, SecurityHeaders
+from trailerplan.service.recovery import recover, requeue
 from trailerplan.service.routes import (
     audits,
     batches,
@@ -58,6 +59,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         runtime.loop = asyncio.get_running_loop()
         app.state.runtime = runtime
         try:
+            await recover(runtime)
+            if settings.requeue_interrupted:
+                runtime.supervisor.requeue = lambda: requeue(runtime)
+            runtime.supervisor.start()
             yield
         finally:
             await runtime.aclose()

@@ -28,6 +28,7 @@ from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
 from trailerplan.maps.summary import map_summary
 from trailerplan.service.dispatch import Dispatcher
+from trailerplan.service.durable import Supervisor
 from trailerplan.service.errors import Conflict, QueueFull, ShuttingDown, Unauthorized
 from trailerplan.service.pool import ClusterPool, Control, PlanningPool
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
@@ -139,6 +140,10 @@ class Runtime:
         self._cut: asyncio.TimerHandle | None = None
         self.slots = Slots(settings.queue_size)
         self.tasks = TaskRegistry(settings.max_jobs)
+        # Keeps this replica's work rows current (service/durable.py); started by the lifespan.
+        self.supervisor = Supervisor(self)
+        # Interrupted work taken up again, waiting for places in the queue (service/recovery.py).
+        self.resuming: set[asyncio.Task] = set()
         self._key = settings.api_key.encode() if settings.api_key is not None else None
         self._bundled: list[dict[str, Any]] | None = None
         # Distance matrices by map hash, train, stations and options (fleet/matrix.py).
@@ -306,6 +311,9 @@ class Runtime:
             await asyncio.wait(pending, timeout=_SETTLE_S)
         if self._cut is not None:
             self._cut.cancel()
+        for waiting in self.resuming:
+            waiting.cancel()
+        await self.supervisor.stop()
         self.close()
 
     def close(self) -> None:

@@ -426,7 +426,9 @@ class JobOut(BaseModel):
     plan_id: str | None = Field(None, description="the stored plan, once solved or no_path")
     plan_url: str | None = None
     error: dict[str, Any] | None = Field(None, description="for status error: field and message")
-    reason: str | None = Field(None, description="for status interrupted: why (the server stopped)")
+    reason: str | None = Field(
+        None, description="why it was interrupted (the server stopped; kept when it runs again)"
+    )
 
 
 class BatchOut(BaseModel):
@@ -438,7 +440,9 @@ class BatchOut(BaseModel):
     missions: int
     done: int
     error: str | None = None
-    reason: str | None = Field(None, description="for status interrupted: why (the server stopped)")
+    reason: str | None = Field(
+        None, description="why it was interrupted (the server stopped; kept when it runs again)"
+    )
     summary: dict[str, Any] | None = Field(
         None, description="the summary trailerplan batch writes (summary.json), as far as it has got"
     )
@@ -497,11 +501,14 @@ class AuditOut(BaseModel):
     """A route audit run by the server; ``summary`` comes when it is done."""
 
     id: str
-    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    status: Literal["queued", "running", "done", "failed", "cancelled", "interrupted"]
     created: float
     moves: int = Field(description="edges and turns to check")
     done: int = Field(description="moves checked so far")
     error: str | None = None
+    reason: str | None = Field(
+        None, description="why it was interrupted (the server stopped; kept when it runs again)"
+    )
     summary: dict[str, Any] | None = Field(
         None, description="the summary trailerplan audit prints (audit.json's summary), once done"
     )

@@ -133,6 +133,18 @@ class Settings(BaseSettings):
     mqtt_reconnect_max_s: int = Field(
         10, ge=1, le=300, description="longest wait between two reconnects to the broker (s)"
     )
+    work_lease_s: float = Field(
+        15.0,
+        ge=1,
+        le=3600,
+        description="a replica heartbeats its jobs and batches every third of this; work whose heartbeat "
+        "is older is a dead replica's, and is marked interrupted (s)",
+    )
+    requeue_interrupted: bool = Field(
+        False,
+        description="on start-up (and when a dead replica's work is found) run interrupted jobs, batches "
+        "and audits again: a job plans again from its request, a batch resumes from its folder",
+    )
     shutdown_grace_s: float = Field(
         30.0,
         ge=0,

@@ -20,10 +20,22 @@ from typing import Any
 
 from trailerplan.fleet.jobs import PlanJob
 from trailerplan.service.pool import Control
-from trailerplan.service.storage import FINAL, NotFound
+from trailerplan.service.storage import FINAL, NotFound, WorkRow
 
 # FINAL: the statuses after which work runs no more (one definition, in storage.py).
-__all__ = ["FINAL", "AuditTask", "BatchTask", "PlanTask", "TaskRegistry"]
+__all__ = [
+    "FINAL",
+    "AuditTask",
+    "BatchTask",
+    "PlanTask",
+    "TaskRegistry",
+    "audit_row_view",
+    "audit_view",
+    "batch_row_view",
+    "batch_view",
+    "job_row_view",
+    "job_view",
+]
 
 
 @dataclass(eq=False)
@@ -47,24 +59,59 @@ class PlanTask:
         status = self.status
         if status == "queued" and box:
             status = "running"  # the worker has picked it up
-        end = self.finished or time.time()
-        return {
-            "id": self.id,
-            "status": status,
-            "created": self.created,
-            "elapsed_s": round(end - self.created, 3),
-            "progress": {
-                "stage": box.get("stage"),
-                "planning_s": box.get("elapsed_s"),
-                "motions_tried": box.get("motions_tried"),
-                "best_length_m": box.get("best_length_m"),
-                "lower_bound_m": box.get("lower_bound_m"),
-            },
-            "plan_id": self.plan_id,
-            "plan_url": f"/plans/{self.plan_id}" if self.plan_id else None,
-            "error": self.error,
-            "reason": self.reason,
-        }
+        return job_view(
+            self.id, status, self.created, self.finished, box, self.plan_id, self.error, self.reason
+        )
+
+    def result(self) -> dict[str, Any]:
+        """What the job's row keeps of its end."""
+        return {"plan_id": self.plan_id, "error": self.error}
+
+
+def job_view(
+    ident: str,
+    status: str,
+    created: float,
+    finished: float | None,
+    box: dict[str, Any],
+    plan_id: str | None,
+    error: dict[str, Any] | None,
+    reason: str | None,
+) -> dict[str, Any]:
+    """A job as ``GET /jobs/{id}`` shows it, from what runs here or from its row."""
+    end = finished or time.time()
+    return {
+        "id": ident,
+        "status": status,
+        "created": created,
+        "elapsed_s": round(max(0.0, end - created), 3),
+        "progress": {
+            "stage": box.get("stage"),
+            "planning_s": box.get("elapsed_s"),
+            "motions_tried": box.get("motions_tried"),
+            "best_length_m": box.get("best_length_m"),
+            "lower_bound_m": box.get("lower_bound_m"),
+        },
+        "plan_id": plan_id,
+        "plan_url": f"/plans/{plan_id}" if plan_id else None,
+        "error": error,
+        "reason": reason,
+    }
+
+
+def job_row_view(row: WorkRow) -> dict[str, Any]:
+    """A job as its row in the store says (it runs on another replica, or ran before a restart)."""
+    r = row.result
+    return job_view(
+        row.id,
+        row.status,
+        row.created,
+        row.finished,
+        row.progress,
+        r.get("plan_id"),
+        r.get("error"),
+        row.reason,
+    )
 
 
 @dataclass(eq=False)
@@ -96,21 +143,54 @@ class BatchTask(FolderTask):
 
     def summary(self) -> dict[str, Any] | None:
         """The latest summary written, if any."""
-        path = self.folder / "summary.json"
-        return json.loads(path.read_text()) if path.exists() else None
+        return _batch_summary(self.folder)
 
     def view(self) -> dict[str, Any]:
         """The batch as ``GET /batches/{id}`` shows it."""
-        return {
-            "id": self.id,
-            "status": self.status,
-            "created": self.created,
-            "missions": self.total,
-            "done": self.done,
-            "error": self.error,
-            "reason": self.reason,
-            "summary": self.summary(),
-        }
+        return batch_view(
+            self.id, self.folder, self.status, self.created, self.total, self.done, self.error, self.reason
+        )
+
+
+def _batch_summary(folder: Path) -> dict[str, Any] | None:
+    path = folder / "summary.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def batch_view(
+    ident: str,
+    folder: Path,
+    status: str,
+    created: float,
+    total: int,
+    done: int,
+    error: str | None,
+    reason: str | None,
+) -> dict[str, Any]:
+    """A batch as ``GET /batches/{id}`` shows it, from what runs here or from its row."""
+    summary = _batch_summary(folder)
+    if summary is not None:
+        # Missions kept from before a restart count as done too: the summary knows them.
+        done = max(done, total - int(summary.get("counts", {}).get("pending", 0)))
+    return {
+        "id": ident,
+        "status": status,
+        "created": created,
+        "missions": total,
+        "done": done,
+        "error": error,
+        "reason": reason,
+        "summary": summary,
+    }
+
+
+def batch_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
+    """A batch as its row says (on another replica, or before a restart); its files are in ``folder``."""
+    total = int(row.progress.get("missions", len(row.request.get("missions", []))))
+    done = int(row.progress.get("done", 0))
+    return batch_view(
+        row.id, folder, row.status, row.created, total, done, row.result.get("error"), row.reason
+    )
 
 
 @dataclass(eq=False)
@@ -119,30 +199,58 @@ class AuditTask(FolderTask):
 
     def summary(self) -> dict[str, Any] | None:
         """The audit's summary, once it is written."""
-        path = self.folder / "audit.json"
-        return json.loads(path.read_text())["summary"] if self.status == "done" and path.exists() else None
+        return _audit_summary(self.folder, self.status)
 
     def view(self) -> dict[str, Any]:
         """The audit as ``GET /audits/{id}`` shows it."""
-        done = self.status == "done"
-        results = (
-            {
-                name: f"/audits/{self.id}/{name}"
-                for name in ("audit.json", "audit.csv", "audit.geojson", "report.html")
-            }
-            if done
-            else None
+        return audit_view(
+            self.id, self.folder, self.status, self.created, self.total, self.done, self.error, self.reason
         )
-        return {
-            "id": self.id,
-            "status": self.status,
-            "created": self.created,
-            "moves": self.total,
-            "done": self.done,
-            "error": self.error,
-            "summary": self.summary(),
-            "results": results,
+
+
+def _audit_summary(folder: Path, status: str) -> dict[str, Any] | None:
+    path = folder / "audit.json"
+    return json.loads(path.read_text())["summary"] if status == "done" and path.exists() else None
+
+
+def audit_view(
+    ident: str,
+    folder: Path,
+    status: str,
+    created: float,
+    total: int,
+    done: int,
+    error: str | None,
+    reason: str | None,
+) -> dict[str, Any]:
+    """An audit as ``GET /audits/{id}`` shows it, from what runs here or from its row."""
+    results = (
+        {
+            name: f"/audits/{ident}/{name}"
+            for name in ("audit.json", "audit.csv", "audit.geojson", "report.html")
         }
+        if status == "done"
+        else None
+    )
+    return {
+        "id": ident,
+        "status": status,
+        "created": created,
+        "moves": total,
+        "done": done,
+        "error": error,
+        "reason": reason,
+        "summary": _audit_summary(folder, status),
+        "results": results,
+    }
+
+
+def audit_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
+    """An audit as its row says; its files are in ``folder``."""
+    total, done = int(row.progress.get("moves", 0)), int(row.progress.get("done", 0))
+    return audit_view(
+        row.id, folder, row.status, row.created, total, done, row.result.get("error"), row.reason
+    )
 
 
 class TaskRegistry:

@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
+from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, Depends, Request
@@ -37,11 +38,12 @@ from trailerplan.maps import refs as maprefs
 from trailerplan.maps.bundled import route_graph_path
 from trailerplan.maps.refs import load_map_ref
 from trailerplan.maps.routegraph import RouteGraph, load_route_graph, route_graph_from_doc
-from trailerplan.service.deps import RuntimeDep, idempotent, require_api_key
+from trailerplan.service.deps import SHUTDOWN_REASON, Runtime, RuntimeDep, idempotent, require_api_key
+from trailerplan.service.durable import LocalWork, finish
 from trailerplan.service.errors import Conflict, QueueFull
 from trailerplan.service.schemas import AuditOut, AuditRequest, ErrorBody
-from trailerplan.service.storage import NotFound
-from trailerplan.service.tasks import AuditTask
+from trailerplan.service.storage import NotFound, WorkRow
+from trailerplan.service.tasks import AuditTask, audit_row_view
 
 router = APIRouter(prefix="/audits", tags=["audits"], dependencies=[Depends(require_api_key)])
 
@@ -111,7 +113,12 @@ def _inputs(rt: Any, req: AuditRequest) -> tuple[maprefs.MapRef, Train, RouteGra
 
 
 async def _run(
-    rt: Any, task: AuditTask, map_ref: maprefs.MapRef, train: Train, graph: RouteGraph, options: AuditOptions
+    rt: Runtime,
+    task: AuditTask,
+    map_ref: maprefs.MapRef,
+    train: Train,
+    graph: RouteGraph,
+    options: AuditOptions,
 ) -> None:
     """Check every move in the pool with the audit the CLI runs, then write its results."""
     task.status = "running"
@@ -122,6 +129,7 @@ async def _run(
         task.done = done
 
     try:
+        await run_in_threadpool(lambda: rt.store.update_work(task.id, status="running"))
         audit = await run_in_threadpool(
             run_audit, map_ref, train, graph, options, runner, progress=progress, limits=rt.limits
         )
@@ -129,12 +137,40 @@ async def _run(
         task.status = "done"
     except asyncio.CancelledError:
         stop.set()  # the thread ends once the moves on the workers are back
-        task.status = "cancelled"
+        # Cancelled by the client (DELETE through another replica), or cut by the shutdown.
+        if rt.draining:
+            task.status, task.reason = "interrupted", SHUTDOWN_REASON
+        else:
+            task.status = "cancelled"
         raise
     except Exception as exc:  # recorded on the audit; the server goes on
         task.status, task.error = "failed", f"{type(exc).__name__}: {exc}"
     finally:
+        done = {"done": task.done, "moves": task.total}
+        await asyncio.shield(finish(rt, task.id, task.status, {"error": task.error}, task.reason, done))
         task.finished = time.time()
+
+
+def folder(rt: Runtime, ident: str) -> Path:
+    """Where an audit's files are: ``data_dir/audits/ID``."""
+    return rt.settings.data_dir / "audits" / ident
+
+
+def start(rt: Runtime, ident: str, req: AuditRequest, inputs: Any, row: WorkRow | None = None) -> AuditTask:
+    """Run an audit whose row is stored (a new one, or an interrupted one taken up again: ``row``)."""
+    map_ref, train, graph, options, total = inputs
+    task = AuditTask(ident, folder(rt, ident), total)
+    if row is not None:
+        task.created, task.reason = row.created, row.reason
+
+    def cancel() -> None:
+        if task.task is not None:
+            task.task.cancel()
+
+    rt.tasks.add_audit(task)
+    rt.supervisor.add(ident, LocalWork("audit", cancel, lambda: {"done": task.done, "moves": task.total}))
+    task.task = asyncio.ensure_future(_run(rt, task, map_ref, train, graph, options))
+    return task
 
 
 @router.post(
@@ -149,27 +185,55 @@ async def post_audit(req: AuditRequest, request: Request, rt: RuntimeDep) -> Any
 
     Without ``graph``, a bundled map's own route graph is audited.
     """
+    body = req.model_dump(mode="json")
 
-    async def start() -> tuple[int, dict[str, Any]]:
+    async def produce() -> tuple[int, dict[str, Any]]:
         running = sum(t.finished is None for t in rt.tasks.audits.values())
         if running >= rt.settings.max_running_audits:
             raise QueueFull(f"{running} audits are running (limit {rt.settings.max_running_audits})")
-        map_ref, train, graph, options, total = await run_in_threadpool(_inputs, rt, req)
+        inputs = await run_in_threadpool(_inputs, rt, req)
         ident = rt.tasks.new_id()
-        task = AuditTask(ident, rt.settings.data_dir / "audits" / ident, total)
-        rt.tasks.add_audit(task)
-        task.task = asyncio.ensure_future(_run(rt, task, map_ref, train, graph, options))
+        await run_in_threadpool(rt.store.add_work, "audit", ident, rt.settings.replica_id, body)
+        start(rt, ident, req, inputs)
         return 202, {"audit_id": ident}
 
-    code, ref = await idempotent(request, rt, "audits", req.model_dump(mode="json"), start)
-    task = rt.tasks.audit(ref["audit_id"])
-    return JSONResponse(task.view(), status_code=code, headers={"Location": f"/audits/{task.id}"})
+    code, ref = await idempotent(request, rt, "audits", body, produce)
+    view = await audit_view(rt, ref["audit_id"])
+    return JSONResponse(view, status_code=code, headers={"Location": f"/audits/{view['id']}"})
+
+
+async def audit_view(rt: Runtime, ident: str) -> dict[str, Any]:
+    """The audit as it runs here, else as its row says (its files in this data dir).
+
+    Raises:
+        NotFound: no such audit.
+    """
+    task = rt.tasks.audits.get(ident)
+    if task is not None:
+        return await run_in_threadpool(task.view)
+    row = await run_in_threadpool(rt.store.work, ident, "audit")
+    return await run_in_threadpool(audit_row_view, row, folder(rt, ident))
+
+
+async def resume(rt: Runtime, row: WorkRow) -> bool:
+    """Audit an interrupted audit's request again (``requeue_interrupted``); it starts over."""
+    try:
+        req = AuditRequest.model_validate(row.request)
+        inputs = await run_in_threadpool(_inputs, rt, req)
+    except (InvalidInputError, NotFound, ValueError) as exc:
+        await finish(rt, row.id, "failed", {"error": f"its request no longer holds: {exc}"[:500]}, row.reason)
+        return True
+    start(rt, row.id, req, inputs, row)
+    return True
 
 
 @router.get("/{audit_id}", response_model=AuditOut, summary="An audit: its progress, then its summary")
-def get_audit(audit_id: str, rt: RuntimeDep) -> Any:
-    """``queued``, ``running`` (``done`` of ``moves`` checked), then ``done`` with a summary or ``failed``."""
-    return rt.tasks.audit(audit_id).view()
+async def get_audit(audit_id: str, rt: RuntimeDep) -> Any:
+    """``queued``, ``running`` (``done`` of ``moves`` checked), then ``done`` with a summary or ``failed``.
+
+    ``interrupted`` when the server stopped while it ran.
+    """
+    return await audit_view(rt, audit_id)
 
 
 @router.get(
@@ -190,10 +254,10 @@ def get_audit(audit_id: str, rt: RuntimeDep) -> Any:
 )
 def get_audit_result(audit_id: str, name: str, rt: RuntimeDep) -> FileResponse:
     """One of the files ``trailerplan audit`` writes; 409 until the audit is done."""
-    task = rt.tasks.audit(audit_id)
+    status = rt.store.work(audit_id, "audit").status
     if name not in _RESULTS:
         raise NotFound("audit result", name)
-    path = task.folder / name
-    if task.status != "done" or not path.exists():
-        raise Conflict(f"the audit is {task.status}; its results come when it is done", retry_after=2)
+    path = folder(rt, audit_id) / name
+    if status != "done" or not path.exists():
+        raise Conflict(f"the audit is {status}; its results come when it is done", retry_after=2)
     return FileResponse(path, media_type=_RESULTS[name])

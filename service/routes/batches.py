@@ -9,6 +9,7 @@ import threading
 import time
 from collections.abc import Callable, Coroutine, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
+from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, Body, Depends, Request
@@ -21,17 +22,19 @@ from trailerplan.render.report import report_policy
 from trailerplan.service.deps import (
     SHUTDOWN_REASON,
     Answered,
+    Runtime,
     RuntimeDep,
     Ticket,
     idempotent,
     require_api_key,
 )
+from trailerplan.service.durable import LocalWork, finish
 from trailerplan.service.errors import Conflict, QueueFull, request_id, safe_text
 from trailerplan.service.pool import Control, WorkerDied
 from trailerplan.service.routes.plans import GeoJSONResponse
 from trailerplan.service.schemas import BatchOut, FeatureCollectionOut
-from trailerplan.service.storage import is_disk_full
-from trailerplan.service.tasks import BatchTask
+from trailerplan.service.storage import WorkRow, is_disk_full
+from trailerplan.service.tasks import FINAL, BatchTask, batch_row_view
 
 router = APIRouter(prefix="/batches", tags=["batches"], dependencies=[Depends(require_api_key)])
 log = logging.getLogger("trailerplan.service")
@@ -127,8 +130,12 @@ def pool_runner(rt: Any, loop: asyncio.AbstractEventLoop, stop: threading.Event)
     return _feed(loop, one, rt.settings.workers, stop)
 
 
-async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
-    """Plan every mission in the pool with the batch runner the CLI uses, the summary growing."""
+async def _run(rt: Runtime, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
+    """Plan every mission in the pool with the batch runner the CLI uses, the summary growing.
+
+    Resumable: a mission whose record is in the folder with the same inputs is kept
+    (run_batch), so a batch taken up again after a restart plans only the rest.
+    """
     task.status = "running"
     runner = _pool_runner(rt, asyncio.get_running_loop(), task, ticket.count)
 
@@ -136,6 +143,7 @@ async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
         task.done += 1
 
     try:
+        await run_in_threadpool(lambda: rt.store.update_work(task.id, status="running"))
         await run_in_threadpool(run_batch, fleet, task.folder, runner, progress=progress, partial=True)
         if task.cancel.reason == SHUTDOWN_REASON:
             task.status, task.reason = "interrupted", SHUTDOWN_REASON
@@ -143,7 +151,7 @@ async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
             task.status = "cancelled" if task.cancel.is_set() else "done"
     except asyncio.CancelledError:
         _stop(task)  # the thread ends once the missions on the workers are back
-        task.status = "cancelled"
+        task.status, task.reason = "interrupted", SHUTDOWN_REASON
         raise
     except Exception as exc:  # recorded on the batch; the server goes on
         task.status = "failed"
@@ -155,7 +163,50 @@ async def _run(rt: Any, task: BatchTask, fleet: Fleet, ticket: Ticket) -> None:
             task.error = f"internal error; the server's log has the details (batch {task.id})"
     finally:
         ticket.release()
+        done = {"done": task.done, "missions": task.total}
+        await asyncio.shield(finish(rt, task.id, task.status, {"error": task.error}, task.reason, done))
         task.finished = time.time()
+
+
+def start(rt: Runtime, ident: str, fleet: Fleet, ticket: Ticket, row: WorkRow | None = None) -> BatchTask:
+    """Run a batch whose row is stored (a new one, or an interrupted one taken up again: ``row``)."""
+    task = BatchTask(ident, folder(rt, ident), len(fleet.missions), cancel=rt.control())
+    if row is not None:
+        task.created, task.reason = row.created, row.reason
+    rt.tasks.add_batch(task)
+    rt.supervisor.add(
+        ident, LocalWork("batch", lambda: _stop(task), lambda: {"done": task.done, "missions": task.total})
+    )
+    task.task = asyncio.ensure_future(_run(rt, task, fleet, ticket))
+    return task
+
+
+def folder(rt: Runtime, ident: str) -> Path:
+    """Where a batch's files are: ``data_dir/batches/ID``."""
+    return rt.settings.data_dir / "batches" / ident
+
+
+def _width(rt: Runtime, fleet: Fleet) -> int:
+    """Queue places a batch holds: its missions, at most one per worker."""
+    return max(1, min(len(fleet.missions), rt.settings.workers, rt.settings.queue_size))
+
+
+async def resume(rt: Runtime, row: WorkRow) -> bool:
+    """Take an interrupted batch up again (``requeue_interrupted``); ``False``: no places free yet.
+
+    Its finished missions are kept from its folder, the rest planned.
+    """
+    try:
+        fleet = await run_in_threadpool(fleet_from_doc, row.request, "fleet", None, rt.admission)
+    except FleetError as exc:
+        await finish(rt, row.id, "failed", {"error": f"its fleet no longer holds: {exc}"[:500]}, row.reason)
+        return True
+    try:
+        ticket = rt.slots.take(_width(rt, fleet))
+    except QueueFull:
+        return False
+    start(rt, row.id, fleet, ticket, row)
+    return True
 
 
 def _stop(task: BatchTask) -> None:
@@ -196,7 +247,7 @@ async def post_batch(
     at most one per worker), and is refused with a 503 when they are not free.
     """
 
-    async def start() -> tuple[int, dict[str, Any]]:
+    async def produce() -> tuple[int, dict[str, Any]]:
         running = sum(t.finished is None for t in rt.tasks.batches.values())
         if running >= rt.settings.max_running_batches:
             raise QueueFull(f"{running} batches are planning (limit {rt.settings.max_running_batches})")
@@ -205,21 +256,35 @@ async def post_batch(
         except FleetError as exc:
             raise Answered(_problems_answer(exc, request_id(request))) from None
         rt.require_space()
-        cancel = rt.control()
-        width = min(len(fleet.missions), rt.settings.workers, rt.settings.queue_size)
-        ticket = rt.slots.take(width)  # nothing awaited from here on: the places are the batch's
-        ident = rt.tasks.new_id()
-        task = BatchTask(ident, rt.settings.data_dir / "batches" / ident, len(fleet.missions), cancel=cancel)
-        rt.tasks.add_batch(task)
-        task.task = asyncio.ensure_future(_run(rt, task, fleet, ticket))
+        ticket = rt.slots.take(_width(rt, fleet))
+        try:
+            ident = rt.tasks.new_id()
+            await run_in_threadpool(rt.store.add_work, "batch", ident, rt.settings.replica_id, fleet_doc)
+        except BaseException:
+            ticket.release()  # the batch never started: its places are free again
+            raise
+        start(rt, ident, fleet, ticket)
         return 202, {"batch_id": ident}
 
     try:
-        code, ref = await idempotent(request, rt, "batches", fleet_doc, start)
+        code, ref = await idempotent(request, rt, "batches", fleet_doc, produce)
     except Answered as bad:
         return bad.response
-    task = rt.tasks.batch(ref["batch_id"])
-    return JSONResponse(task.view(), status_code=code, headers={"Location": f"/batches/{task.id}"})
+    view = await batch_view(rt, ref["batch_id"])
+    return JSONResponse(view, status_code=code, headers={"Location": f"/batches/{view['id']}"})
+
+
+async def batch_view(rt: Runtime, ident: str) -> dict[str, Any]:
+    """The batch as it runs here, else as its row says (its files in this data dir).
+
+    Raises:
+        NotFound: no such batch.
+    """
+    task = rt.tasks.batches.get(ident)
+    if task is not None:
+        return await run_in_threadpool(task.view)
+    row = await run_in_threadpool(rt.store.work, ident, "batch")
+    return await run_in_threadpool(batch_row_view, row, folder(rt, ident))
 
 
 @router.delete("/{batch_id}", response_model=BatchOut, summary="Cancel a batch")
@@ -229,7 +294,17 @@ async def delete_batch(batch_id: str, rt: RuntimeDep) -> Any:
     Missions not planned stay ``pending``; the batch ends ``cancelled`` with the summary
     of what it finished. A finished batch stays as it is.
     """
-    task = rt.tasks.batch(batch_id)
+    task = rt.tasks.batches.get(batch_id)
+    if task is None:
+        # On another replica (or not running): asked through the store, answered from the row.
+        if await run_in_threadpool(rt.store.request_cancel, batch_id):
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                view = await batch_view(rt, batch_id)
+                if view["status"] in FINAL:
+                    return view
+                await asyncio.sleep(0.25)
+        return await batch_view(rt, batch_id)
     if task.finished is None:
         _stop(task)
         if task.task is not None:
@@ -240,9 +315,13 @@ async def delete_batch(batch_id: str, rt: RuntimeDep) -> Any:
 
 
 @router.get("/{batch_id}", response_model=BatchOut, summary="A batch: status and the summary so far")
-def get_batch(batch_id: str, rt: RuntimeDep) -> Any:
-    """Per-mission status (``pending`` until planned), conflicts among the finished ones."""
-    return rt.tasks.batch(batch_id).view()
+async def get_batch(batch_id: str, rt: RuntimeDep) -> Any:
+    """Per-mission status (``pending`` until planned), conflicts among the finished ones.
+
+    ``interrupted`` when the server stopped while it ran; with
+    ``TRAILERPLAN_REQUEUE_INTERRUPTED`` it resumes after the restart, its finished missions kept.
+    """
+    return await batch_view(rt, batch_id)
 
 
 @router.get(
@@ -253,7 +332,8 @@ def get_batch(batch_id: str, rt: RuntimeDep) -> Any:
 )
 def get_batch_footprints(batch_id: str, rt: RuntimeDep) -> Any:
     """The batch's ``footprints.geojson``, as far as it has got."""
-    path = rt.tasks.batch(batch_id).folder / "footprints.geojson"
+    rt.store.work(batch_id, "batch")  # a 404 for an unknown batch
+    path = folder(rt, batch_id) / "footprints.geojson"
     if not path.exists():
         raise Conflict("no mission has finished yet; retry", retry_after=1)
     return json.loads(path.read_text())
@@ -267,10 +347,10 @@ def get_batch_footprints(batch_id: str, rt: RuntimeDep) -> Any:
 )
 def get_batch_report(batch_id: str, rt: RuntimeDep) -> FileResponse:
     """The self-contained report ``trailerplan batch`` writes; 409 until the batch is done."""
-    task = rt.tasks.batch(batch_id)
-    path = task.folder / "report.html"
-    if task.status != "done" or not path.exists():
-        raise Conflict(f"the batch is {task.status}; the report comes when it is done", retry_after=2)
+    status = rt.store.work(batch_id, "batch").status
+    path = folder(rt, batch_id) / "report.html"
+    if status != "done" or not path.exists():
+        raise Conflict(f"the batch is {status}; the report comes when it is done", retry_after=2)
     # The page's own policy (its inline scripts by hash), from the file's <meta> tag.
     policy = report_policy(path.read_text(encoding="utf-8"))
     return FileResponse(path, media_type="text/html", headers={"Content-Security-Policy": policy})

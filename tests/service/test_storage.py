@@ -475,14 +475,11 @@ def test_a_file_from_before_migrations_is_upgraded_in_place_and_served(tmp_path)
     with sqlite3.connect(old / "trailerplan.db") as db:
         assert db.execute("SELECT version_num FROM alembic_version").fetchall() == [("0002",)]
         for table, count in before.items():
-            extra = {"idempotency": 1, "vehicle_headers": 1, "orders": 1, "vehicles": 1, "plans": 1}.get(
-                table, 0
-            )
+            # The key left pending by the old server is released at start-up (it was cut off, and
+            # its retry would otherwise get 409 for the key's whole TTL): one row fewer than added.
+            extra = {"vehicle_headers": 1, "orders": 1, "vehicles": 1, "plans": 1}.get(table, 0)
             assert db.execute(f"SELECT COUNT(*) FROM {table}").fetchone() == (count + extra,), table
-        assert db.execute("SELECT owner, updated FROM idempotency WHERE key = 'stuck'").fetchone() == (
-            "",
-            created,
-        )
+        assert db.execute("SELECT owner, updated FROM idempotency WHERE key = 'stuck'").fetchone() is None
     s = Store(old / "trailerplan.db")
     try:
         assert s.next_header_id("acme/t1") == 42
