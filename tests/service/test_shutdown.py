@@ -130,6 +130,8 @@ def test_a_plan_past_the_grace_period_is_cut_with_a_503_to_retry_and_the_server_
 
     t = threading.Thread(target=post)
     t.start()
+    # And a job queued behind it: still not done when the grace ends.
+    job = httpx.post(srv.url + "/jobs", json=hopeless_plan(30), timeout=30).json()
     try:
         deadline = time.monotonic() + 30
         while not busy_workers(pids) and time.monotonic() < deadline:
@@ -149,6 +151,13 @@ def test_a_plan_past_the_grace_period_is_cut_with_a_503_to_retry_and_the_server_
     # Cut at the end of the grace period, not at the plan's own 30 s.
     assert grace <= exited < grace + 5, exited
     assert srv.leftovers(wait_s=10) == []
+    # The job was marked interrupted as the server stopped: the next server answers it so.
+    again = Server(tmp_path, workers=1).start()
+    try:
+        doc = httpx.get(again.url + f"/jobs/{job['id']}", timeout=10).json()
+    finally:
+        again.stop()
+    assert doc["status"] == "interrupted" and doc["reason"] == "the server stopped while this ran"
 
 
 def test_a_sigkilled_server_busy_planning_leaves_no_process_behind(tmp_path):
