@@ -609,13 +609,15 @@ class Store:
             self._insert(idempotency)
             .values(key=key, route=route, body_hash=body_hash, created=now, owner=owner, updated=now)
             .on_conflict_do_nothing(index_elements=["key", "route"])
+            # A row back is the claim won (an INSERT's rowcount is -1 through psycopg here).
+            .returning(idempotency.c.key)
         )
         read = sa.select(idempotency.c.body_hash, idempotency.c.status, idempotency.c.answer).where(which)
         row = None
         with self._tx() as conn:
             conn.execute(idempotency.delete().where(idempotency.c.created < now - ttl_s))
             for _ in range(3):
-                if conn.execute(claim).rowcount == 1:
+                if conn.execute(claim).first() is not None:
                     return "new", None
                 row = conn.execute(read).first()
                 if row is not None:

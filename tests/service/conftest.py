@@ -1,4 +1,4 @@
-"""Fixtures the browser tests share: one headless Chromium per module, a fresh page per test."""
+"""Shared fixtures: one headless Chromium per module and a fresh page per test; one PostgreSQL server."""
 
 from __future__ import annotations
 
@@ -31,3 +31,15 @@ def page(browser):
     p = Page(browser)
     yield p
     p.close()
+
+
+@pytest.fixture(scope="session")
+def postgres():
+    """One real PostgreSQL server for the session (skipped, or failed under REQUIRE_SYSTEM, without one)."""
+    from tests.service.postgres import Postgres, required
+
+    server = Postgres(required())
+    try:
+        yield server.start()
+    finally:
+        server.stop()  # whatever happened: no server outlives the session

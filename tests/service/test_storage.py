@@ -69,9 +69,12 @@ def _pause() -> None:
     time.sleep(0.002)
 
 
-@pytest.fixture(params=["sqlite"])
+@pytest.fixture(params=["sqlite", "postgresql"])
 def store(request, tmp_path):
-    s = Store(tmp_path / "t.db")
+    if request.param == "sqlite":
+        s = Store(tmp_path / "t.db")
+    else:
+        s = Store(request.getfixturevalue("postgres").database())
     yield s
     s.close()
 
