@@ -404,6 +404,20 @@ class Store:
         with self._lock, self._full_is_507(), self._writer.begin() as conn:
             yield conn
 
+    def writing(self) -> contextlib.AbstractContextManager[sa.Connection]:
+        """A write transaction for work that spans statements (``db import``); committed on leaving."""
+        return self._tx()
+
+    @contextlib.contextmanager
+    def reading(self) -> Iterator[sa.Connection]:
+        """A connection to read with (``db export``), the store's own lock held on SQLite."""
+        with self._lock, self._engine.connect() as conn:
+            yield conn
+
+    def insert(self, table: sa.Table) -> Any:
+        """An INSERT in the store's dialect, with its ``on_conflict_do_nothing``/``_do_update``."""
+        return self._insert(table)
+
     def _write(self, stmt: sa.Executable) -> int:
         with self._tx() as conn:
             return int(conn.execute(stmt).rowcount)

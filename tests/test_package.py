@@ -102,6 +102,11 @@ def test_the_wheel_holds_one_top_level_name_and_every_data_file(tmp_path):
         "trailerplan/render/static/vendor/leaflet/leaflet.js",
         "trailerplan/render/static/vendor/leaflet/images/marker-icon.png",
         "trailerplan/service/trains/tugger3.yaml",
+        # The store's migrations, run on open.
+        "trailerplan/service/migrations/env.py",
+        "trailerplan/service/migrations/script.py.mako",
+        "trailerplan/service/migrations/versions/0001_initial.py",
+        "trailerplan/service/migrations/versions/0002_work.py",
     ]
     assert not [w for w in wanted if w not in names]
     assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE") for n in names)

@@ -384,10 +384,80 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if result.solved else 1
 
 
-def _cmd_serve(args: argparse.Namespace) -> int:
-    import logging
+def _service_settings(overrides: dict[str, Any]) -> Any:
+    """The service's settings from the environment and these flags; a bad one is exit 2, named."""
+    from pydantic import ValidationError
 
     from trailerplan.service.settings import Settings
+
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        name = ".".join(str(p) for p in first.get("loc", ())) or "settings"
+        message = str(first.get("msg", "invalid"))
+        raise InvalidRequestError(message, field=f"TRAILERPLAN_{name.upper()}") from None
+
+
+def _open_store(args: argparse.Namespace) -> Any:
+    """The store ``serve`` would open with the same environment and ``--data-dir``/``--database-url``."""
+    from trailerplan.service.storage import Store
+
+    overrides = {
+        k: v for k, v in (("data_dir", args.data_dir), ("database_url", args.database_url)) if v is not None
+    }
+    settings = _service_settings(overrides)
+    return Store(settings.database(), data_dir=settings.data_dir)
+
+
+def _cmd_db_export(args: argparse.Namespace) -> int:
+    from trailerplan.service.backup import export_store
+
+    out = Path(args.file)
+    # Written beside and renamed: a failed export never leaves half a backup under the name.
+    part = out.with_name(out.name + ".part")
+    store = _open_store(args)
+    try:
+        try:
+            f = part.open("w", encoding="utf-8")
+        except OSError as exc:
+            raise InvalidRequestError(
+                f"cannot be written ({exc.strerror})", field="FILE", source=str(out)
+            ) from None
+        with f:
+            counts = export_store(store, f)
+        part.replace(out)
+    finally:
+        store.close()
+        part.unlink(missing_ok=True)
+    sys.stdout.write(json.dumps({"file": str(out), "rows": counts}) + "\n")
+    return 0
+
+
+def _cmd_db_import(args: argparse.Namespace) -> int:
+    from trailerplan.service.backup import import_store, read_lines
+
+    try:
+        f = open(args.file, encoding="utf-8")  # noqa: SIM115 - closed below, after the store
+    except OSError as exc:
+        raise InvalidRequestError(
+            f"cannot be read ({exc.strerror})", field="FILE", source=args.file
+        ) from None
+    store = _open_store(args)
+    try:
+        with f:
+            counts = import_store(store, read_lines(f), source=args.file)
+    except UnicodeDecodeError:
+        raise InvalidRequestError("is not UTF-8 text", source=args.file) from None
+    finally:
+        store.close()
+    rows = {name: {"added": a, "kept": k} for name, (a, k) in counts.items()}
+    sys.stdout.write(json.dumps({"file": args.file, "rows": rows}) + "\n")
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import logging
 
     overrides: dict[str, Any] = {
         k: v
@@ -400,15 +470,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         )
         if v is not None
     }
-    from pydantic import ValidationError
-
-    try:
-        settings = Settings(**overrides)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        name = ".".join(str(p) for p in first.get("loc", ())) or "settings"
-        message = str(first.get("msg", "invalid"))
-        raise InvalidRequestError(message, field=f"TRAILERPLAN_{name.upper()}") from None
+    settings = _service_settings(overrides)
     # Before anything starts: without a key, any web page could write here.
     exposure = settings.unprotected_exposure()
     if exposure is not None:
@@ -853,6 +915,24 @@ def _build_parser() -> argparse.ArgumentParser:
         "could then write maps, trains and plans (env TRAILERPLAN_ALLOW_UNAUTHENTICATED=1)",
     )
     p.set_defaults(func=_cmd_serve)
+
+    db = command("db", "back up and restore the service's store (JSON lines)").add_subparsers(
+        dest="db_command", required=True, metavar="ACTION"
+    )
+    for name, help_, func in (
+        ("export", "write every row of the store to FILE (the service may be running)", _cmd_db_export),
+        ("import", "add FILE's rows to the store; rows already there (same id) are kept", _cmd_db_import),
+    ):
+        p = db.add_parser(name, help=help_, description=help_, formatter_class=_Formatter)
+        p.add_argument("file", metavar="FILE", help="the JSON-lines file")
+        p.add_argument(
+            "--data-dir", help="the SQLite store under this dir (default ./data, env TRAILERPLAN_DATA_DIR)"
+        )
+        p.add_argument(
+            "--database-url",
+            help="sqlite:///PATH or postgresql://... instead (env TRAILERPLAN_DATABASE_URL)",
+        )
+        p.set_defaults(func=func)
 
     maps = command("maps", "list, inspect and draw maps").add_subparsers(
         dest="maps_command", required=True, metavar="ACTION"

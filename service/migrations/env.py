@@ -10,8 +10,6 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import context
 
-config = context.config
-
 
 def _run(connection: sa.Connection) -> None:
     # SQLite's DDL is transactional too: one revision's tables come whole or not at all.
@@ -20,11 +18,20 @@ def _run(connection: sa.Connection) -> None:
         context.run_migrations()
 
 
-connection = config.attributes.get("connection")
-if connection is not None:
-    _run(connection)
-else:
+def main() -> None:
+    """Migrate the connection the store handed over, or the URL of the ``alembic`` command line."""
+    config = context.config
+    connection = config.attributes.get("connection")
+    if connection is not None:
+        _run(connection)
+        return
     engine = sa.create_engine(config.get_main_option("sqlalchemy.url") or "", poolclass=sa.pool.NullPool)
     with engine.connect() as conn:
         _run(conn)
     engine.dispose()
+
+
+# Alembic runs this file under a name of its own; imported as the package's module (the doctest
+# walk over every module does), there is no migration context and nothing to run.
+if __name__ != "trailerplan.service.migrations.env":
+    main()
