@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/planning.py
 	$(BIN)/python bench/trajectory.py
 	$(BIN)/python bench/service.py
+	$(BIN)/python bench/replicas.py
 	$(MAKE) agv
 	$(BIN)/python bench/vehicle_link.py
 	$(BIN)/python bench/audit.py --sweep

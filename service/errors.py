@@ -22,6 +22,7 @@ import typing
 import uuid
 from typing import Any
 
+import sqlalchemy as sa
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -293,6 +294,18 @@ def install_handlers(app: FastAPI) -> None:
         given = exc.strerror if isinstance(exc, StorageFull) else None
         return answer(request, 507, given or "the server's disk is full; nothing was stored")
 
+    async def _database(request: Request, exc: Exception) -> JSONResponse:
+        # A database that cannot be reached (PostgreSQL restarting, a network cut) or is busy past
+        # the timeout (SQLite locked by another process) is the server's trouble, and passes.
+        if is_disk_full(exc) or not isinstance(exc, sa.exc.OperationalError):
+            return await _disk(request, exc)
+        orig = type(exc.orig).__name__ if exc.orig is not None else type(exc).__name__
+        log.warning("request %s: the database is unavailable (%s)", request_id(request), orig)
+        return answer(
+            request, 503, "the database is unavailable or busy; retry", headers={"Retry-After": "1"}
+        )
+
     # An OSError's text may carry a server path: only a full disk gets an answer of its own.
     app.add_exception_handler(OSError, _disk)
     app.add_exception_handler(sqlite3.Error, _disk)
+    app.add_exception_handler(sa.exc.DBAPIError, _database)

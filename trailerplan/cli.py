@@ -465,6 +465,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             ("host", args.host),
             ("port", args.port),
             ("data_dir", args.data_dir),
+            ("database_url", args.database_url),
             ("workers", args.workers),
             ("allow_unauthenticated", True if args.insecure_no_key else None),
         )
@@ -906,7 +907,12 @@ def _build_parser() -> argparse.ArgumentParser:
         "(TRAILERPLAN_API_KEY) or --insecure-no-key",
     )
     p.add_argument("--port", type=int, help="default 8000 (env TRAILERPLAN_PORT)")
-    p.add_argument("--data-dir", help="where the SQLite file lives (default ./data)")
+    p.add_argument("--data-dir", help="where the SQLite file and batch folders live (default ./data)")
+    p.add_argument(
+        "--database-url",
+        help="sqlite:///PATH, or postgresql://USER:PASSWORD@HOST/DB for replicas sharing one store "
+        "(env TRAILERPLAN_DATABASE_URL; default: trailerplan.db in the data dir)",
+    )
     p.add_argument("--workers", type=int, help="planning worker processes (default: one per core)")
     p.add_argument(
         "--insecure-no-key",

@@ -76,6 +76,11 @@ class Postgres:
             "--encoding=UTF8",
             "--no-instructions",
         )
+        self.start_server()
+        return self
+
+    def start_server(self) -> None:
+        """Start the server on its data directory (again, after :meth:`stop_server`)."""
         # Loopback only; the socket in our dir (not /run/postgresql, which may not exist);
         # fsync off: a test server's crash-safety is not under test, its SQL is. Small buffers:
         # the machine is shared.
@@ -99,7 +104,18 @@ class Postgres:
             log = self.log.read_text() if self.log.exists() else ""
             raise RuntimeError(f"PostgreSQL did not start: {exc.stderr!r}\n{log}") from None
         self.started = True
-        return self
+
+    def stop_server(self) -> None:
+        """Stop the server (fast shutdown, then immediate), keeping its data."""
+        for mode in ("fast", "immediate"):
+            try:
+                self._run(
+                    str(self.bindir / "pg_ctl"), "-D", str(self.data), "-m", mode, "-w", "stop", timeout=30
+                )
+                break
+            except (subprocess.CalledProcessError, subprocess.TimeoutExpired):
+                time.sleep(0.5)
+        self.started = False
 
     def url(self, database: str = "postgres") -> str:
         """A ``postgresql://`` URL of one database on this server."""
@@ -115,24 +131,9 @@ class Postgres:
         return self.url(name)
 
     def stop(self) -> None:
-        """Stop the server (fast shutdown, then immediate) and remove its directory."""
+        """Stop the server and remove its directory."""
         try:
             if self.started:
-                for mode in ("fast", "immediate"):
-                    try:
-                        self._run(
-                            str(self.bindir / "pg_ctl"),
-                            "-D",
-                            str(self.data),
-                            "-m",
-                            mode,
-                            "-w",
-                            "stop",
-                            timeout=30,
-                        )
-                        break
-                    except (subprocess.CalledProcessError, subprocess.TimeoutExpired):
-                        time.sleep(0.5)
-                self.started = False
+                self.stop_server()
         finally:
             shutil.rmtree(self.root, ignore_errors=True)

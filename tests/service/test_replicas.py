@@ -152,3 +152,27 @@ def test_sixteen_clients_on_two_replicas_plan_without_an_error(replicas):
     assert set(answers) == {200}, {c: answers.count(c) for c in set(answers)}
     for url, codes in health.items():
         assert len(codes) > 10 and set(codes) == {200}, (url, codes)
+
+
+def test_a_database_that_goes_away_is_a_503_and_its_return_is_served(tmp_path):
+    # A PostgreSQL of its own, to stop under a running server.
+    from tests.service.postgres import Postgres, required
+
+    pg = Postgres(required()).start()
+    srv = None
+    try:
+        srv = Server(tmp_path / "data", workers=1, database_url=pg.database()).start()
+        train_id = httpx.post(srv.url + "/trains", json=TRAIN).json()["id"]
+        pg.stop_server()
+        r = httpx.get(f"{srv.url}/trains/{train_id}", timeout=30)
+        assert r.status_code == 503 and r.headers["retry-after"] == "1", r.text
+        assert r.json()["detail"]["message"] == "the database is unavailable or busy; retry"
+        assert "Traceback" not in srv.log()
+        pg.start_server()
+        # The pool's dead connections are found out and replaced: the first request after works.
+        r = httpx.get(f"{srv.url}/trains/{train_id}", timeout=30)
+        assert r.status_code == 200 and r.json()["spec"]["name"] == "tugger2"
+    finally:
+        if srv is not None:
+            srv.stop()
+        pg.stop()
