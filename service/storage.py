@@ -404,6 +404,20 @@ class Store:
         with self._lock, self._full_is_507(), self._writer.begin() as conn:
             yield conn
 
+    def writing(self) -> contextlib.AbstractContextManager[sa.Connection]:
+        """A write transaction for work that spans statements (``db import``); committed on leaving."""
+        return self._tx()
+
+    @contextlib.contextmanager
+    def reading(self) -> Iterator[sa.Connection]:
+        """A connection to read with (``db export``), the store's own lock held on SQLite."""
+        with self._lock, self._engine.connect() as conn:
+            yield conn
+
+    def insert(self, table: sa.Table) -> Any:
+        """An INSERT in the store's dialect, with its ``on_conflict_do_nothing``/``_do_update``."""
+        return self._insert(table)
+
     def _write(self, stmt: sa.Executable) -> int:
         with self._tx() as conn:
             return int(conn.execute(stmt).rowcount)
@@ -609,13 +623,15 @@ class Store:
             self._insert(idempotency)
             .values(key=key, route=route, body_hash=body_hash, created=now, owner=owner, updated=now)
             .on_conflict_do_nothing(index_elements=["key", "route"])
+            # A row back is the claim won (an INSERT's rowcount is -1 through psycopg here).
+            .returning(idempotency.c.key)
         )
         read = sa.select(idempotency.c.body_hash, idempotency.c.status, idempotency.c.answer).where(which)
         row = None
         with self._tx() as conn:
             conn.execute(idempotency.delete().where(idempotency.c.created < now - ttl_s))
             for _ in range(3):
-                if conn.execute(claim).rowcount == 1:
+                if conn.execute(claim).first() is not None:
                     return "new", None
                 row = conn.execute(read).first()
                 if row is not None:
