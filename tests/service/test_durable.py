@@ -1,7 +1,8 @@
 """Durable work against real servers killed with SIGKILL: jobs and batches survive restarts, and replicas.
 
 Each restart is a new ``trailerplan serve`` on the same data dir with the same
-replica id (as systemd restarts a service), so it finds the rows it owned.
+replica id (as systemd restarts a service), so it finds the rows it owned. The
+replica test runs two servers on one real PostgreSQL (tests/service/postgres.py).
 """
 
 from __future__ import annotations
@@ -150,9 +151,9 @@ def _finished(batch: dict) -> list[str]:
     return [m["id"] for m in summary["missions"] if m["status"] != "pending"]
 
 
-def test_a_job_made_on_one_replica_is_polled_streamed_and_cancelled_through_another(tmp_path):
-    # Two servers on one database (SQLite, shared through DATABASE_URL), each its own data dir.
-    url = f"sqlite:///{tmp_path / 'shared.db'}"
+def test_a_job_made_on_one_replica_is_polled_streamed_and_cancelled_through_another(tmp_path, postgres):
+    # Two servers on one real PostgreSQL, each its own data dir.
+    url = postgres.database()
     a = Server(tmp_path / "a", workers=1, replica_id="tp-a", database_url=url).start()
     b = Server(tmp_path / "b", workers=1, replica_id="tp-b", database_url=url).start()
     try:
