@@ -11,8 +11,6 @@ parses, queues, stores and answers. One router per resource lives in
 from __future__ import annotations
 
 import asyncio
-import math
-import signal
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -42,11 +40,7 @@ from trailerplan.service.routes import (
 from trailerplan.service.schemas import ERROR_RESPONSES
 from trailerplan.service.settings import Settings
 
-__all__ = ["create_app", "serve"]
-
-# Past the grace period, how long uvicorn waits for the cut plans' answers before it drops
-# their connections (s): a cancelled plan's worker lets go within about 50 ms.
-_ANSWER_S = 5
+__all__ = ["create_app"]
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -102,38 +96,3 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
     return app
 
-
-def serve(settings: Settings) -> int:
-    """Serve until SIGTERM or Ctrl-C, then drain: the exit code (0 after a drained stop).
-
-    On the signal uvicorn closes the listening socket (a new connection is
-    refused, and a load balancer tries another replica), closes idle
-    connections, and waits for the requests it has. The runtime gives them, and
-    the jobs and batches running, ``shutdown_grace_s``; what still runs then is
-    cancelled (a plan held open answers 503 with ``Retry-After``, a job or batch
-    ends ``interrupted``), then the workers stop and the process exits.
-    """
-    import uvicorn
-
-    app = create_app(settings)
-
-    class _Server(uvicorn.Server):
-        def handle_exit(self, sig: int, frame: object) -> None:
-            # Called by the signal; the drain runs on the event loop.
-            runtime: Runtime | None = getattr(app.state, "runtime", None)
-            if runtime is not None:
-                runtime.request_drain()
-            super().handle_exit(sig, frame)  # type: ignore[arg-type]
-
-    config = uvicorn.Config(
-        app,
-        host=settings.host,
-        port=settings.port,
-        log_level="info",
-        timeout_graceful_shutdown=math.ceil(settings.shutdown_grace_s) + _ANSWER_S,
-    )
-    # Uvicorn raises the signal again once it has shut down, to the handler found before it:
-    # SIGTERM's default would end a cleanly drained server with -15 instead of 0.
-    signal.signal(signal.SIGTERM, lambda *_: None)
-    _Server(config).run()
-    return 0

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi.concurrency import run_in_threadpool
 
-from trailerplan.service.storage import NotFound
+from trailerplan.service.storage import NotFound, is_disk_full
 
 if TYPE_CHECKING:
     from trailerplan.service.deps import Runtime
@@ -113,8 +113,12 @@ class Supervisor:
                     await self._beat(lease)
             except asyncio.CancelledError:
                 raise
-            except Exception:  # a database hiccup: said, and tried again next time
-                log.exception("the work supervisor's round failed")
+            except Exception as exc:  # a database hiccup: said, and tried again next time
+                if is_disk_full(exc):
+                    # Said once per round, without a traceback: /health shows the disk too.
+                    log.warning("the disk is full: the progress of running work is not written")
+                else:
+                    log.exception("the work supervisor's round failed")
             await asyncio.sleep(POLL_S)
 
     async def _poll(self) -> None:
@@ -151,7 +155,7 @@ class Supervisor:
         await run_in_threadpool(lambda: store.release_pending_keys(owner=None, stale_before=stale))
         if dead:
             log.warning("interrupted %d pieces of work of replicas that stopped heartbeating", len(dead))
-            if self.requeue is not None:
+            if self.requeue is not None and not self.rt.draining:  # not onto a server that stops
                 await self.requeue()
 
 
@@ -168,6 +172,9 @@ async def finish(
     A failure to write (a full disk, the database gone at shutdown) is logged: the
     restart then finds the row queued or running and marks it interrupted.
     """
+    # The store's final statuses say ``error`` for what batches and audits call ``failed``
+    # (tasks.batch_row_view and audit_row_view read it back).
+    status = "error" if status == "failed" else status
     async with rt.supervisor.lock:
         rt.supervisor.local.pop(ident, None)
         try:
@@ -175,5 +182,8 @@ async def finish(
                 rt.store.update_work, ident, status=status, result=result, reason=reason, progress=progress
             )
             await run_in_threadpool(end, finished=time.time())
-        except Exception:
-            log.exception("could not record the end of work %s (%s)", ident, status)
+        except Exception as exc:
+            if is_disk_full(exc):
+                log.warning("the disk is full: the end of work %s (%s) is not written", ident, status)
+            else:
+                log.exception("could not record the end of work %s (%s)", ident, status)

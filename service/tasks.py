@@ -188,9 +188,8 @@ def batch_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
     """A batch as its row says (on another replica, or before a restart); its files are in ``folder``."""
     total = int(row.progress.get("missions", len(row.request.get("missions", []))))
     done = int(row.progress.get("done", 0))
-    return batch_view(
-        row.id, folder, row.status, row.created, total, done, row.result.get("error"), row.reason
-    )
+    status = _failed(row.status)
+    return batch_view(row.id, folder, status, row.created, total, done, row.result.get("error"), row.reason)
 
 
 @dataclass(eq=False)
@@ -248,9 +247,13 @@ def audit_view(
 def audit_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
     """An audit as its row says; its files are in ``folder``."""
     total, done = int(row.progress.get("moves", 0)), int(row.progress.get("done", 0))
-    return audit_view(
-        row.id, folder, row.status, row.created, total, done, row.result.get("error"), row.reason
-    )
+    status = _failed(row.status)
+    return audit_view(row.id, folder, status, row.created, total, done, row.result.get("error"), row.reason)
+
+
+def _failed(status: str) -> str:
+    # A batch's or an audit's ``failed`` is the store's ``error`` (durable.finish).
+    return "failed" if status == "error" else status
 
 
 class TaskRegistry:

@@ -476,10 +476,54 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     exposure = settings.unprotected_exposure()
     if exposure is not None:
         raise InvalidRequestError(exposure, field="--host")
-    from trailerplan.service.app import serve
-
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    return serve(settings)
+    return _serve(settings)
+
+
+# Past the grace period, how long uvicorn waits for the cut plans' answers before it drops
+# their connections (s): a cancelled plan's worker lets go within about 50 ms.
+_ANSWER_S = 5
+
+
+def _serve(settings: Any) -> int:
+    """Serve until SIGTERM or Ctrl-C, then drain: the exit code (0 after a drained stop).
+
+    On the signal uvicorn closes the listening socket (a new connection is
+    refused, and a load balancer tries another replica), closes idle
+    connections, and waits for the requests it has. The runtime gives them, and
+    the jobs and batches running, ``shutdown_grace_s``; what still runs then is
+    cancelled (a plan held open answers 503 with ``Retry-After``, a job or batch
+    ends ``interrupted``), then the workers stop and the process exits.
+    """
+    import math
+    import signal
+
+    import uvicorn
+
+    from trailerplan.service.app import create_app
+
+    app = create_app(settings)
+
+    class _Server(uvicorn.Server):
+        def handle_exit(self, sig: int, frame: Any) -> None:
+            # Called by the signal; the drain itself runs on the event loop.
+            runtime = getattr(app.state, "runtime", None)
+            if runtime is not None:
+                runtime.request_drain()
+            super().handle_exit(sig, frame)
+
+    config = uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level="info",
+        timeout_graceful_shutdown=math.ceil(settings.shutdown_grace_s) + _ANSWER_S,
+    )
+    # Uvicorn raises the signal again once it has shut down, to the handler found before it:
+    # SIGTERM's default would end a cleanly drained server with -15 instead of 0.
+    signal.signal(signal.SIGTERM, lambda *_: None)
+    _Server(config).run()
+    return 0
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:

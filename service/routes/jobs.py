@@ -27,7 +27,7 @@ from trailerplan.service.durable import LocalWork, finish
 from trailerplan.service.errors import QueueFull
 from trailerplan.service.pool import WorkerDied
 from trailerplan.service.schemas import JobOut, PlanRequest
-from trailerplan.service.storage import NotFound, WorkRow, is_disk_full
+from trailerplan.service.storage import NotFound, StorageFull, WorkRow, is_disk_full
 from trailerplan.service.tasks import FINAL, PlanTask, job_row_view
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], dependencies=[Depends(require_api_key)])
@@ -218,8 +218,8 @@ async def resume(rt: Runtime, row: WorkRow) -> bool:
     try:
         req = PlanRequest.model_validate(row.request)
         job, ticket = rt.job_for(req)  # on the loop: the queue's places are counted there
-    except QueueFull:
-        return False
+    except (QueueFull, StorageFull):
+        return False  # tried again shortly: no place in the queue, or no room on the disk yet
     except (InvalidInputError, NotFound, ValueError) as exc:
         error = (
             error_info(exc).as_dict()
