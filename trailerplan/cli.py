@@ -399,15 +399,29 @@ def _service_settings(overrides: dict[str, Any]) -> Any:
         raise InvalidRequestError(message, field=f"TRAILERPLAN_{name.upper()}") from None
 
 
-def _open_store(args: argparse.Namespace) -> Any:
-    """The store ``serve`` would open with the same environment and ``--data-dir``/``--database-url``."""
+def _store_of(settings: Any) -> Any:
+    """Open (and migrate) the settings' store; one that cannot be opened is exit 2, named, not a traceback."""
+    import sqlalchemy as sa
+
     from trailerplan.service.storage import Store
 
+    field = "TRAILERPLAN_DATABASE_URL" if settings.database_url else "--data-dir"
+    try:
+        return Store(settings.database(), data_dir=settings.data_dir)
+    except sa.exc.DBAPIError as exc:
+        # The driver's first line (host and port, never the password); the rest is a hint text.
+        said = str(exc.orig).splitlines()[0] if exc.orig is not None else type(exc).__name__
+        raise InvalidRequestError(f"the database cannot be opened: {said}", field=field) from None
+    except OSError as exc:
+        raise InvalidRequestError(f"the database cannot be opened: {exc.strerror}", field=field) from None
+
+
+def _open_store(args: argparse.Namespace) -> Any:
+    """The store ``serve`` would open with the same environment and ``--data-dir``/``--database-url``."""
     overrides = {
         k: v for k, v in (("data_dir", args.data_dir), ("database_url", args.database_url)) if v is not None
     }
-    settings = _service_settings(overrides)
-    return Store(settings.database(), data_dir=settings.data_dir)
+    return _store_of(_service_settings(overrides))
 
 
 def _cmd_db_export(args: argparse.Namespace) -> int:
@@ -476,6 +490,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     exposure = settings.unprotected_exposure()
     if exposure is not None:
         raise InvalidRequestError(exposure, field="--host")
+    # A database that cannot be opened is one line, and its migrations run here, not inside the
+    # server's start-up (where a failure is a traceback).
+    _store_of(settings).close()
     import uvicorn
 
     from trailerplan.service.app import create_app

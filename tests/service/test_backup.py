@@ -12,7 +12,7 @@ import httpx
 import pytest
 
 from tests.scenes import TRACTOR, WALLED_ROOM, trailer
-from tests.service.server import Server
+from tests.service.server import Server, free_port
 from trailerplan.cli import main
 from trailerplan.service.backup import FORMAT, FORMAT_VERSION
 from trailerplan.service.storage import Store
@@ -148,3 +148,18 @@ def test_import_of_something_else_is_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "TRAILERPLAN_DATABASE_URL" in err and "mysql" in err
     assert not (tmp_path / "x.jsonl").exists() and not (tmp_path / "x.jsonl.part").exists()
+
+
+def test_a_database_that_cannot_be_opened_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # Nothing listens on a port just freed: the connection is refused.
+    url = f"postgresql://tp:sekrit@127.0.0.1:{free_port()}/x"
+    for argv in (
+        ["serve", "--port", str(free_port()), "--database-url", url],
+        ["db", "export", "x", "--database-url", url],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "TRAILERPLAN_DATABASE_URL: the database cannot be opened" in err, err
+        assert "sekrit" not in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "x.part").exists()
