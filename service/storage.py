@@ -629,7 +629,16 @@ class Store:
         read = sa.select(idempotency.c.body_hash, idempotency.c.status, idempotency.c.answer).where(which)
         row = None
         with self._tx() as conn:
-            conn.execute(idempotency.delete().where(idempotency.c.created < now - ttl_s))
+            # Expired keys go; rows another replica's claim is purging are skipped, not waited
+            # for (two purges locking the same rows in another order could deadlock).
+            # SQLite has one writer at a time and no FOR UPDATE: there this is a plain delete.
+            expired = (
+                sa.select(idempotency.c.key, idempotency.c.route)
+                .where(idempotency.c.created < now - ttl_s)
+                .with_for_update(skip_locked=True)
+            )
+            pair = sa.tuple_(idempotency.c.key, idempotency.c.route)
+            conn.execute(idempotency.delete().where(pair.in_(expired)))
             for _ in range(3):
                 if conn.execute(claim).first() is not None:
                     return "new", None

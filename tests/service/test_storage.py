@@ -502,3 +502,33 @@ def _legacy_columns(table: str) -> str:
     names = [r[1] for r in legacy.execute(f"PRAGMA table_info({table})")]
     legacy.close()
     return ", ".join(names)
+
+
+def test_a_key_claimed_at_once_through_two_stores_is_won_once(store):
+    # Two stores on one database are two replicas; each key is claimed by 4 threads over both.
+    other = Store(store.path) if store.sqlite else Store(store.url.render_as_string(hide_password=False))
+    try:
+        keys = [f"k{i}" for i in range(30)]
+        wins: list[str] = []
+        lock = threading.Lock()
+        go = threading.Barrier(4)
+
+        def claim(s: Store, name: str) -> None:
+            go.wait()
+            for key in keys:
+                state, _ = s.claim_key(key, "/plan", "h", 3600, owner=name)
+                assert state in ("new", "pending")
+                if state == "new":
+                    with lock:
+                        wins.append(key)
+
+        threads = [
+            threading.Thread(target=claim, args=(s, f"r{i}")) for i, s in enumerate([store, other] * 2)
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sorted(wins) == sorted(keys)  # each key won exactly once
+    finally:
+        other.close()
