@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -11,20 +10,16 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.scenes import TRACTOR, WALLED_ROOM, trailer
+from tests.scenes import WALLED_ROOM
+from tests.service import missions
 from tests.service.server import Server, free_port
 from trailerplan.cli import main
 from trailerplan.service.backup import FORMAT, FORMAT_VERSION
 from trailerplan.service.storage import Store
 
-TRAIN = {"name": "tugger2", "tractor": TRACTOR, "trailers": [trailer("off_axle", 0.5, 0.5)] * 2}
-DEMO = {
-    "map": {"name": "demo-warehouse"},
-    "train": TRAIN,
-    "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
-    "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
-    "options": {"time_limit": 10},
-}
+# The service tests' quick mission (solved in well under a second) and its train, named.
+TRAIN = {**missions.TRAIN, "name": "tugger2"}
+DEMO = {**missions.QUICK, "train": TRAIN, "options": {"time_limit": 10}}
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:

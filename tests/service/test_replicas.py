@@ -7,7 +7,6 @@ is a figure, measured in bench/replicas.py, not a timed test.)
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 import time
@@ -17,17 +16,13 @@ import httpx
 import pytest
 import sqlalchemy as sa
 
-from tests.scenes import TRACTOR, WALLED_ROOM, trailer
+from tests.scenes import WALLED_ROOM
+from tests.service import missions
 from tests.service.server import Server
 
-TRAIN = {"name": "tugger2", "tractor": TRACTOR, "trailers": [trailer("off_axle", 0.5, 0.5)] * 2}
-DEMO = {
-    "map": {"name": "demo-warehouse"},
-    "train": TRAIN,
-    "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
-    "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
-    "options": {"time_limit": 10},
-}
+# The service tests' quick mission (solved in well under a second) and its train, named.
+TRAIN = {**missions.TRAIN, "name": "tugger2"}
+DEMO = {**missions.QUICK, "train": TRAIN, "options": {"time_limit": 10}}
 # The load test's length (s): short here to keep the suite's cost small; the issue's 60 s run
 # with its /health p95 is bench/replicas.py.
 LOAD_S = float(os.environ.get("TRAILERPLAN_REPLICA_LOAD_S", "20"))

@@ -7,7 +7,6 @@ and a real PostgreSQL server when there is one, see tests/service/postgres.py).
 from __future__ import annotations
 
 import json
-import math
 import sqlite3
 import threading
 import time
@@ -17,7 +16,8 @@ import httpx
 import pytest
 import sqlalchemy as sa
 
-from tests.scenes import TRACTOR, WALLED_ROOM, trailer
+from tests.scenes import WALLED_ROOM
+from tests.service import missions
 from tests.service.server import Server
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store, database_url
@@ -53,14 +53,9 @@ CREATE TABLE IF NOT EXISTS vehicles (
 """
 LEGACY_TABLES = ("maps", "trains", "plans", "idempotency", "vehicle_headers", "orders", "vehicles")
 
-TRAIN = {"name": "tugger2", "tractor": TRACTOR, "trailers": [trailer("off_axle", 0.5, 0.5)] * 2}
-DEMO = {
-    "map": {"name": "demo-warehouse"},
-    "train": TRAIN,
-    "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
-    "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
-    "options": {"time_limit": 10},
-}
+# The service tests' quick mission (solved in well under a second) and its train, named.
+TRAIN = {**missions.TRAIN, "name": "tugger2"}
+DEMO = {**missions.QUICK, "train": TRAIN, "options": {"time_limit": 10}}
 ROOM = WALLED_ROOM
 
 
