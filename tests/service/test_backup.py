@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -11,20 +10,16 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.scenes import TRACTOR, WALLED_ROOM, trailer
-from tests.service.server import Server
+from tests.scenes import WALLED_ROOM
+from tests.service import missions
+from tests.service.server import Server, free_port
 from trailerplan.cli import main
 from trailerplan.service.backup import FORMAT, FORMAT_VERSION
 from trailerplan.service.storage import Store
 
-TRAIN = {"name": "tugger2", "tractor": TRACTOR, "trailers": [trailer("off_axle", 0.5, 0.5)] * 2}
-DEMO = {
-    "map": {"name": "demo-warehouse"},
-    "train": TRAIN,
-    "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
-    "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
-    "options": {"time_limit": 10},
-}
+# The service tests' quick mission (solved in well under a second) and its train, named.
+TRAIN = {**missions.TRAIN, "name": "tugger2"}
+DEMO = {**missions.QUICK, "train": TRAIN, "options": {"time_limit": 10}}
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
@@ -148,3 +143,18 @@ def test_import_of_something_else_is_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "TRAILERPLAN_DATABASE_URL" in err and "mysql" in err
     assert not (tmp_path / "x.jsonl").exists() and not (tmp_path / "x.jsonl.part").exists()
+
+
+def test_a_database_that_cannot_be_opened_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # Nothing listens on a port just freed: the connection is refused.
+    url = f"postgresql://tp:sekrit@127.0.0.1:{free_port()}/x"
+    for argv in (
+        ["serve", "--port", str(free_port()), "--database-url", url],
+        ["db", "export", "x", "--database-url", url],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "TRAILERPLAN_DATABASE_URL: the database cannot be opened" in err, err
+        assert "sekrit" not in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "x.part").exists()

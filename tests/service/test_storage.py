@@ -7,7 +7,6 @@ and a real PostgreSQL server when there is one, see tests/service/postgres.py).
 from __future__ import annotations
 
 import json
-import math
 import sqlite3
 import threading
 import time
@@ -17,7 +16,8 @@ import httpx
 import pytest
 import sqlalchemy as sa
 
-from tests.scenes import TRACTOR, WALLED_ROOM, trailer
+from tests.scenes import WALLED_ROOM
+from tests.service import missions
 from tests.service.server import Server
 from trailerplan.service.settings import Settings
 from trailerplan.service.storage import NotFound, Store, database_url
@@ -53,14 +53,9 @@ CREATE TABLE IF NOT EXISTS vehicles (
 """
 LEGACY_TABLES = ("maps", "trains", "plans", "idempotency", "vehicle_headers", "orders", "vehicles")
 
-TRAIN = {"name": "tugger2", "tractor": TRACTOR, "trailers": [trailer("off_axle", 0.5, 0.5)] * 2}
-DEMO = {
-    "map": {"name": "demo-warehouse"},
-    "train": TRAIN,
-    "start": {"x": 6.0, "y": 4.0, "yaw": 0.0},
-    "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
-    "options": {"time_limit": 10},
-}
+# The service tests' quick mission (solved in well under a second) and its train, named.
+TRAIN = {**missions.TRAIN, "name": "tugger2"}
+DEMO = {**missions.QUICK, "train": TRAIN, "options": {"time_limit": 10}}
 ROOM = WALLED_ROOM
 
 
@@ -499,3 +494,33 @@ def _legacy_columns(table: str) -> str:
     names = [r[1] for r in legacy.execute(f"PRAGMA table_info({table})")]
     legacy.close()
     return ", ".join(names)
+
+
+def test_a_key_claimed_at_once_through_two_stores_is_won_once(store):
+    # Two stores on one database are two replicas; each key is claimed by 4 threads over both.
+    other = Store(store.path) if store.sqlite else Store(store.url.render_as_string(hide_password=False))
+    try:
+        keys = [f"k{i}" for i in range(30)]
+        wins: list[str] = []
+        lock = threading.Lock()
+        go = threading.Barrier(4)
+
+        def claim(s: Store, name: str) -> None:
+            go.wait()
+            for key in keys:
+                state, _ = s.claim_key(key, "/plan", "h", 3600, owner=name)
+                assert state in ("new", "pending")
+                if state == "new":
+                    with lock:
+                        wins.append(key)
+
+        threads = [
+            threading.Thread(target=claim, args=(s, f"r{i}")) for i, s in enumerate([store, other] * 2)
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sorted(wins) == sorted(keys)  # each key won exactly once
+    finally:
+        other.close()
