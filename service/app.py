@@ -95,4 +95,3 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         web.add_docs(app)
     app.mount("/static", StaticFiles(directory=web.STATIC), name="static")
     return app
-
