@@ -188,3 +188,35 @@ def test_a_job_made_on_one_replica_is_polled_streamed_and_cancelled_through_anot
     finally:
         a.stop()
         b.stop()
+
+
+def test_a_dead_replicas_job_is_found_by_the_live_one_within_the_lease_and_planned_there(tmp_path, postgres):
+    url = postgres.database()
+    lease = 3.0
+    a = Server(tmp_path / "a", workers=1, replica_id="tp-a", database_url=url, work_lease_s=lease).start()
+    b = Server(
+        tmp_path / "b",
+        workers=1,
+        replica_id="tp-b",
+        database_url=url,
+        work_lease_s=lease,
+        requeue_interrupted="true",
+    ).start()
+    try:
+        try:
+            made = httpx.post(a.url + "/jobs", json=SLOW, timeout=30).json()
+            _running(b, made["id"])
+        finally:
+            _crash(a)
+        killed = time.monotonic()
+        # B stays up: its supervisor finds A's row stale after the lease, and takes it up.
+        doc = poll(b.url + f"/jobs/{made['id']}", lambda d: d["reason"] is not None, 30)
+        found = time.monotonic() - killed
+        assert "stopped" in doc["reason"] and "heartbeat" in doc["reason"], doc
+        # Within the lease plus a heartbeat period (a third of it), and some slack for a busy machine.
+        assert found < lease + lease / 3 + 3, found
+        doc = poll(b.url + f"/jobs/{made['id']}", lambda d: d["status"] not in ("queued", "running"), 60)
+        assert doc["status"] == "solved", doc
+    finally:
+        a.stop()
+        b.stop()
