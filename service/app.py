@@ -10,6 +10,7 @@ parses, queues, stores and answers. One router per resource lives in
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -22,6 +23,7 @@ from trailerplan.service.deps import Runtime, require_api_key
 from trailerplan.service.errors import install_handlers
 from trailerplan.service.guards import guard_writes
 from trailerplan.service.middleware import AccessLog, BodyLimit, SecurityHeaders
+from trailerplan.service.recovery import recover, requeue
 from trailerplan.service.routes import (
     audits,
     batches,
@@ -48,11 +50,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         runtime = Runtime(settings)
+        runtime.loop = asyncio.get_running_loop()
         app.state.runtime = runtime
         try:
+            await recover(runtime)
+            if settings.requeue_interrupted:
+                runtime.supervisor.requeue = lambda: requeue(runtime)
+            runtime.supervisor.start()
             yield
         finally:
-            runtime.close()
+            await runtime.aclose()
 
     hide_docs = settings.api_key is not None and settings.docs_require_key
     app = FastAPI(

@@ -22,6 +22,7 @@ import typing
 import uuid
 from typing import Any
 
+import sqlalchemy as sa
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -49,6 +50,7 @@ __all__ = [
     "CrossSite",
     "QueueFull",
     "ReadOnly",
+    "ShuttingDown",
     "Unauthorized",
     "UnsupportedMediaType",
     "error_body",
@@ -63,6 +65,10 @@ log = logging.getLogger("trailerplan.service")
 
 class QueueFull(RuntimeError):
     """Every planning slot is taken; the client should retry later."""
+
+
+class ShuttingDown(RuntimeError):
+    """The server's shutdown cut this request's work short (503 with ``Retry-After``: ask another replica)."""
 
 
 class Conflict(RuntimeError):
@@ -267,6 +273,10 @@ def install_handlers(app: FastAPI) -> None:
     async def _full(request: Request, exc: QueueFull) -> JSONResponse:
         return answer(request, 503, str(exc), headers={"Retry-After": "2"})
 
+    @app.exception_handler(ShuttingDown)
+    async def _stopping(request: Request, exc: ShuttingDown) -> JSONResponse:
+        return answer(request, 503, str(exc), headers={"Retry-After": "1", "Connection": "close"})
+
     @app.exception_handler(BrokerUnreachable)
     async def _broker(request: Request, exc: BrokerUnreachable) -> JSONResponse:
         return answer(request, 503, str(exc), headers={"Retry-After": "5"})
@@ -293,6 +303,18 @@ def install_handlers(app: FastAPI) -> None:
         given = exc.strerror if isinstance(exc, StorageFull) else None
         return answer(request, 507, given or "the server's disk is full; nothing was stored")
 
+    async def _database(request: Request, exc: Exception) -> JSONResponse:
+        # A database that cannot be reached (PostgreSQL restarting, a network cut) or is busy past
+        # the timeout (SQLite locked by another process) is the server's trouble, and passes.
+        if is_disk_full(exc) or not isinstance(exc, sa.exc.OperationalError):
+            return await _disk(request, exc)
+        orig = type(exc.orig).__name__ if exc.orig is not None else type(exc).__name__
+        log.warning("request %s: the database is unavailable (%s)", request_id(request), orig)
+        return answer(
+            request, 503, "the database is unavailable or busy; retry", headers={"Retry-After": "1"}
+        )
+
     # An OSError's text may carry a server path: only a full disk gets an answer of its own.
     app.add_exception_handler(OSError, _disk)
     app.add_exception_handler(sqlite3.Error, _disk)
+    app.add_exception_handler(sa.exc.DBAPIError, _database)

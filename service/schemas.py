@@ -433,24 +433,30 @@ class JobOut(BaseModel):
     """An async planning job."""
 
     id: str
-    status: Literal["queued", "running", "solved", "no_path", "error", "cancelled"]
+    status: Literal["queued", "running", "solved", "no_path", "error", "cancelled", "interrupted"]
     created: float = Field(description="when it was posted (Unix time, s)")
     elapsed_s: float = Field(description="since it was posted, to now or to its end (s)")
     progress: JobProgressOut
     plan_id: str | None = Field(None, description="the stored plan, once solved or no_path")
     plan_url: str | None = None
     error: dict[str, Any] | None = Field(None, description="for status error: field and message")
+    reason: str | None = Field(
+        None, description="why it was interrupted (the server stopped; kept when it runs again)"
+    )
 
 
 class BatchOut(BaseModel):
     """A fleet batch run by the server; ``summary`` grows as missions finish."""
 
     id: str
-    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    status: Literal["queued", "running", "done", "failed", "cancelled", "interrupted"]
     created: float
     missions: int
     done: int
     error: str | None = None
+    reason: str | None = Field(
+        None, description="why it was interrupted (the server stopped; kept when it runs again)"
+    )
     summary: dict[str, Any] | None = Field(
         None, description="the summary trailerplan batch writes (summary.json), as far as it has got"
     )
@@ -509,11 +515,14 @@ class AuditOut(BaseModel):
     """A route audit run by the server; ``summary`` comes when it is done."""
 
     id: str
-    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    status: Literal["queued", "running", "done", "failed", "cancelled", "interrupted"]
     created: float
     moves: int = Field(description="edges and turns to check")
     done: int = Field(description="moves checked so far")
     error: str | None = None
+    reason: str | None = Field(
+        None, description="why it was interrupted (the server stopped; kept when it runs again)"
+    )
     summary: dict[str, Any] | None = Field(
         None, description="the summary trailerplan audit prints (audit.json's summary), once done"
     )

@@ -5,10 +5,11 @@ from __future__ import annotations
 import ipaddress
 import os
 import re
+import socket
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from trailerplan.fleet.admission import Admission
@@ -34,7 +35,19 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Path("data")
-    database_url: str = Field("", description="sqlite:///PATH; default: sqlite under data_dir")
+    database_url: str = Field(
+        "",
+        max_length=2000,
+        description="sqlite:///PATH or postgresql://USER:PASSWORD@HOST[:PORT]/DB (replicas share one); "
+        "default: sqlite under data_dir",
+    )
+    replica_id: str = Field(
+        "",
+        max_length=200,
+        pattern=r"^[A-Za-z0-9_.:@-]*$",
+        description="this server's name among replicas, owner of the work it runs "
+        "(default: HOSTNAME:PORT, the same again after a restart)",
+    )
     workers: int = Field(default_factory=lambda: max(1, os.cpu_count() or 1), ge=1, le=64)
     queue_size: int = Field(
         16, ge=1, le=100_000, description="plans, jobs and batch missions waiting or running before 503"
@@ -128,6 +141,25 @@ class Settings(BaseSettings):
     mqtt_reconnect_max_s: int = Field(
         10, ge=1, le=300, description="longest wait between two reconnects to the broker (s)"
     )
+    work_lease_s: float = Field(
+        15.0,
+        ge=1,
+        le=3600,
+        description="a replica heartbeats its jobs and batches every third of this; work whose heartbeat "
+        "is older is a dead replica's, and is marked interrupted (s)",
+    )
+    requeue_interrupted: bool = Field(
+        False,
+        description="on start-up (and when a dead replica's work is found) run interrupted jobs, batches "
+        "and audits again: a job plans again from its request, a batch resumes from its folder",
+    )
+    shutdown_grace_s: float = Field(
+        30.0,
+        ge=0,
+        le=3600,
+        description="on SIGTERM, how long running plans, jobs and batches may go on before they are "
+        "cancelled (and jobs and batches marked interrupted) and the server exits (s)",
+    )
     vehicle_persist_s: float = Field(
         1.0, ge=0, le=3600, description="a vehicle's state is stored at most this often (s); orders always"
     )
@@ -202,12 +234,26 @@ class Settings(BaseSettings):
             max_missions=self.max_batch_missions,
         )
 
-    def sqlite_path(self) -> Path:
-        """The SQLite file the database URL names."""
-        url = self.database_url or f"sqlite:///{self.data_dir / 'trailerplan.db'}"
-        if not url.startswith("sqlite:///"):
-            raise ValueError(f"only sqlite:/// database URLs are supported, got {url!r}")
-        return Path(url[len("sqlite:///") :])
+    @field_validator("database_url")
+    @classmethod
+    def _database_url(cls, v: str) -> str:
+        # A wrong URL fails at start-up with one line, not at the first request.
+        if v:
+            from trailerplan.service.storage import database_url
+
+            database_url(v)
+        return v
+
+    @model_validator(mode="after")
+    def _default_replica(self) -> Settings:
+        # Stable across restarts of one server, so that its restart finds the work it owned.
+        if not self.replica_id:
+            self.replica_id = f"{socket.gethostname()}:{self.port}"[:200]
+        return self
+
+    def database(self) -> str:
+        """The database URL: ``database_url``, or the SQLite file ``trailerplan.db`` in ``data_dir``."""
+        return self.database_url or f"sqlite:///{self.data_dir / 'trailerplan.db'}"
 
 
 def is_loopback(host: str) -> bool:

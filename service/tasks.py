@@ -1,7 +1,7 @@
 """Work the server runs in the background: async planning jobs, fleet batches, audits, matrices.
 
 A job is one ``POST /plan`` body run without holding the request open; its
-progress comes from the worker through a manager dict. A batch is a fleet
+progress comes from the worker through its :class:`~trailerplan.service.pool.Control`. A batch is a fleet
 document run mission by mission through the same pool, written to
 ``data_dir/batches/ID/`` in the layout ``trailerplan batch`` writes, with the
 same summary after every mission. Both are kept in memory (a restart forgets
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -20,11 +19,24 @@ from pathlib import Path
 from typing import Any
 
 from trailerplan.fleet.jobs import PlanJob
-from trailerplan.service.storage import NotFound
+from trailerplan.service.pool import Control
+from trailerplan.service.storage import FINAL, NotFound, WorkRow
 
-__all__ = ["AuditTask", "BatchTask", "MatrixTask", "PlanTask", "TaskRegistry"]
-
-FINAL = frozenset({"solved", "no_path", "error", "cancelled"})
+# FINAL: the statuses after which work runs no more (one definition, in storage.py).
+__all__ = [
+    "FINAL",
+    "AuditTask",
+    "BatchTask",
+    "MatrixTask",
+    "PlanTask",
+    "TaskRegistry",
+    "audit_row_view",
+    "audit_view",
+    "batch_row_view",
+    "batch_view",
+    "job_row_view",
+    "job_view",
+]
 
 
 @dataclass(eq=False)
@@ -33,38 +45,74 @@ class PlanTask:
 
     id: str
     job: PlanJob
-    cancel: Any
-    progress: Any
+    cancel: Control
     created: float = field(default_factory=time.time)
     status: str = "queued"
     plan_id: str | None = None
     error: dict[str, Any] | None = None
+    reason: str | None = None
     finished: float | None = None
     task: asyncio.Task | None = None
 
     def view(self) -> dict[str, Any]:
         """The job as ``GET /jobs/{id}`` shows it."""
-        box = dict(self.progress) if self.progress is not None else {}
+        box = self.cancel.progress
         status = self.status
         if status == "queued" and box:
             status = "running"  # the worker has picked it up
-        end = self.finished or time.time()
-        return {
-            "id": self.id,
-            "status": status,
-            "created": self.created,
-            "elapsed_s": round(end - self.created, 3),
-            "progress": {
-                "stage": box.get("stage"),
-                "planning_s": box.get("elapsed_s"),
-                "motions_tried": box.get("motions_tried"),
-                "best_length_m": box.get("best_length_m"),
-                "lower_bound_m": box.get("lower_bound_m"),
-            },
-            "plan_id": self.plan_id,
-            "plan_url": f"/plans/{self.plan_id}" if self.plan_id else None,
-            "error": self.error,
-        }
+        return job_view(
+            self.id, status, self.created, self.finished, box, self.plan_id, self.error, self.reason
+        )
+
+    def result(self) -> dict[str, Any]:
+        """What the job's row keeps of its end."""
+        return {"plan_id": self.plan_id, "error": self.error}
+
+
+def job_view(
+    ident: str,
+    status: str,
+    created: float,
+    finished: float | None,
+    box: dict[str, Any],
+    plan_id: str | None,
+    error: dict[str, Any] | None,
+    reason: str | None,
+) -> dict[str, Any]:
+    """A job as ``GET /jobs/{id}`` shows it, from what runs here or from its row."""
+    end = finished or time.time()
+    return {
+        "id": ident,
+        "status": status,
+        "created": created,
+        "elapsed_s": round(max(0.0, end - created), 3),
+        "progress": {
+            "stage": box.get("stage"),
+            "planning_s": box.get("elapsed_s"),
+            "motions_tried": box.get("motions_tried"),
+            "best_length_m": box.get("best_length_m"),
+            "lower_bound_m": box.get("lower_bound_m"),
+        },
+        "plan_id": plan_id,
+        "plan_url": f"/plans/{plan_id}" if plan_id else None,
+        "error": error,
+        "reason": reason,
+    }
+
+
+def job_row_view(row: WorkRow) -> dict[str, Any]:
+    """A job as its row in the store says (it runs on another replica, or ran before a restart)."""
+    r = row.result
+    return job_view(
+        row.id,
+        row.status,
+        row.created,
+        row.finished,
+        row.progress,
+        r.get("plan_id"),
+        r.get("error"),
+        row.reason,
+    )
 
 
 @dataclass(eq=False)
@@ -78,6 +126,7 @@ class FolderTask:
     status: str = "queued"
     done: int = 0
     error: str | None = None
+    reason: str | None = None
     finished: float | None = None
     task: asyncio.Task | None = None
 
@@ -87,29 +136,61 @@ class BatchTask(FolderTask):
     """One fleet batch run by the server.
 
     Attributes:
-        stop: Set when the batch is cancelled: no further mission starts.
-        cancel: A manager event every running mission's worker watches (set with ``stop``).
+        cancel: Set when the batch is cancelled (by the client, or the shutdown's cut):
+            no further mission starts, and every running mission's worker stops.
     """
 
-    cancel: Any = None
-    stop: threading.Event = field(default_factory=threading.Event)
+    cancel: Control = field(default_factory=Control)
 
     def summary(self) -> dict[str, Any] | None:
         """The latest summary written, if any."""
-        path = self.folder / "summary.json"
-        return json.loads(path.read_text()) if path.exists() else None
+        return _batch_summary(self.folder)
 
     def view(self) -> dict[str, Any]:
         """The batch as ``GET /batches/{id}`` shows it."""
-        return {
-            "id": self.id,
-            "status": self.status,
-            "created": self.created,
-            "missions": self.total,
-            "done": self.done,
-            "error": self.error,
-            "summary": self.summary(),
-        }
+        return batch_view(
+            self.id, self.folder, self.status, self.created, self.total, self.done, self.error, self.reason
+        )
+
+
+def _batch_summary(folder: Path) -> dict[str, Any] | None:
+    path = folder / "summary.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def batch_view(
+    ident: str,
+    folder: Path,
+    status: str,
+    created: float,
+    total: int,
+    done: int,
+    error: str | None,
+    reason: str | None,
+) -> dict[str, Any]:
+    """A batch as ``GET /batches/{id}`` shows it, from what runs here or from its row."""
+    summary = _batch_summary(folder)
+    if summary is not None:
+        # Missions kept from before a restart count as done too: the summary knows them.
+        done = max(done, total - int(summary.get("counts", {}).get("pending", 0)))
+    return {
+        "id": ident,
+        "status": status,
+        "created": created,
+        "missions": total,
+        "done": done,
+        "error": error,
+        "reason": reason,
+        "summary": summary,
+    }
+
+
+def batch_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
+    """A batch as its row says (on another replica, or before a restart); its files are in ``folder``."""
+    total = int(row.progress.get("missions", len(row.request.get("missions", []))))
+    done = int(row.progress.get("done", 0))
+    status = _failed(row.status)
+    return batch_view(row.id, folder, status, row.created, total, done, row.result.get("error"), row.reason)
 
 
 @dataclass(eq=False)
@@ -118,30 +199,62 @@ class AuditTask(FolderTask):
 
     def summary(self) -> dict[str, Any] | None:
         """The audit's summary, once it is written."""
-        path = self.folder / "audit.json"
-        return json.loads(path.read_text())["summary"] if self.status == "done" and path.exists() else None
+        return _audit_summary(self.folder, self.status)
 
     def view(self) -> dict[str, Any]:
         """The audit as ``GET /audits/{id}`` shows it."""
-        done = self.status == "done"
-        results = (
-            {
-                name: f"/audits/{self.id}/{name}"
-                for name in ("audit.json", "audit.csv", "audit.geojson", "report.html")
-            }
-            if done
-            else None
+        return audit_view(
+            self.id, self.folder, self.status, self.created, self.total, self.done, self.error, self.reason
         )
-        return {
-            "id": self.id,
-            "status": self.status,
-            "created": self.created,
-            "moves": self.total,
-            "done": self.done,
-            "error": self.error,
-            "summary": self.summary(),
-            "results": results,
+
+
+def _audit_summary(folder: Path, status: str) -> dict[str, Any] | None:
+    path = folder / "audit.json"
+    return json.loads(path.read_text())["summary"] if status == "done" and path.exists() else None
+
+
+def audit_view(
+    ident: str,
+    folder: Path,
+    status: str,
+    created: float,
+    total: int,
+    done: int,
+    error: str | None,
+    reason: str | None,
+) -> dict[str, Any]:
+    """An audit as ``GET /audits/{id}`` shows it, from what runs here or from its row."""
+    results = (
+        {
+            name: f"/audits/{ident}/{name}"
+            for name in ("audit.json", "audit.csv", "audit.geojson", "report.html")
         }
+        if status == "done"
+        else None
+    )
+    return {
+        "id": ident,
+        "status": status,
+        "created": created,
+        "moves": total,
+        "done": done,
+        "error": error,
+        "reason": reason,
+        "summary": _audit_summary(folder, status),
+        "results": results,
+    }
+
+
+def audit_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
+    """An audit as its row says; its files are in ``folder``."""
+    total, done = int(row.progress.get("moves", 0)), int(row.progress.get("done", 0))
+    status = _failed(row.status)
+    return audit_view(row.id, folder, status, row.created, total, done, row.result.get("error"), row.reason)
+
+
+def _failed(status: str) -> str:
+    # A batch's or an audit's ``failed`` is the store's ``error`` (durable.finish).
+    return "failed" if status == "error" else status
 
 
 @dataclass(eq=False)
@@ -256,6 +369,12 @@ class TaskRegistry:
         done = sorted((t for t in table.values() if t.finished is not None), key=lambda t: t.finished)
         for t in done[: len(table) - self.capacity + 1]:
             del table[t.id]
+
+    def running(self) -> set[asyncio.Task]:
+        """The asyncio tasks of every job, batch, audit and matrix not ended yet."""
+        tables: list[dict[str, Any]] = [self.jobs, self.batches, self.audits, self.matrices]
+        tasks = (t.task for table in tables for t in table.values())
+        return {t for t in tasks if t is not None and not t.done()}
 
     def cancel_all(self) -> None:
         """Cancel every running job, batch, audit and matrix (at shutdown)."""

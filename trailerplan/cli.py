@@ -384,10 +384,94 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if result.solved else 1
 
 
-def _cmd_serve(args: argparse.Namespace) -> int:
-    import logging
+def _service_settings(overrides: dict[str, Any]) -> Any:
+    """The service's settings from the environment and these flags; a bad one is exit 2, named."""
+    from pydantic import ValidationError
 
     from trailerplan.service.settings import Settings
+
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        name = ".".join(str(p) for p in first.get("loc", ())) or "settings"
+        message = str(first.get("msg", "invalid"))
+        raise InvalidRequestError(message, field=f"TRAILERPLAN_{name.upper()}") from None
+
+
+def _store_of(settings: Any) -> Any:
+    """Open (and migrate) the settings' store; one that cannot be opened is exit 2, named, not a traceback."""
+    import sqlalchemy as sa
+
+    from trailerplan.service.storage import Store
+
+    field = "TRAILERPLAN_DATABASE_URL" if settings.database_url else "--data-dir"
+    try:
+        return Store(settings.database(), data_dir=settings.data_dir)
+    except sa.exc.DBAPIError as exc:
+        # The driver's first line (host and port, never the password); the rest is a hint text.
+        said = str(exc.orig).splitlines()[0] if exc.orig is not None else type(exc).__name__
+        raise InvalidRequestError(f"the database cannot be opened: {said}", field=field) from None
+    except OSError as exc:
+        raise InvalidRequestError(f"the database cannot be opened: {exc.strerror}", field=field) from None
+
+
+def _open_store(args: argparse.Namespace) -> Any:
+    """The store ``serve`` would open with the same environment and ``--data-dir``/``--database-url``."""
+    overrides = {
+        k: v for k, v in (("data_dir", args.data_dir), ("database_url", args.database_url)) if v is not None
+    }
+    return _store_of(_service_settings(overrides))
+
+
+def _cmd_db_export(args: argparse.Namespace) -> int:
+    from trailerplan.service.backup import export_store
+
+    out = Path(args.file)
+    # Written beside and renamed: a failed export never leaves half a backup under the name.
+    part = out.with_name(out.name + ".part")
+    store = _open_store(args)
+    try:
+        try:
+            f = part.open("w", encoding="utf-8")
+        except OSError as exc:
+            raise InvalidRequestError(
+                f"cannot be written ({exc.strerror})", field="FILE", source=str(out)
+            ) from None
+        with f:
+            counts = export_store(store, f)
+        part.replace(out)
+    finally:
+        store.close()
+        part.unlink(missing_ok=True)
+    sys.stdout.write(json.dumps({"file": str(out), "rows": counts}) + "\n")
+    return 0
+
+
+def _cmd_db_import(args: argparse.Namespace) -> int:
+    from trailerplan.service.backup import import_store, read_lines
+
+    try:
+        f = open(args.file, encoding="utf-8")  # noqa: SIM115 - closed below, after the store
+    except OSError as exc:
+        raise InvalidRequestError(
+            f"cannot be read ({exc.strerror})", field="FILE", source=args.file
+        ) from None
+    store = _open_store(args)
+    try:
+        with f:
+            counts = import_store(store, read_lines(f), source=args.file)
+    except UnicodeDecodeError:
+        raise InvalidRequestError("is not UTF-8 text", source=args.file) from None
+    finally:
+        store.close()
+    rows = {name: {"added": a, "kept": k} for name, (a, k) in counts.items()}
+    sys.stdout.write(json.dumps({"file": args.file, "rows": rows}) + "\n")
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import logging
 
     overrides: dict[str, Any] = {
         k: v
@@ -395,30 +479,67 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             ("host", args.host),
             ("port", args.port),
             ("data_dir", args.data_dir),
+            ("database_url", args.database_url),
             ("workers", args.workers),
             ("allow_unauthenticated", True if args.insecure_no_key else None),
         )
         if v is not None
     }
-    from pydantic import ValidationError
-
-    try:
-        settings = Settings(**overrides)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        name = ".".join(str(p) for p in first.get("loc", ())) or "settings"
-        message = str(first.get("msg", "invalid"))
-        raise InvalidRequestError(message, field=f"TRAILERPLAN_{name.upper()}") from None
+    settings = _service_settings(overrides)
     # Before anything starts: without a key, any web page could write here.
     exposure = settings.unprotected_exposure()
     if exposure is not None:
         raise InvalidRequestError(exposure, field="--host")
+    # A database that cannot be opened is one line, and its migrations run here, not inside the
+    # server's start-up (where a failure is a traceback).
+    _store_of(settings).close()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    return _serve(settings)
+
+
+# Past the grace period, how long uvicorn waits for the cut plans' answers before it drops
+# their connections (s): a cancelled plan's worker lets go within about 50 ms.
+_ANSWER_S = 5
+
+
+def _serve(settings: Any) -> int:
+    """Serve until SIGTERM or Ctrl-C, then drain: the exit code (0 after a drained stop).
+
+    On the signal uvicorn closes the listening socket (a new connection is
+    refused, and a load balancer tries another replica), closes idle
+    connections, and waits for the requests it has. The runtime gives them, and
+    the jobs and batches running, ``shutdown_grace_s``; what still runs then is
+    cancelled (a plan held open answers 503 with ``Retry-After``, a job or batch
+    ends ``interrupted``), then the workers stop and the process exits.
+    """
+    import math
+    import signal
+
     import uvicorn
 
     from trailerplan.service.app import create_app
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    app = create_app(settings)
+
+    class _Server(uvicorn.Server):
+        def handle_exit(self, sig: int, frame: Any) -> None:
+            # Called by the signal; the drain itself runs on the event loop.
+            runtime = getattr(app.state, "runtime", None)
+            if runtime is not None:
+                runtime.request_drain()
+            super().handle_exit(sig, frame)
+
+    config = uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level="info",
+        timeout_graceful_shutdown=math.ceil(settings.shutdown_grace_s) + _ANSWER_S,
+    )
+    # Uvicorn raises the signal again once it has shut down, to the handler found before it:
+    # SIGTERM's default would end a cleanly drained server with -15 instead of 0.
+    signal.signal(signal.SIGTERM, lambda *_: None)
+    _Server(config).run()
     return 0
 
 
@@ -844,7 +965,12 @@ def _build_parser() -> argparse.ArgumentParser:
         "(TRAILERPLAN_API_KEY) or --insecure-no-key",
     )
     p.add_argument("--port", type=int, help="default 8000 (env TRAILERPLAN_PORT)")
-    p.add_argument("--data-dir", help="where the SQLite file lives (default ./data)")
+    p.add_argument("--data-dir", help="where the SQLite file and batch folders live (default ./data)")
+    p.add_argument(
+        "--database-url",
+        help="sqlite:///PATH, or postgresql://USER:PASSWORD@HOST/DB for replicas sharing one store "
+        "(env TRAILERPLAN_DATABASE_URL; default: trailerplan.db in the data dir)",
+    )
     p.add_argument("--workers", type=int, help="planning worker processes (default: one per core)")
     p.add_argument(
         "--insecure-no-key",
@@ -853,6 +979,24 @@ def _build_parser() -> argparse.ArgumentParser:
         "could then write maps, trains and plans (env TRAILERPLAN_ALLOW_UNAUTHENTICATED=1)",
     )
     p.set_defaults(func=_cmd_serve)
+
+    db = command("db", "back up and restore the service's store (JSON lines)").add_subparsers(
+        dest="db_command", required=True, metavar="ACTION"
+    )
+    for name, help_, func in (
+        ("export", "write every row of the store to FILE (the service may be running)", _cmd_db_export),
+        ("import", "add FILE's rows to the store; rows already there (same id) are kept", _cmd_db_import),
+    ):
+        p = db.add_parser(name, help=help_, description=help_, formatter_class=_Formatter)
+        p.add_argument("file", metavar="FILE", help="the JSON-lines file")
+        p.add_argument(
+            "--data-dir", help="the SQLite store under this dir (default ./data, env TRAILERPLAN_DATA_DIR)"
+        )
+        p.add_argument(
+            "--database-url",
+            help="sqlite:///PATH or postgresql://... instead (env TRAILERPLAN_DATABASE_URL)",
+        )
+        p.set_defaults(func=func)
 
     maps = command("maps", "list, inspect and draw maps").add_subparsers(
         dest="maps_command", required=True, metavar="ACTION"
