@@ -125,6 +125,12 @@ def plan_to_dict(plan: Any) -> dict[str, Any]:
         doc["zone_limit_mps"] = [round(float(v), 4) if math.isfinite(v) else None for v in plan.zone_limit]
     if plan.reason:
         doc["reason"] = plan.reason
+    if plan.explanation is not None:
+        doc["explanation"] = plan.explanation.to_dict()
+    if plan.largest_feasible_clearance_m is not None:
+        doc["largest_feasible_clearance_m"] = plan.largest_feasible_clearance_m
+    if plan.narrowest is not None:
+        doc["narrowest"] = plan.narrowest.to_dict()
     return doc
 
 
@@ -140,7 +146,8 @@ def union_feature(doc: dict[str, Any]) -> dict[str, Any] | None:
 def plan_from_dict(doc: dict[str, Any]) -> Any:
     """Rebuild a :class:`trailerplan.planner.plan.Plan` from its JSON (for drawing a stored plan)."""
     from trailerplan.kinematics.train import train_from_mapping
-    from trailerplan.planner.plan import Plan
+    from trailerplan.planner.explain import Explanation
+    from trailerplan.planner.plan import Narrowest, Plan
 
     train = train_from_mapping(doc["inputs"]["train"])
     feats = doc["footprints"]["features"]
@@ -168,6 +175,9 @@ def plan_from_dict(doc: dict[str, Any]) -> Any:
             if doc.get("zone_limit_mps")
             else None
         ),
+        explanation=Explanation(**doc["explanation"]) if doc.get("explanation") else None,
+        largest_feasible_clearance_m=doc.get("largest_feasible_clearance_m"),
+        narrowest=Narrowest(**doc["narrowest"]) if doc.get("narrowest") else None,
     )
 
 

@@ -22,6 +22,16 @@ from trailerplan.kinematics.train import Train, train_to_mapping
 from trailerplan.maps.geometry import GeometryCache, build_geometry
 from trailerplan.maps.model import GridMap
 from trailerplan.planner.collision import CollisionWorld
+from trailerplan.planner.explain import (
+    DETOUR_RATIO,
+    Explanation,
+    compass,
+    lane_bound,
+    lane_entry,
+    lane_free,
+    lane_length,
+    nearest_obstacle,
+)
 from trailerplan.planner.heuristic import Field, HeuristicCache
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions, Start
@@ -29,7 +39,7 @@ from trailerplan.planner.search import GoalLane, search
 from trailerplan.planner.smooth import shortcut
 from trailerplan.planner.trajectory import Trajectory, drive, goal_reached
 
-__all__ = ["STAGES", "Plan", "PlanCaches", "Progress", "WorldCache", "plan", "warm_up"]
+__all__ = ["STAGES", "Narrowest", "Plan", "PlanCaches", "Progress", "WorldCache", "plan", "warm_up"]
 
 # The stages of a plan, as metrics["timings_s"] reports them (s): building or fetching the
 # collision world and checking the poses; the obstacle heuristic and the corridor; the first
@@ -114,6 +124,24 @@ class Progress:
     lower_bound_m: float | None = None
 
 
+@dataclass(frozen=True, slots=True)
+class Narrowest:
+    """The narrowest place of a path: where its train passes closest to the map, and how close.
+
+    Attributes:
+        x, y: The tractor's axle there (map frame, m).
+        clearance_m: The train's distance from the map there (m): the largest margin the path keeps.
+    """
+
+    x: float
+    y: float
+    clearance_m: float
+
+    def to_dict(self) -> dict[str, float]:
+        """The plan document's ``narrowest`` member."""
+        return {"x": round(self.x, 3), "y": round(self.y, 3), "clearance_m": round(self.clearance_m, 4)}
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Plan:
     """A planning result.
@@ -133,6 +161,12 @@ class Plan:
             ``kappa`` (K,) tractor curvature (1/m); empty if no path.
         zone_limit: (K,) the speed zones' limit at each sample (m/s, ``inf`` where no
             zone holds the train), or ``None`` where the map has no speed zone on the path.
+        explanation: Why the plan is over :data:`~trailerplan.planner.explain.DETOUR_RATIO`
+            times its lower bound, or why there is none (``None`` otherwise).
+        largest_feasible_clearance_m: When no path keeps the asked margin: the largest
+            smaller margin (of the asked one halved down to 0) with which a search found one,
+            or ``None`` if none was found in time.
+        narrowest: That path's narrowest place and the margin it allows.
     """
 
     status: str
@@ -150,6 +184,9 @@ class Plan:
     v: np.ndarray = field(default_factory=lambda: np.zeros(0))
     kappa: np.ndarray = field(default_factory=lambda: np.zeros(0))
     zone_limit: np.ndarray | None = None
+    explanation: Explanation | None = None
+    largest_feasible_clearance_m: float | None = None
+    narrowest: Narrowest | None = None
 
     @property
     def solved(self) -> bool:
@@ -312,34 +349,51 @@ def plan(
         if caches is not None:
             cache, heuristics = caches.geometry, caches.heuristics
         geometry = cache.get(grid_map) if cache is not None else build_geometry(grid_map)
-        world = (
-            caches.worlds.get(grid_map, geometry, train, options.clearance_m)
-            if caches is not None
-            else CollisionWorld(grid_map, geometry, train, options.clearance_m)
-        )
+        world = _world(caches, grid_map, geometry, train, options.clearance_m)
         model = MotionModel(world, options.collision_resolution)
         _check_in_reach(grid_map, start, goal)
         start_state = _start_state(start, train)
         _check_start_goal(world, start_state, goal)
         inputs = _inputs(grid_map, train, start, goal, options)
-    with clock.stage("heuristic"):
-        # One cache for the fields below: the map's distance transform is the costly part, built once.
-        heuristics = heuristics or HeuristicCache(2)
-        field = heuristics.get(grid_map, _inscribed(train, options), (goal.x, goal.y))
-        bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
-        reachable = math.isfinite(field.at(start.x, start.y))
-        cut_off = not reachable and _cut_off(heuristics, grid_map, _inscribed(train, options), start, goal)
-    if reachable:
-        model.field = field
-    elif cut_off:
+        blocked_lane = _blocked_lane(world, goal) if goal.straight_train and train.trailers else None
+    if blocked_lane is not None:
+        # No approach leaves the train straight there: answered at once, not after the time limit.
         return _no_path(
             train,
             inputs,
-            "the goal is out of reach: on the map eroded by the tractor's inscribed radius, no way "
-            "leads from the start to within the goal's tolerance",
+            blocked_lane.message,
             t0,
-            NoPathFound("out of reach", cause="unreachable", motions=0),
+            NoPathFound("kinematic", cause="kinematic", motions=0),
+            None,
+            blocked_lane,
+        )
+    with clock.stage("heuristic"):
+        # One cache for the fields below: the map's distance transform is the costly part, built once.
+        heuristics = heuristics or HeuristicCache(2)
+        radius = _inscribed(train, options)
+        field = heuristics.get(grid_map, radius, (goal.x, goal.y))
+        # The search steers by the geodesic bound; the plan reports the lane-aware one too.
+        bound = round(field.lower_bound(start.x, start.y, (goal.x, goal.y), goal.tolerance_xy), 4)
+        lane = _goal_lane(heuristics, grid_map, radius, train, start, goal, field)
+        lower = max(bound, lane.bound) if lane is not None else bound
+        reachable = math.isfinite(field.at(start.x, start.y))
+        cut_off = not reachable and _cut_off(heuristics, grid_map, radius, start, goal)
+    if reachable:
+        model.field = field
+    elif cut_off:
+        reason = (
+            "the goal is out of reach: on the map eroded by the tractor's inscribed radius, no way "
+            "leads from the start to within the goal's tolerance"
+        )
+        exc = NoPathFound("out of reach", cause="unreachable", motions=0)
+        return _fallback(
+            _Attempt(grid_map, geometry, train, start, goal, options, heuristics, caches, should_stop),
+            exc,
+            reason,
+            inputs,
+            t0,
             None,  # no path at all: no length bounds it
+            Explanation("unreachable", reason, goal.x, goal.y),
         )
     if options.geometric:
         search_fn: Callable[..., Any] = search
@@ -354,7 +408,7 @@ def plan(
             report = progress
 
             def poll() -> bool:
-                report(Progress("search", time.perf_counter() - t0, model.all_motions, None, bound))
+                report(Progress("search", time.perf_counter() - t0, model.all_motions, None, lower))
                 return should_stop()
 
         with clock.stage("heuristic"):
@@ -370,7 +424,15 @@ def plan(
             first = replace(options, corridor_bias=options.corridor_bias * FIRST_GUIDANCE)
             found = search_fn(model, start_state, goal, first, poll, **extra)
     except NoPathFound as exc:
-        return _no_path(train, inputs, str(exc), t0, exc, bound)
+        return _fallback(
+            _Attempt(grid_map, geometry, train, start, goal, options, heuristics, caches, should_stop),
+            exc,
+            str(exc),
+            inputs,
+            t0,
+            lower,
+            _search_failed(exc, goal, options, lane),
+        )
     anytime = _Anytime(
         model=model,
         lane=GoalLane(model, goal),
@@ -387,19 +449,26 @@ def plan(
         t0=t0,
         bound=bound,
         clock=clock,
+        reported=lower,
     )
     chosen, candidates, optimize_time = anytime.run(found)
     if chosen is None:
-        return _no_path(train, inputs, "the path failed its final whole-train check", t0, None, bound)
+        reason = "the path failed its final whole-train check"
+        return _no_path(
+            train, inputs, reason, t0, None, lower, Explanation("final_check", reason, goal.x, goal.y)
+        )
     trajectory, found = chosen
     with clock.stage("assemble"):
         plan_ = _assemble(world, trajectory, inputs, found.time_s, optimize_time, t0, model.all_motions)
     plan_.metrics["timings_s"] = clock.report()
-    plan_.metrics["lower_bound_m"] = bound
+    plan_.metrics["lower_bound_m"] = lower
     plan_.metrics["candidates"] = len(candidates)
     plan_.metrics["restarts"] = options.restarts
-    if bound > 0:
-        plan_.metrics["length_over_lower_bound"] = round(plan_.metrics["length_m"] / bound, 4)
+    if lower > 0:
+        plan_.metrics["length_over_lower_bound"] = round(plan_.metrics["length_m"] / lower, 4)
+        if plan_.metrics["length_m"] > DETOUR_RATIO * lower:
+            why = _detour(grid_map, train, goal, lane, field, start, plan_, lower)
+            return replace(plan_, explanation=why)
     return plan_
 
 
@@ -505,6 +574,7 @@ class _Anytime:
     t0: float
     bound: float
     clock: _Clock = field(default_factory=_Clock)
+    reported: float | None = None  # the bound progress reports (the lane-aware one)
 
     def run(self, found: Any) -> tuple[tuple[Trajectory, Any] | None, list[_Candidate], float]:
         """``(chosen, candidates, optimize_time)`` from the first search's result ``found``."""
@@ -558,7 +628,8 @@ class _Anytime:
 
     def _report(self, stage: str, now: float, best: float | None) -> None:
         if self.progress is not None:
-            self.progress(Progress(stage, now - self.t0, self.model.all_motions, best, self.bound))
+            bound = self.bound if self.reported is None else self.reported
+            self.progress(Progress(stage, now - self.t0, self.model.all_motions, best, bound))
 
     def restart(
         self, k: int, time_limit: float = RESTART_TIME_S, *, short: bool = False
@@ -716,6 +787,9 @@ def _no_path(
     t0: float,
     exc: NoPathFound | None = None,
     bound: float | None = None,
+    explanation: Explanation | None = None,
+    largest: float | None = None,
+    narrowest: Narrowest | None = None,
 ) -> Plan:
     metrics: dict[str, Any] = {"planning_time_s": round(time.perf_counter() - t0, 4)}
     if bound is not None:
@@ -733,6 +807,9 @@ def _no_path(
         metrics=metrics,
         inputs=inputs,
         reason=reason,
+        explanation=explanation,
+        largest_feasible_clearance_m=largest,
+        narrowest=narrowest,
     )
 
 
@@ -859,3 +936,273 @@ def _steepest(kappa: np.ndarray, s: np.ndarray) -> float:
     if not real.any():
         return 0.0
     return float(np.max(np.abs(np.diff(kappa))[real] / ds[real]))
+
+
+def _world(
+    caches: PlanCaches | None, grid_map: GridMap, geometry: Any, train: Train, clearance: float
+) -> CollisionWorld:
+    if caches is not None:
+        return caches.worlds.get(grid_map, geometry, train, clearance)
+    return CollisionWorld(grid_map, geometry, train, clearance)
+
+
+@dataclass(frozen=True, slots=True)
+class _Lane:
+    """A straight-train goal's lane: where the tractor enters it, its length and the bound through it (m)."""
+
+    entry: tuple[float, float]
+    length: float
+    bound: float
+
+
+def _goal_lane(
+    heuristics: HeuristicCache,
+    grid_map: GridMap,
+    radius: float,
+    train: Train,
+    start: Start,
+    goal: Goal,
+    field: Field,
+) -> _Lane | None:
+    """A straight train's goal lane, if the goal needs one and the axle fits all along it."""
+    length = lane_length(train)
+    if not goal.straight_train or length <= 0:
+        return None
+    entry = lane_entry(goal.x, goal.y, goal.yaw, length)
+    if not lane_free(field, (goal.x, goal.y), entry):
+        return None
+    to_entry = heuristics.get(grid_map, radius, entry)
+    bound = lane_bound(to_entry, (start.x, start.y), entry, length, goal.tolerance_xy)
+    return _Lane(entry, length, round(bound, 4))
+
+
+def _lane_words(goal: Goal, lane: _Lane) -> str:
+    heading = compass(goal.yaw)
+    behind = compass(goal.yaw + math.pi)
+    return (
+        f"the goal needs {lane.length:.1f} m of straight lane heading {goal.yaw:.2f} rad ({heading}) "
+        f"behind it; its entry at ({lane.entry[0]:.1f}, {lane.entry[1]:.1f}) can be entered only "
+        f"heading {heading}, from the {behind}"
+    )
+
+
+def _detour(
+    grid_map: GridMap,
+    train: Train,
+    goal: Goal,
+    lane: _Lane | None,
+    field: Field,
+    start: Start,
+    result: Plan,
+    lower: float,
+) -> Explanation:
+    """Why a solved plan is over DETOUR_RATIO times its bound: the goal's lane, or a turn too tight."""
+    ratio = result.metrics["length_m"] / lower
+    tractor = result.poses[:, 0, :2]
+    if lane is not None:
+        near = nearest_obstacle(grid_map, *lane.entry)
+        by = f", by {near!r}" if near else ""
+        return Explanation(
+            "goal_lane",
+            f"{_lane_words(goal, lane)}, so the train loops to enter it{by} ({ratio:.2f}x the lower bound)",
+            lane.entry[0],
+            lane.entry[1],
+        )
+    # Where the path strays farthest from the shortest way round the obstacles: the place a
+    # train too long for the short way's turn leaves it.
+    way = field.corridor(start.x, start.y)
+    if len(way):
+        gap = np.min(
+            np.hypot(tractor[:, None, 0] - way[None, :, 0], tractor[:, None, 1] - way[None, :, 1]), axis=1
+        )
+        x, y = (float(v) for v in tractor[int(np.argmax(gap))])
+    else:
+        x, y = goal.x, goal.y
+    near = nearest_obstacle(grid_map, x, y)
+    what = f" by {near!r}" if near else ""
+    return Explanation(
+        "detour",
+        f"the path is {ratio:.2f}x the lower bound: the shortest way round the obstacles has a turn{what} "
+        f"too tight for the {train.length:.1f} m train, which goes another way, farthest from it at "
+        f"({x:.1f}, {y:.1f})",
+        x,
+        y,
+    )
+
+
+def _search_failed(exc: NoPathFound, goal: Goal, options: PlanOptions, lane: _Lane | None) -> Explanation:
+    """Why the search found nothing: cancelled, or the time limit (with the goal's lane, if it has one)."""
+    if exc.cause == "cancelled":
+        return Explanation("cancelled", "the plan was cancelled before a path was found", goal.x, goal.y)
+    closest = (
+        f"; the tractor came within {exc.closest_m:.2f} m of the goal" if exc.closest_m is not None else ""
+    )
+    if lane is not None:
+        return Explanation(
+            "goal_lane",
+            f"{_lane_words(goal, lane)}; no way into it was found within {options.time_limit:g} s{closest}",
+            lane.entry[0],
+            lane.entry[1],
+        )
+    return Explanation(
+        "time_limit", f"no path was found within {options.time_limit:g} s{closest}", goal.x, goal.y
+    )
+
+
+def _blocked_lane(world: CollisionWorld, goal: Goal) -> Explanation | None:
+    """Why no approach can leave the train straight at the goal, if none can.
+
+    A straight train has driven in: its last trailer's axle moves only along its
+    heading, so it came from behind, and a train turns no tighter than its
+    planning radius, so the last turn ended at least that far back. If for every
+    pose within the goal's tolerances (the tractor on the goal, ahead, behind and
+    to each side of it, the heading turned either way) the straight train set
+    back by the planning radius hits the map, no forward drive reaches the goal,
+    and the search need not run its time limit to find that out.
+    """
+    train = world.train
+    tol, turn, room = goal.tolerance_xy, goal.tolerance_yaw, train.planning_radius
+    u = np.array([math.cos(goal.yaw), math.sin(goal.yaw)])
+    n = np.array([-u[1], u[0]])
+    poses = []
+    for along, side in ((0.0, 0.0), (tol, 0.0), (-tol, 0.0), (0.0, tol), (0.0, -tol)):
+        for dyaw in (0.0, -turn, turn):
+            yaw = goal.yaw + dyaw
+            at = np.array([goal.x, goal.y]) + along * u + side * n
+            back = at - room * np.array([math.cos(yaw), math.sin(yaw)])
+            poses.append(_pose(np.array([back[0], back[1], yaw] + [yaw] * len(train.trailers)), train))
+    stack = np.stack(poses)
+    if not world.map_hits(stack).any(axis=1).all():
+        return None
+    from trailerplan.planner.diagnose import describe_map_hit
+
+    back_pose = stack[0]  # the goal pose itself, set back
+    vehicle = world.first_bad_vehicle(back_pose)
+    name = "the tractor" if vehicle == 0 else f"trailer {vehicle}"
+    what = describe_map_hit(world.map, train, back_pose, vehicle, world.clearance, say_bounds=False)
+    x, y = (float(v) for v in back_pose[vehicle, :2])
+    return Explanation(
+        "kinematic",
+        f"no forward approach leaves the train straight at the goal: it must drive in straight for at "
+        f"least its turning radius ({room:.2f} m), but set back that far {name} {what} (margin "
+        f"{world.clearance:g} m), from every pose within the goal's tolerances",
+        x,
+        y,
+    )
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Attempt:
+    """What a search at a smaller margin needs of the plan that failed."""
+
+    grid_map: GridMap
+    geometry: Any
+    train: Train
+    start: Start
+    goal: Goal
+    options: PlanOptions
+    heuristics: HeuristicCache
+    caches: PlanCaches | None
+    should_stop: Callable[[], bool]
+
+
+# The share of a plan's time limit the searches at smaller margins may take after it failed.
+FALLBACK_SHARE = 0.5
+# Margins below this (m) are not tried apart from 0: the next halving would be it.
+SMALLEST_MARGIN_M = 0.01
+
+
+def _margins(asked: float) -> list[float]:
+    """The margins to try after ``asked`` failed: halved down to :data:`SMALLEST_MARGIN_M`, then 0.
+
+    >>> _margins(0.1)
+    [0.05, 0.025, 0.0125, 0.0]
+    """
+    out = []
+    m = asked / 2
+    while m >= SMALLEST_MARGIN_M:
+        out.append(round(m, 4))
+        m /= 2
+    return [*out, 0.0] if asked > 0 else []
+
+
+def _fallback(
+    attempt: _Attempt,
+    exc: NoPathFound,
+    reason: str,
+    inputs: dict,
+    t0: float,
+    bound: float | None,
+    explanation: Explanation,
+) -> Plan:
+    """The no-path answer, with the largest smaller margin a search finds a path with.
+
+    Tried only after the asked margin failed, largest first, the first found wins;
+    the tries share :data:`FALLBACK_SHARE` of the plan's time limit, so a hopeless
+    plan answers within about 1.5 times its limit. A cancelled plan tries nothing.
+    """
+    train, options = attempt.train, attempt.options
+    if exc.cause not in ("time_limit", "search_failed", "unreachable") or attempt.should_stop():
+        return _no_path(train, inputs, reason, t0, exc, bound, explanation)
+    deadline = time.perf_counter() + FALLBACK_SHARE * options.time_limit
+    for margin in _margins(options.clearance_m):
+        left = deadline - time.perf_counter()
+        if left <= 0 or attempt.should_stop():
+            break
+        found = _try_margin(attempt, margin, left)
+        if found is None:
+            continue
+        narrowest = found
+        explanation = Explanation(
+            "clearance",
+            f"no path keeps {options.clearance_m:g} m from every obstacle; one keeps {margin:g} m "
+            f"(clearance_m {margin:g}); its narrowest place is at ({narrowest.x:.1f}, {narrowest.y:.1f}), "
+            f"{narrowest.clearance_m:.3f} m from the map",
+            narrowest.x,
+            narrowest.y,
+        )
+        return _no_path(train, inputs, reason, t0, exc, bound, explanation, margin, narrowest)
+    return _no_path(train, inputs, reason, t0, exc, bound, explanation)
+
+
+def _try_margin(attempt: _Attempt, margin: float, budget: float) -> Narrowest | None:
+    """A first search at ``margin`` within ``budget`` s: the narrowest place of its path, or ``None``."""
+    grid_map, train, start, goal = attempt.grid_map, attempt.train, attempt.start, attempt.goal
+    options = replace(attempt.options, clearance_m=margin, time_limit=budget)
+    world = _world(attempt.caches, grid_map, attempt.geometry, train, margin)
+    model = MotionModel(world, options.collision_resolution)
+    start_state = _start_state(start, train)
+    radius = _inscribed(train, options)
+    field = attempt.heuristics.get(grid_map, radius, (goal.x, goal.y))
+    if not math.isfinite(field.at(start.x, start.y)):
+        return None
+    model.field = field
+    if options.geometric:
+        search_fn: Callable[..., Any] = search
+        extra = {"corridor": _corridor(attempt.heuristics, grid_map, train, options, start, goal, field)}
+    else:
+        from trailerplan.planner.baseline import control_search
+
+        search_fn, extra = control_search, {}
+    model.warm_up(start_state)
+    first = replace(options, corridor_bias=options.corridor_bias * FIRST_GUIDANCE)
+    try:
+        found = search_fn(model, start_state, goal, first, attempt.should_stop, **extra)
+    except NoPathFound:
+        return None
+    poses, _, ok = _final(
+        model,
+        GoalLane(model, goal),
+        list(found.waypoints[:-1] if found.straight_last else found.waypoints),
+        found.waypoints[-1] if found.straight_last else None,
+        start_state,
+        found,
+    )
+    if not ok:
+        return None
+    # Measured against the bare map: the margin this path allows where it is narrowest.
+    bare = _world(attempt.caches, grid_map, attempt.geometry, train, 0.0)
+    gaps = bare.clearance_of(poses[::4])
+    k = int(np.argmin(gaps))
+    x, y = (float(v) for v in poses[::4][k, 0, :2])
+    return Narrowest(x, y, float(gaps[k]))

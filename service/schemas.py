@@ -307,6 +307,25 @@ class FeatureCollectionOut(BaseModel):
     features: list[dict[str, Any]]
 
 
+class ExplanationOut(BaseModel):
+    """Why a plan is over 1.5x its lower bound, or why there is none, and where."""
+
+    kind: Literal[
+        "goal_lane", "detour", "unreachable", "kinematic", "time_limit", "clearance", "cancelled", "final_check"
+    ]
+    message: str
+    x: float = Field(description="the place the message speaks of (map frame, m)")
+    y: float
+
+
+class NarrowestOut(BaseModel):
+    """Where a path passes closest to the map, and how close (the largest margin it keeps)."""
+
+    x: float
+    y: float
+    clearance_m: float
+
+
 class PlanOut(BaseModel):
     """A plan: the JSON ``trailerplan plan --out`` writes, plus its stored ``id``."""
 
@@ -324,6 +343,15 @@ class PlanOut(BaseModel):
     metrics: MetricsOut
     inputs: dict[str, Any]
     reason: str | None = None
+    explanation: ExplanationOut | None = None
+    largest_feasible_clearance_m: float | None = Field(
+        None,
+        description=(
+            "no path keeps the asked clearance_m: the largest smaller margin (halving down to 0) with "
+            "which a path was found"
+        ),
+    )
+    narrowest: NarrowestOut | None = Field(None, description="that path's narrowest place")
     id: str
 
 

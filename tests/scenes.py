@@ -66,10 +66,11 @@ WALLED_ROOM = {
 # Start in the hall, goal inside the room: unreachable, and answered before any search.
 WALLED_START = (6.0, 3.0, 0.0)
 WALLED_GOAL = (22.0, 10.0, 0.0)
-# On the hall's connected floor, but out of any forward drive's reach: the straight train fits
-# with its last trailer at the west wall, and has no room behind to have driven in straight.
-# A search for it runs its whole time limit.
-HOPELESS_GOAL = {"x": 3.5, "y": 10.0, "yaw": 0.0, "straight_train": True}
+# On the hall's connected floor, but out of the search's reach: the straight train fits with its
+# last trailer 1.05 m off the west wall, too little room behind to have driven in straight and
+# settled, yet more than the planning radius plan() refuses at once (with it 1 m nearer the
+# wall, the answer comes before any search). A search for it runs its whole time limit.
+HOPELESS_GOAL = {"x": 4.5, "y": 10.0, "yaw": 0.0, "straight_train": True}
 
 
 def tractor_in_hall(hall: tuple[float, float, float, float], *obstacles: tuple[float, float, float, float]):
@@ -145,3 +146,49 @@ def audit_graph(edges: dict | None = None, nodes: dict | None = None) -> dict:
             }
         )
     return {"type": "FeatureCollection", "features": feats}
+
+
+# Issue 28's hall: a rack R3 south of the goal's lane, between it and the start. A straight
+# 4-trailer train needs 4 m of straight lane behind the goal, whose entry (18, 10) lies just
+# north of R3's east end: it can be entered only heading east, from the west, so the train
+# loops north of the lane and comes back (26.4 m at seed 1); a 2-trailer train's 2 m lane starts
+# past R3, and it drives there directly (17.2 m).
+LANE_HALL = (0.0, 0.0, 30.0, 16.0)
+LANE_RACK = (6.0, 5.5, 17.5, 9.0)
+LANE_START = (10.0, 3.0, 0.0)
+LANE_GOAL = (22.0, 10.0, 0.0)
+
+
+def boxes_layout(hall: tuple[float, float, float, float], **racks: tuple[float, float, float, float]) -> dict:
+    """A GeoJSON layout: a boundary box and named obstacle boxes, through JSON as a client sends it."""
+    import json
+
+    import shapely
+    import shapely.geometry
+
+    parts = [("boundary", "hall", hall), *(("obstacle", name, box) for name, box in racks.items())]
+    return json.loads(json.dumps({
+        "type": "FeatureCollection",
+        "features": [
+            {"type": "Feature", "properties": {"role": role, "name": name},
+             "geometry": shapely.geometry.mapping(shapely.box(*box))}
+            for role, name, box in parts
+        ],
+    }))  # fmt: skip
+
+
+def lane_hall() -> dict:
+    """Issue 28's hall (:data:`LANE_HALL`, rack ``R3``) as a GeoJSON layout."""
+    return boxes_layout(LANE_HALL, R3=LANE_RACK)
+
+
+# A wall across a hall with one 0.75 m gap: the 0.6 m wide train fits through with a 0.05 m
+# margin (0.7 m), not with the default 0.10 m (0.8 m).
+GAP_HALL = (0.0, 0.0, 16.0, 10.0)
+GAP_WALLS = {"south": (7.5, 0.0, 8.5, 4.625), "north": (7.5, 5.375, 8.5, 10.0)}
+GAP_START = (3.0, 5.0, 0.0)
+GAP_GOAL = (13.0, 5.0, 0.0)
+
+# A straight train whose last trailer stands 0.1 m (the default margin) off the hall's west
+# wall: no forward drive can have brought it in straight.
+WALLED_GOAL_X = 0.1 + 0.35 + 3.0  # margin + last trailer's rear + tugger3's axle-to-last-axle

@@ -376,8 +376,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.out:
         _write_json(doc, args.out)
         summary = {"status": result.status, "out": args.out, **result.metrics}
-        if result.reason:
-            summary["reason"] = result.reason
+        for key in ("reason", "explanation", "largest_feasible_clearance_m", "narrowest"):
+            if key in doc:
+                summary[key] = doc[key]
         sys.stdout.write(json.dumps(summary) + "\n")
     else:
         _write_json(doc, None)

@@ -275,6 +275,15 @@
       $("play").disabled = $("slider").disabled = true;
       $("slider-label").textContent = "no path to drive";
     }
+    // Why the plan is long, or why there is none: the sentence, and a ring at the place it names.
+    var why = doc.explanation;
+    $("explanation").textContent = why ? why.message : "";
+    $("explanation").hidden = !why;
+    if (why) {
+      var ring = L.circleMarker(L.latLng(why.y, why.x), { radius: 9, color: "#b00020", fill: false, weight: 2 });
+      ring.bindTooltip(why.kind);
+      entries.push({ key: "explanation", label: "explained place (" + why.kind + ")", colour: "#b00020", layer: ring, on: true });
+    }
     state.planEntries = entries;
     TP.legend($("legend"), leaf, entries);
     TP.fillTable($("metrics"), TP.metricRows(doc));
@@ -367,7 +376,7 @@
       history.pushState({ plan: doc.id }, "", "?plan=" + encodeURIComponent(doc.id));
       setState("ready", doc.status === "solved"
         ? "solved in " + doc.metrics.total_time_s.toFixed(2) + " s"
-        : "no path: " + (doc.reason || ""));
+        : "no path: " + (doc.explanation ? doc.explanation.message : doc.reason || ""));
       loadPage(0);
     } catch (e) {
       refused(e.details && e.details.length ? e.details : [{ field: null, message: e.message }]);

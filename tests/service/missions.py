@@ -24,9 +24,10 @@ QUICK = {
     "start": {"x": 6, "y": 4, "yaw": 0},
     "goal": {"x": 19.75, "y": 19.5, "yaw": 1.5708},
 }
-# Straight at the west wall, heading east: the train fits, but nothing can have driven in that
-# way, so the search runs its whole time limit (checked: no_path, stop_cause time_limit).
-HOPELESS = [2.5, 8.2, 0.0]
+# Straight near the west wall, heading east, its last trailer 1.05 m off it: the train fits, but
+# nothing can have driven in that way and settled, so the search runs its whole time limit
+# (checked: no_path, stop_cause time_limit); 1 m nearer, plan() refuses it before any search.
+HOPELESS = [3.5, 8.2, 0.0]
 
 
 def hopeless_plan(time_limit: float) -> dict:
