@@ -11,7 +11,17 @@ percentiles, length against the witness route (``length_ratio``), against
 planner (bench/references/, made by bench/references.py), turning-direction
 changes, and the default's figures as ratios to the baseline's.
 
-    python bench/planning.py [--quick] [--planners rrt,rrt-first] [--maps nav2-depot]
+The witness sets were built at zero margin (``common.WITNESS_CLEARANCE_M``), and
+those are the figures above. ``--at-default`` also plans every mission with the
+first variant at the service's default margin (``PlanOptions().clearance_m``,
+0.10 m) and reports its success beside the zero-margin success on the same
+missions, each solved plan re-checked with every body grown by that margin.
+Missions whose start or goal lies within the margin of an obstacle are refused
+at it (StartInCollision, GoalInCollision): they are reported as excluded, with
+their count and ids, not dropped.
+
+    python bench/planning.py [--quick] [--offset K] [--limit N] [--at-default] [--planners rrt,rrt-first]
+        [--maps nav2-depot]
 """
 
 from __future__ import annotations
@@ -29,6 +39,7 @@ from references import load as load_references
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tests.checks import MapTruth, check_plan
+from trailerplan.errors import GoalInCollision, StartInCollision
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.geometry import GeometryCache
 from trailerplan.planner.heuristic import HeuristicCache
@@ -53,28 +64,34 @@ def run(
     time_limit: float,
     seed: int,
     references: dict[str, dict] | None,
+    clearance: float = WITNESS_CLEARANCE_M,
 ) -> dict:
     train = benchmark_train()
     heuristics = HeuristicCache()
     rows = []
+    excluded = []
     for m in missions:
         goal = Goal(*m["goal"])
         t = time.perf_counter()
-        result = plan(
-            grid_map,
-            train,
-            Start(*m["start"]),
-            goal,
-            PlanOptions(
-                time_limit=time_limit, seed=seed, clearance_m=WITNESS_CLEARANCE_M, **VARIANTS[planner]
-            ),
-            cache=cache,
-            heuristics=heuristics,
-        )
+        try:
+            result = plan(
+                grid_map,
+                train,
+                Start(*m["start"]),
+                goal,
+                PlanOptions(time_limit=time_limit, seed=seed, clearance_m=clearance, **VARIANTS[planner]),
+                cache=cache,
+                heuristics=heuristics,
+            )
+        except (StartInCollision, GoalInCollision) as exc:
+            # Within the margin of an obstacle: refused at it, and counted as such.
+            excluded.append({"id": m["id"], "why": str(exc)[:200]})
+            print(f"{planner} {m['id']}: excluded at {clearance} m", file=sys.stderr)
+            continue
         wall = time.perf_counter() - t
         row = {"id": m["id"], "status": result.status, "wall_s": round(wall, 3)}
         if result.solved:
-            problems = check_plan(truth, result, goal)
+            problems = check_plan(truth, result, goal, clearance=clearance)
             row.update(
                 planning_time_s=result.metrics["planning_time_s"],
                 length_m=result.metrics["length_m"],
@@ -98,7 +115,9 @@ def run(
     over_best = [r["over_best_of_k"] for r in solved if "over_best_of_k" in r]
     return {
         "planner": planner,
+        "clearance_m": clearance,
         "missions": len(rows),
+        "excluded": {"count": len(excluded), "missions": excluded},
         "solved": len(solved),
         "success_rate": round(len(ok) / max(1, len(rows)), 4),
         "recheck_failures": len(solved) - len(ok),
@@ -139,6 +158,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--rows", action="store_true", help="include per-mission rows")
     ap.add_argument("--maps", default="", help="comma-separated map names (default: every mission set)")
+    ap.add_argument("--limit", type=int, default=0, help="at most N missions per map (0: all)")
+    ap.add_argument("--offset", type=int, default=0, help="skip each map's first N missions")
+    ap.add_argument(
+        "--at-default",
+        action="store_true",
+        help=f"also plan with the first variant at the default margin ({PlanOptions().clearance_m} m)",
+    )
     args = ap.parse_args()
     planners = args.planners.split(",")
     out: dict = {"benchmark": "planning", "time_limit_s": args.time_limit, "seed": args.seed, "maps": {}}
@@ -149,6 +175,9 @@ def main() -> None:
         if wanted and doc["map"] not in wanted:
             continue
         missions = doc["missions"][:5] if args.quick else doc["missions"]
+        missions = missions[args.offset :]
+        if args.limit:
+            missions = missions[: args.limit]
         grid_map = load_map(doc["map"])
         truth = MapTruth(grid_map)
         references = load_references(doc["map"], path)
@@ -156,10 +185,30 @@ def main() -> None:
             p: run(p, missions, grid_map, cache, truth, args.time_limit, args.seed, references)
             for p in planners
         }
+        entry: dict = {"results": results}
+        if args.at_default:
+            margin = PlanOptions().clearance_m
+            first = planners[0]
+            at = run(first, missions, grid_map, cache, truth, args.time_limit, args.seed, references, margin)
+            kept = {r["id"] for r in at["rows"]}
+            zero = [r for r in results[first]["rows"] if r["id"] in kept]
+            zero_ok = sum(r["status"] == "solved" and r["recheck_ok"] for r in zero)
+            entry["at_default_margin"] = {
+                "planner": first,
+                "clearance_m": margin,
+                "missions": at["missions"],
+                "excluded": at["excluded"],
+                "success_rate": at["success_rate"],
+                "solved": at["solved"],
+                "recheck_failures": at["recheck_failures"],
+                "planning_time_s": at["planning_time_s"],
+                "length_ratio_median": at["length_ratio_median"],
+                "zero_margin_success_rate_same_missions": round(zero_ok / max(1, len(zero)), 4),
+                **({"rows": at["rows"]} if args.rows else {}),
+            }
         if not args.rows:
             for r in results.values():
                 r.pop("rows")
-        entry: dict = {"results": results}
         if len(planners) > 1:
             ours, base = results[planners[0]], results[planners[1]]
             entry["ratios_vs_" + planners[1]] = {
@@ -189,6 +238,22 @@ def main() -> None:
                 "stamp": json.loads((BENCH_DIR / "references" / f"{doc['map']}.json").read_text())["stamp"],
             }
         out["maps"][doc["map"]] = entry
+    if args.at_default:
+        ats = [e["at_default_margin"] for e in out["maps"].values()]
+        out["summary_at_default_margin"] = {
+            "clearance_m": PlanOptions().clearance_m,
+            "missions": sum(a["missions"] for a in ats),
+            "excluded": sum(a["excluded"]["count"] for a in ats),
+            "success_rate": round(
+                sum(a["success_rate"] * a["missions"] for a in ats) / max(1, sum(a["missions"] for a in ats)),
+                4,
+            ),
+            "zero_margin_success_rate_same_missions": round(
+                sum(a["zero_margin_success_rate_same_missions"] * a["missions"] for a in ats)
+                / max(1, sum(a["missions"] for a in ats)),
+                4,
+            ),
+        }
     all_solved = [r for e in out["maps"].values() for r in [e["results"][planners[0]]]]
     out["summary_" + planners[0]] = {
         "missions": sum(r["missions"] for r in all_solved),

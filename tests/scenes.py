@@ -66,11 +66,12 @@ WALLED_ROOM = {
 # Start in the hall, goal inside the room: unreachable, and answered before any search.
 WALLED_START = (6.0, 3.0, 0.0)
 WALLED_GOAL = (22.0, 10.0, 0.0)
-# On the hall's connected floor, but out of the search's reach: the straight train fits with its
-# last trailer 1.05 m off the west wall, too little room behind to have driven in straight and
-# settled, yet more than the planning radius plan() refuses at once (with it 1 m nearer the
-# wall, the answer comes before any search). A search for it runs its whole time limit.
-HOPELESS_GOAL = {"x": 4.5, "y": 10.0, "yaw": 0.0, "straight_train": True}
+# On the hall's connected floor, but out of the search's reach for a two-trailer train: it fits
+# straight there with its last trailer 1.15 m off the west wall, too little room behind to have
+# driven in straight and settled, yet more than plan() refuses at once (the benchmark train's
+# three trailers would stand 0.15 m off the wall: refused before any search). A search for it
+# runs its whole time limit.
+HOPELESS_GOAL = {"x": 3.5, "y": 10.0, "yaw": 0.0, "straight_train": True}
 
 
 def tractor_in_hall(hall: tuple[float, float, float, float], *obstacles: tuple[float, float, float, float]):

@@ -22,7 +22,6 @@ from tests.scenes import (
     GAP_START,
     GAP_WALLS,
     LANE_GOAL,
-    LANE_HALL,
     LANE_RACK,
     LANE_START,
     WALLED_GOAL_X,
@@ -43,7 +42,10 @@ from trailerplan.service.schemas import ExplanationOut, PlanOut
 AXLE_OFF_M = 0.3
 
 
-def _geodesic(a: tuple[float, float], b: tuple[float, float], box: tuple[float, float, float, float]) -> float:
+Point = tuple[float, float]
+
+
+def _geodesic(a: Point, b: Point, box: tuple[float, float, float, float]) -> float:
     """Shortest way from a to b round one box grown by AXLE_OFF_M: a visibility graph on its corners."""
     grown = shapely.box(*box).buffer(AXLE_OFF_M, join_style="mitre")
     inner = grown.buffer(-1e-6)
@@ -111,7 +113,8 @@ def test_cli_summary_line_carries_the_explanation(tmp_path):
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
-    assert summary["explanation"]["kind"] == "goal_lane" and "straight lane" in summary["explanation"]["message"]
+    why = summary["explanation"]
+    assert why["kind"] == "goal_lane" and "straight lane" in why["message"]
 
 
 # Straight-train missions on several floors and trains: the bound, lane and all, never exceeds

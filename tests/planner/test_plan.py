@@ -175,7 +175,8 @@ def test_a_goal_cut_off_from_the_start_is_answered_at_once(geometry_cache):
 
 
 def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
-    # Connected floor, but no room behind the goal to have driven in with a straight train.
+    # Connected floor, but no room behind the goal to have driven in with a straight train:
+    # answered before any search (issue 28: it used to wait the whole limit).
     t0 = time.perf_counter()
     result = plan(
         load_map("demo-warehouse"),
@@ -186,9 +187,9 @@ def test_unreachable_goal_returns_no_path_within_limit(geometry_cache):
         cache=geometry_cache,
     )
     elapsed = time.perf_counter() - t0
-    assert result.status == "no_path" and result.metrics["stop_cause"] == "time_limit"
-    assert "time limit of 1.5 s" in result.reason
-    assert elapsed < 1.5 + 2.0  # the limit plus set-up, never a hang
+    assert result.status == "no_path" and result.metrics["stop_cause"] == "kinematic"
+    assert result.explanation is not None and "drive in straight" in result.reason
+    assert elapsed < 1.5  # well within the limit: no search
     assert result.poses.shape[0] == 0
 
 
@@ -202,7 +203,7 @@ def test_cancel_stops_search(geometry_cache):
     t0 = time.perf_counter()
     result = plan(
         _walled_room_layout(),
-        benchmark_train(),
+        make_train("off_axle", 2),
         Start(*WALLED_START),
         Goal(**HOPELESS_GOAL),
         PlanOptions(time_limit=30),

@@ -33,12 +33,13 @@ DEMO = {
     "goal": {"x": 19.75, "y": 19.5, "yaw": math.pi / 2},
 }
 ROOM = WALLED_ROOM
-# Out of reach, but only a search can tell: it runs its whole time limit.
+# Out of reach, but only a search can tell: it runs its whole time limit. Three trailers stand
+# 1 m farther from the wall than HOPELESS_GOAL's two (nearer, plan() refuses it at once).
 STUCK = {
     "map": {"geojson": ROOM},
     "train": TRAIN,
     "start": {"x": 6.0, "y": 3.0, "yaw": 0.0},
-    "goal": HOPELESS_GOAL,
+    "goal": {**HOPELESS_GOAL, "x": HOPELESS_GOAL["x"] + 1.0},
 }
 
 
