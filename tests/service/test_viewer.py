@@ -546,3 +546,30 @@ def test_the_viewer_draws_a_maps_zones_with_their_rules(server, page):
     tip = page.page.wait_for_selector(".tp-zone-label", timeout=5000)
     assert tip is not None and tip.inner_text() in ("one way: <b>lower</b> aisle", "crossing: 0.5 m/s")
     assert page.errors == []
+
+
+def test_a_long_plan_shows_its_explanation_and_marks_the_place(server, page):
+    from tests.scenes import LANE_GOAL, LANE_START, lane_hall
+
+    body = {
+        "map": {"geojson": lane_hall()},
+        "train": train_to_mapping(make_train("off_axle", 4)),
+        "start": dict(zip(("x", "y", "yaw"), LANE_START, strict=True)),
+        "goal": {**dict(zip(("x", "y", "yaw"), LANE_GOAL, strict=True)), "straight_train": True},
+        "options": {"seed": 1},
+    }
+    r = httpx.post(server.url + "/plan", json=body, timeout=60)
+    assert r.status_code == 200 and r.json()["explanation"]["kind"] == "goal_lane", r.text
+    page.page.goto(f"{server.url}/?plan={r.json()['id']}")
+    page.wait("ready")
+    shown = page.page.inner_text("#explanation")
+    assert "4.0 m of straight lane" in shown and "'R3'" in shown
+    assert page.page.is_visible("#explanation")
+    # The ring sits at the lane's entry, (18, 10): on screen where the map's point is.
+    ring = page.page.evaluate(
+        "() => { var p = null; window.viewer.map.eachLayer(function (l) {"
+        " var tip = l.getTooltip && l.getTooltip();"
+        " if (tip && tip.getContent() === 'goal_lane') p = l.getLatLng(); });"
+        " return p && [p.lng, p.lat]; }"
+    )
+    assert ring == [18.0, 10.0]
