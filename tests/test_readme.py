@@ -35,6 +35,12 @@ def scene(tmp_path_factory):
         srv.stop()
 
 
+def test_the_tools_the_blocks_use_are_installed():
+    # .ci/run installs them; a README block that pipes through jq must not pass by skipping.
+    missing = [tool for tool in ("bash", "jq", "curl") if shutil.which(tool) is None]
+    assert missing == [], f"the README's blocks need {missing} (.ci/run installs them)"
+
+
 def test_the_readme_has_blocks_to_run():
     runnable = [b for b in BLOCKS if not b.tag]
     assert len(runnable) >= 8 and sum(len(b.commands) for b in runnable) >= 15
