@@ -131,7 +131,8 @@ def test_links_point_at_files_in_the_repository():
     missing = [link for link in local if link and not (ROOT / link).exists()]
     outside = [link for link in local if (ROOT / link).resolve().is_relative_to(ROOT) is False]
     assert missing == [] and outside == []
-    assert "../" not in "".join(local)
+    # Nothing outside a clone is named, in a link or in code: the paper is cited by its title.
+    assert "../" not in "".join(local) and "../shared" not in text and "A Passive Multiple Trailer" in text
 
 
 def test_a_copy_of_the_examples_dir_is_what_blocks_see(tmp_path):
