@@ -32,7 +32,8 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 # Out of reach: the train fits straight there, but has no room behind to have driven in straight.
 LONG = {
     **DEMO,
-    "goal": {"x": 3.5, "y": 13.0, "yaw": 0.0, "straight_train": True},
+    # 1 m nearer the west wall, plan() would refuse it at once (stop_cause kinematic).
+    "goal": {"x": 4.5, "y": 13.0, "yaw": 0.0, "straight_train": True},
     "options": {"time_limit": 30, "seed": 3},
 }
 
