@@ -18,7 +18,7 @@ with what the block shows, by these rules:
 * a number must equal the printed one rounded to the decimals shown;
 * masked, so that they match any value: 32-hex ids (``[0-9a-f]{32}``, a
   server's random ids), and numbers that are times (under a key containing
-  ``time``, inside ``timings_s``, before ``/s``, after ``ETA``, in a CSV
+  ``time`` or ``elapsed``, inside ``timings_s``, before ``/s``, after ``ETA``, in a CSV
   column whose header contains ``time``).
 
 ``--write`` puts what the commands print now into the blocks in place: every
@@ -48,8 +48,8 @@ _NUMBER = r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?"
 _HEX_ID = r"[0-9a-f]{32}"
 # An elision: "...", "…", or a note between two, such as "... 5 more ...".
 _TOKEN = re.compile(rf"(\.\.\.(?: [\w ]+ \.\.\.)?|…)|({_HEX_ID})|({_NUMBER})|(\S)")
-# A time is a number under a key containing "time", inside "timings_s", before "/s" or after "ETA".
-_TIME_BEFORE = re.compile(r'(time[a-z_]*"?\s*[:=]\s*$)|("timings_s"\s*:\s*\{[^}]*$)|(ETA\s*$)')
+# A time: a number under a key containing "time" or "elapsed", in "timings_s", before "/s", after "ETA".
+_TIME_BEFORE = re.compile(r'((time|elapsed)[a-z_]*"?\s*[:=]\s*$)|("timings_s"\s*:\s*\{[^}]*$)|(ETA\s*$)')
 _TIME_AFTER = re.compile(r"^/s")
 
 
