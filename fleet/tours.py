@@ -257,10 +257,16 @@ def plan_tour(
     start = tour.start
     legs: list[Plan] = []
     goals: list[Goal] = []
+    # Every stop's goal first: a stop that cannot be stood at is named before any leg is planned.
     for i, stop in enumerate(targets):
+        try:
+            goals.append(stop_goal(train, stop, tour.align_tolerance, tour.straight_tolerance))
+        except InvalidInputError as exc:
+            where = f"stops[{i}]" if i < n_stops else "return_to_start"
+            raise InvalidRequestError(f"{_where(i, stop, n_stops)}: {exc.problem}", field=where) from None
+    for i, (stop, goal) in enumerate(zip(targets, goals, strict=True)):
         where = f"stops[{i}]" if i < n_stops else "return_to_start"
         try:
-            goal = stop_goal(train, stop, tour.align_tolerance, tour.straight_tolerance)
             leg = plan(grid_map, train, start, goal, options, caches=caches, should_stop=should_stop)
         except GoalInCollision as exc:
             raise GoalInCollision(
@@ -286,7 +292,6 @@ def plan_tour(
                 reason=f"{_where(i, stop, n_stops)}: the vehicle ends {err:.3f} m from the station",
             )
         legs.append(leg)
-        goals.append(goal)
         end = leg.poses[-1]
         # The next leg starts exactly where this one ended: the tractor's pose and every
         # trailer's heading, so nothing is reset between legs.

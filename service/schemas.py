@@ -311,7 +311,14 @@ class ExplanationOut(BaseModel):
     """Why a plan is over 1.5x its lower bound, or why there is none, and where."""
 
     kind: Literal[
-        "goal_lane", "detour", "unreachable", "kinematic", "time_limit", "clearance", "cancelled", "final_check"
+        "goal_lane",
+        "detour",
+        "unreachable",
+        "kinematic",
+        "time_limit",
+        "clearance",
+        "cancelled",
+        "final_check",
     ]
     message: str
     x: float = Field(description="the place the message speaks of (map frame, m)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import random
 from pathlib import Path
@@ -16,7 +17,7 @@ from trailerplan.fleet.order import best_order, exact_order, ortools_order, rout
 from trailerplan.fleet.tours import Tour, plan_tour, tour_from_doc
 from trailerplan.kinematics.train import load_train
 from trailerplan.maps.bundled import load_map
-from trailerplan.maps.refs import BundledMap
+from trailerplan.maps.refs import BundledMap, MapFile
 from trailerplan.planner.planner import Planner
 from trailerplan.planner.problem import PlanOptions
 
@@ -117,3 +118,42 @@ def test_an_optimised_tour_is_planned_within_five_percent_of_the_matrix():
     planned = plan_tour(m, train, chosen, OPTIONS)
     assert planned.status == "solved", planned.reason
     assert planned.document["metrics"]["length_m"] == pytest.approx(report["optimised_length_m"], rel=0.05)
+
+
+def test_unreachable_pairs_are_null_and_say_why(tmp_path):
+    # A 30 m x 12 m hall with a walled room (10 m x 6 m inside, no door) in its east half:
+    # one station in the open, one inside the room, where the train stands clear of the
+    # walls. Neither way has a path, and each says why.
+    def box(x0, y0, x1, y1):
+        return [[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]]
+
+    def feature(role, geometry, **props):
+        return {"type": "Feature", "properties": {"role": role, **props}, "geometry": geometry}
+
+    walls = [box(11, 1, 23, 2), box(11, 8, 23, 9), box(11, 2, 12, 8), box(22, 2, 23, 8)]
+    layout = {
+        "type": "FeatureCollection",
+        "features": [
+            feature("boundary", {"type": "Polygon", "coordinates": box(0, 0, 30, 12)}),
+            *(
+                feature("obstacle", {"type": "Polygon", "coordinates": w}, name=f"wall {k}")
+                for k, w in enumerate(walls)
+            ),
+            feature("station", {"type": "Point", "coordinates": [4.0, 5.0]}, name="open", yaw=0.0),
+            feature("station", {"type": "Point", "coordinates": [18.0, 5.0]}, name="locked", yaw=0.0),
+        ],
+    }
+    path = tmp_path / "hall.geojson"
+    path.write_text(json.dumps(layout))
+    m = load_map(path)
+    train = load_train(EXAMPLES / "tugger3.yaml")
+    points = station_points(train, m.stations)
+    matrix = compute_matrix(MapFile(str(path)), m.content_hash, train, points, OPTIONS, local_runner(1))
+    assert matrix.names == ("open", "locked")
+    for i, j in ((0, 1), (1, 0)):
+        assert matrix.length_m[i][j] is None and matrix.duration_s[i][j] is None
+        # Answered without a search: on the map eroded by the tractor, no way leads there.
+        # (Not a collision: the train stands clear of the walls at both stations.)
+        assert "out of reach" in matrix.reasons[i][j] and "no way leads" in matrix.reasons[i][j]
+    csv = matrix.to_csv().splitlines()
+    assert csv[1].startswith("open,locked,,,") and csv[1].split(",", 5)[5]

@@ -167,3 +167,38 @@ def test_a_tours_order_carries_each_stop_as_a_node_with_its_actions(milk_run, ve
             assert action["blockingType"] == "HARD"
             assert {"key": "cart", "value": cart} in action["actionParameters"]
     assert len({n["sequenceId"] for n in order["nodes"]}) == len(order["nodes"])
+
+
+def test_a_tour_file_with_a_stop_that_cannot_be_aligned_exits_2_naming_the_stop(tmp_path):
+    tour = tmp_path / "tour.yaml"
+    tour.write_text(
+        yaml.safe_dump(
+            {
+                "map": "demo-warehouse",
+                "train": str(EXAMPLES / "tugger3.yaml"),
+                "start": "supermarket",
+                "align_tolerance": 0.001,  # trailer 3 within 1 mm: headings no planner can be held to
+                "stops": [{"station": "line-1"}, {"station": "line-3", "align": 3}],
+                "options": {"time_limit": 5, "seed": 1},
+            }
+        )
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "trailerplan.cli", "tour", str(tour), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "stops[1]" in proc.stderr, proc.stderr
+    assert "stop 1 ('line-3'), trailer 3 aligned" in proc.stderr, proc.stderr
+    assert not (tmp_path / "o" / "tour.json").exists()
+    # Named before any leg is planned: the search of the first leg never started.
+    m = load_map("demo-warehouse")
+    train = load_train(EXAMPLES / "tugger3.yaml")
+    doc = yaml.safe_load(tour.read_text())
+    asked, _ = tour_from_doc(doc, m.stations, train)
+    searched: list[int] = []
+    with pytest.raises(InvalidRequestError, match="trailer 3 aligned") as err:
+        plan_tour(m, train, asked, PlanOptions(time_limit=5), should_stop=lambda: bool(searched.append(1)))
+    assert err.value.field == "stops[1]" and searched == []

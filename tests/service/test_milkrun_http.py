@@ -89,3 +89,16 @@ def test_a_matrix_over_http_and_its_cached_second_call(server):
     assert again.status_code == 200 and again.json()["length_m"] == lengths
     csv = httpx.post(server.url + "/matrix", json={**body, "format": "csv"}, timeout=60)
     assert csv.status_code == 200 and csv.text.count("\n") >= 7
+
+
+def test_a_stop_that_cannot_be_aligned_is_a_422_naming_the_stop(server):
+    # Trailer 3 stands 4 m behind the tractor: within 1 mm of its station it would need
+    # headings within a fraction of a milliradian, more than the planner can be asked.
+    tour = {"start": "supermarket", "align_tolerance": 0.001, "stops": [{"station": "line-3", "align": 3}]}
+    body = {"map": {"name": "demo-warehouse"}, "train": TRAIN, "tour": tour}
+    r = httpx.post(server.url + "/tours", json=body, timeout=60)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    detail = detail[0] if isinstance(detail, list) else detail
+    assert detail["field"] == "stops[0]", detail
+    assert "'line-3'" in detail["message"] and "trailer 3 aligned" in detail["message"], detail
