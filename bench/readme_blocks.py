@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         server: Server | None = None  # started for the first block that needs one
         try:
             for block in blocks(text):
-                if block.tag == "vehicle" or (block.tag == "slow" and not args.slow):
+                if block.tag in ("vehicle", "postgres") or (block.tag == "slow" and not args.slow):
                     print(f"line {block.line}: skipped ({block.tag})", file=sys.stderr)
                     continue
                 if server is None and any(PLACEHOLDER_URL in c.text for c in block.commands):

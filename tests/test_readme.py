@@ -5,7 +5,8 @@ directory against one real server on a loopback port (``127.0.0.1:8000`` in a
 block stands for it); the rules of the comparison (numbers at their shown
 precision, elisions, masked ids and times) are bench/readme_blocks.py's, and
 ``python bench/readme_blocks.py --write`` regenerates the blocks in place.
-Blocks marked ``<!-- readme: vehicle -->`` need an MQTT vehicle and are
+Blocks marked ``<!-- readme: vehicle -->`` need an MQTT vehicle, ``postgres`` ones a
+PostgreSQL server of the reader's, and are
 skipped; ``<!-- readme: slow -->`` ones run with TRAILERPLAN_README_SLOW=1.
 """
 
@@ -51,6 +52,8 @@ def test_the_readme_has_blocks_to_run():
 def test_block_prints_what_it_shows(block, scene):
     if block.tag == "vehicle":
         pytest.skip("needs a vehicle on an MQTT broker (tests/vda5050 drive the same flow)")
+    if block.tag == "postgres":
+        pytest.skip("needs a PostgreSQL server (tests/service/test_backup.py imports into a real one)")
     if block.tag == "slow" and not os.environ.get("TRAILERPLAN_README_SLOW"):
         pytest.skip("takes minutes; TRAILERPLAN_README_SLOW=1 runs it")
     cwd, srv = scene
