@@ -61,7 +61,7 @@ from sqlalchemy.dialects import postgresql
 from sqlalchemy.dialects import sqlite as sqlite_dialect
 from sqlalchemy.pool import StaticPool
 
-from trailerplan.errors import MAX_LABEL
+from trailerplan.errors import MAX_LABEL, InvalidRequestError
 from trailerplan.service.tables import (
     idempotency,
     maps,
@@ -84,6 +84,7 @@ __all__ = [
     "WorkRow",
     "database_url",
     "is_disk_full",
+    "open_store",
 ]
 
 log = logging.getLogger("trailerplan.service")
@@ -987,3 +988,19 @@ class Store:
     def tables(self) -> Iterable[sa.Table]:
         """The store's tables, in the order an import fills them."""
         return (maps, trains, plans, idempotency, vehicle_headers, orders, vehicles, work)
+
+
+def open_store(url: str, data_dir: Path, field: str) -> Store:
+    """Open (and migrate) the store at ``url``, the setting that named it being ``field``.
+
+    Raises:
+        InvalidRequestError: the database cannot be opened (the driver's first line, which
+            names the host and port, never the password), naming ``field``.
+    """
+    try:
+        return Store(url, data_dir=data_dir)
+    except sa.exc.DBAPIError as exc:
+        said = str(exc.orig).splitlines()[0] if exc.orig is not None else type(exc).__name__
+        raise InvalidRequestError(f"the database cannot be opened: {said}", field=field) from None
+    except OSError as exc:
+        raise InvalidRequestError(f"the database cannot be opened: {exc.strerror}", field=field) from None

@@ -402,19 +402,13 @@ def _service_settings(overrides: dict[str, Any]) -> Any:
 
 def _store_of(settings: Any) -> Any:
     """Open (and migrate) the settings' store; one that cannot be opened is exit 2, named, not a traceback."""
-    import sqlalchemy as sa
+    from trailerplan.service.storage import open_store
 
-    from trailerplan.service.storage import Store
-
-    field = "TRAILERPLAN_DATABASE_URL" if settings.database_url else "--data-dir"
-    try:
-        return Store(settings.database(), data_dir=settings.data_dir)
-    except sa.exc.DBAPIError as exc:
-        # The driver's first line (host and port, never the password); the rest is a hint text.
-        said = str(exc.orig).splitlines()[0] if exc.orig is not None else type(exc).__name__
-        raise InvalidRequestError(f"the database cannot be opened: {said}", field=field) from None
-    except OSError as exc:
-        raise InvalidRequestError(f"the database cannot be opened: {exc.strerror}", field=field) from None
+    return open_store(
+        settings.database(),
+        settings.data_dir,
+        "TRAILERPLAN_DATABASE_URL" if settings.database_url else "--data-dir",
+    )
 
 
 def _open_store(args: argparse.Namespace) -> Any:

@@ -283,7 +283,7 @@
     $("explanation").hidden = !why;
     if (why) {
       var ring = L.circleMarker(L.latLng(why.y, why.x), { radius: 9, color: "#b00020", fill: false, weight: 2 });
-      ring.bindTooltip(why.kind);
+      ring.bindTooltip(TP.text(why.kind));
       entries.push({ key: "explanation", label: "explained place (" + why.kind + ")", colour: "#b00020", layer: ring, on: true });
     }
     state.planEntries = entries;

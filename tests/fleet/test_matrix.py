@@ -122,8 +122,9 @@ def test_an_optimised_tour_is_planned_within_five_percent_of_the_matrix():
 
 def test_unreachable_pairs_are_null_and_say_why(tmp_path):
     # A 30 m x 12 m hall with a walled room (10 m x 6 m inside, no door) in its east half:
-    # one station in the open, one inside the room, where the train stands clear of the
-    # walls. Neither way has a path, and each says why.
+    # one station in the open (far enough from the west wall for the straight train to drive
+    # in to it, so that the kinematic refusal of a goal does not answer first), one inside the
+    # room, where the train stands clear of the walls. Neither way has a path, and each says why.
     def box(x0, y0, x1, y1):
         return [[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]]
 
@@ -139,7 +140,7 @@ def test_unreachable_pairs_are_null_and_say_why(tmp_path):
                 feature("obstacle", {"type": "Polygon", "coordinates": w}, name=f"wall {k}")
                 for k, w in enumerate(walls)
             ),
-            feature("station", {"type": "Point", "coordinates": [4.0, 5.0]}, name="open", yaw=0.0),
+            feature("station", {"type": "Point", "coordinates": [7.0, 5.0]}, name="open", yaw=0.0),
             feature("station", {"type": "Point", "coordinates": [18.0, 5.0]}, name="locked", yaw=0.0),
         ],
     }

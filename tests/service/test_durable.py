@@ -20,9 +20,15 @@ from tests.service.missions import QUICK, fleet, hopeless_plan, mission, poll
 from tests.service.server import Server
 
 INTERRUPTED = "the server stopped while this ran"
-# Solved, but only after a few seconds of restarts (3.4-5.6 s measured on a loaded 2-core
-# machine): a job that is surely running when the server is killed, and that ends solved.
-SLOW = {**QUICK, "options": {"time_limit": 20, "restarts": 100}}
+# Solved, but only after a few seconds of restarts: a job that is surely running when the
+# server is killed, and that ends solved. Across the hall to the east aisle (2.4 s in one quiet
+# process with today's planner; the short QUICK route took 1.0 s, and once was done before
+# the kill).
+SLOW = {
+    **QUICK,
+    "goal": {"x": 36.0, "y": 19.5, "yaw": 1.5708},
+    "options": {"time_limit": 20, "restarts": 100},
+}
 
 
 def _crash(srv: Server) -> None:
@@ -64,7 +70,10 @@ def test_a_job_killed_while_running_is_interrupted_then_planned_again_and_no_wri
             target=lambda: _quietly(srv.url, held, "plan-1"),
             daemon=True,
         ).start()
-        time.sleep(1.0)
+        # Killed as soon as the held plan has its place (its key claimed before that), not
+        # after a fixed sleep that a fast job could outlive.
+        poll(srv.url + "/health", lambda h: h["pool"]["in_flight"] >= 2, 10)
+        time.sleep(0.2)
     finally:
         _crash(srv)
 
