@@ -450,6 +450,7 @@ def test_batch_report_opens_offline_and_names_every_mission_and_conflict(tmp_pat
         " const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })"
     )
     assert len(boxes) == len([m for m in summary["missions"] if m["status"] == "solved"]), boxes
+
     # Where every spot along a corridor is taken the placement settles for the least overlap
     # (report.js placeLabels), so a crowded pair may touch; it must never hide a label.
     def area(r):
@@ -490,10 +491,14 @@ def test_the_page_follows_the_jobs_events_and_can_cancel(server, page):
     page.page.select_option("#map-select", "demo-warehouse")
     page.wait("ready")
     page.page.select_option("#train-select", "example:tugger3")
-    # A far goal with a long limit: the job runs long enough to be watched and cancelled.
-    far = {"start-x": 6, "start-y": 4, "start-yaw": 0, "goal-x": 34, "goal-y": 24.2, "goal-yaw": 0}
-    for k, v in far.items():
+    # A goal no drive reaches, with a long limit: the search runs its whole limit, so the job is
+    # surely still running when it is cancelled (a far goal once solved before the click). Straight
+    # near the west wall: the search finds no way in (no_path at its time limit, checked with this
+    # train and seed), yet the goal is not refused before the search either.
+    hopeless = {"start-x": 6, "start-y": 4, "start-yaw": 0, "goal-x": 4.5, "goal-y": 8.2, "goal-yaw": 0}
+    for k, v in hopeless.items():
         page.page.fill(f"#{k}", str(v))
+    page.page.check("#straight")
     page.page.fill("#time-limit", "30")
     page.page.fill("#seed", "3")
     page.page.click("#plan-button")
@@ -569,7 +574,9 @@ def test_a_long_plan_shows_its_explanation_and_marks_the_place(server, page):
     ring = page.page.evaluate(
         "() => { var p = null; window.viewer.map.eachLayer(function (l) {"
         " var tip = l.getTooltip && l.getTooltip();"
-        " if (tip && tip.getContent() === 'goal_lane') p = l.getLatLng(); });"
+        " var c = tip && tip.getContent();"
+        # A text node (TP.text), never a string, which Leaflet would set as HTML.
+        " if (c && c.nodeType && c.textContent === 'goal_lane') p = l.getLatLng(); });"
         " return p && [p.lng, p.lat]; }"
     )
     assert ring == [18.0, 10.0]
