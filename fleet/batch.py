@@ -31,10 +31,10 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidInputError, InvalidRequestError, check_label, shown, suggest, unknown
@@ -186,6 +186,45 @@ MAX_TIME_MARGIN_S = 3600.0
 _MAX_UNKNOWN_NAMED = 5
 
 
+def _entries(
+    raw: list[Any], section: str, kind: str, duplicate: str, seen: set[str], problems: list[Problem]
+) -> Iterator[tuple[int, str, dict[str, Any]]]:
+    """``(index, id, entry)`` of each mapping in ``raw`` with a valid id not ``seen`` before.
+
+    The others are said in ``problems`` (``section[i]`` when it has no id yet, ``kind ID``
+    after) and skipped; each id yielded is added to ``seen``, which missions and tours share.
+    """
+    for i, entry in enumerate(raw):
+        where = f"{section}[{i}]"
+        if not isinstance(entry, dict):
+            problems.append(Problem(where, "must be a mapping"))
+            continue
+        try:
+            ident = check_label(entry.get("id"), f"{where}.id")
+        except InvalidInputError as exc:
+            problems.append(Problem(exc.field, exc.problem))
+            continue
+        if ident in seen:
+            problems.append(Problem(f"{kind} {ident}", duplicate))
+            continue
+        seen.add(ident)
+        yield i, ident, entry
+
+
+def _known_train(
+    ref: Any, where: str, trains: Mapping[str, Any], names: Collection[str], problems: list[Problem]
+) -> TypeGuard[str]:
+    """Whether ``ref`` names a valid train of the fleet; an unknown name is said in ``problems``.
+
+    A known name whose spec is invalid was said where the trains were read: not again here.
+    """
+    if isinstance(ref, str) and ref in trains:
+        return True
+    if not isinstance(ref, str) or ref not in names:
+        problems.append(Problem(f"{where}.train", f"unknown train {shown(ref)}{suggest(ref, names)}"))
+    return False
+
+
 def _unknown_keys(doc: dict[Any, Any], allowed: set[str], where: str) -> list[Problem]:
     extra = sorted(map(str, set(doc) - allowed))
     named = [Problem(where or None, unknown("key", k, allowed)) for k in extra[:_MAX_UNKNOWN_NAMED]]
@@ -334,26 +373,11 @@ def fleet_from_doc(doc: Any, src: str, folder: Path | None, admission: Admission
     )
     built: list[Mission] = []
     seen: set[str] = set()
-    for i, m in enumerate(missions):
-        where = f"missions[{i}]"
-        if not isinstance(m, dict):
-            problems.append(Problem(where, "must be a mapping"))
-            continue
-        try:
-            ident = check_label(m.get("id"), f"{where}.id")
-        except InvalidInputError as exc:
-            problems.append(Problem(exc.field, exc.problem))
-            continue
+    for _i, ident, m in _entries(missions, "missions", "mission", "duplicate id", seen, problems):
         where = f"mission {ident}"
-        if ident in seen:
-            problems.append(Problem(where, "duplicate id"))
-            continue
-        seen.add(ident)
         problems.extend(_unknown_keys(m, _MISSION_KEYS, where))
         ref = m.get("train")
-        if not isinstance(ref, str) or ref not in trains:
-            if not isinstance(ref, str) or ref not in names:  # a known train with a bad spec: said above
-                problems.append(Problem(f"{where}.train", f"unknown train {shown(ref)}{suggest(ref, names)}"))
+        if not _known_train(ref, where, trains, names, problems):
             continue
         start = _pose(m.get("start"), f"{where}.start", problems)
         goal = _pose(m.get("goal"), f"{where}.goal", problems)
@@ -429,29 +453,15 @@ def _tours(
     except InvalidInputError:
         plan_defaults = {}  # each mission names the bad default
     built: list[TourMission] = []
-    for i, t in enumerate(raw):
-        where = f"tours[{i}]"
-        if not isinstance(t, dict):
-            problems.append(Problem(where, "must be a mapping"))
-            continue
-        try:
-            ident = check_label(t.get("id"), f"{where}.id")
-        except InvalidInputError as exc:
-            problems.append(Problem(exc.field, exc.problem))
-            continue
+    duplicate = "duplicate id (missions and tours share ids)"
+    for i, ident, t in _entries(raw, "tours", "tour", duplicate, seen, problems):
         where = f"tour {ident}"
-        if ident in seen:
-            problems.append(Problem(where, "duplicate id (missions and tours share ids)"))
-            continue
-        seen.add(ident)
         extra = _unknown_keys(t, _TOUR_KEYS, where)
         if extra:
             problems.extend(extra)
             continue
         ref = t.get("train")
-        if not isinstance(ref, str) or ref not in trains:
-            if not isinstance(ref, str) or ref not in names:
-                problems.append(Problem(f"{where}.train", f"unknown train {shown(ref)}{suggest(ref, names)}"))
+        if not _known_train(ref, where, trains, names, problems):
             continue
         depart = _seconds(t.get("depart_at", 0.0), f"{where}.depart_at", MAX_DEPART_S, problems)
         priority = t.get("priority", n_missions + i)
