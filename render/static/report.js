@@ -202,11 +202,11 @@
     TP.legend($("legend"), leaf, entries);
     TP.fillTable($("metrics"), TP.metricRows(m.plan));
     var b = L.featureGroup(entries.map(function (e) { return e.layer; })).getBounds();
-    if (b.isValid()) leaf.fitBounds(b.pad(0.2));
+    if (b.isValid()) leaf.fitBounds(b.pad(0.2), { animate: false });
   }
 
   img.loaded.then(function () {
-    leaf.fitBounds(img.bounds);
+    leaf.fitBounds(img.bounds, { animate: false });
     placeLabels();
     document.body.dataset.state = "ready";
     $("state-line").textContent = "ready";

@@ -85,7 +85,8 @@
     state.mapLayer = img.layer;
     state.mapLabels = TP.mapLabels(leaf, info.labels);
     await img.loaded;
-    if (fit) leaf.fitBounds(img.bounds);
+    // No zoom animation: "ready" follows at once, and must mean the map is where it is drawn.
+    if (fit) leaf.fitBounds(img.bounds, { animate: false });
     await showZones(id);
   }
 
@@ -294,7 +295,7 @@
     $("result").hidden = false;
     var group = L.featureGroup(entries.filter(function (e) { return e.key !== "train"; }).map(function (e) { return e.layer; }));
     var b = group.getBounds();
-    if (b.isValid()) leaf.fitBounds(b.pad(0.15));
+    if (b.isValid()) leaf.fitBounds(b.pad(0.15), { animate: false });
   }
 
   async function openPlan(id, push) {
