@@ -4,9 +4,11 @@ The poses are planner-shaped: a third on open floor, a third near racks and
 walls (within half a metre), a third in collision. Both worlds run in the
 same process on the same poses, and must agree. Then whole motions from those
 poses (0.3-4 m Dubins curves to random targets ahead): the compiled motion pass
-(``MotionModel.motion``) against the step-by-step reference
-(``MotionModel.motion_reference``), by turns on the same motions, which must give
-the same verdicts and poses. Prints JSON.
+(``MotionModel.motion``: one pass, the exact test in FCL's place) against the
+step-by-step reference (``MotionModel.motion_reference`` on a world whose undecided
+bodies go to FCL, the method before the pass: the baseline), by turns on the same
+motions, which must give the same verdicts, and the same poses to 1e-9 m for the
+motions that pass. Prints JSON.
 """
 
 from __future__ import annotations
@@ -90,7 +92,11 @@ def main(n: int = 6000) -> None:
 def motion_figures(world: CollisionWorld, poses: np.ndarray, rng: np.random.Generator) -> dict:
     """Motions per second of the compiled pass and of the reference, on the same motions."""
     fused = MotionModel(world, 0.05)
-    reference = MotionModel(world, 0.05)
+    # The baseline is the step-by-step path on a world of its own, whose bodies the
+    # pre-check leaves undecided go to FCL: the motion check as it was before the pass.
+    baseline = CollisionWorld(world.map, world._geometry, world.train)
+    baseline.exact = False
+    reference = MotionModel(baseline, 0.05)
     reference.fused = False
     states = np.array([fused.state_of(p) for p in poses])
     d = rng.uniform(0.3, 4.0, len(states))
@@ -104,7 +110,8 @@ def motion_figures(world: CollisionWorld, poses: np.ndarray, rng: np.random.Gene
     )
     fused.motion(states[0], targets[0])  # loads (or compiles) the pass
     spent = {"fused": 0.0, "reference": 0.0}
-    same_verdicts = same_poses = 0
+    same_verdicts = same_poses = valid = 0
+    exact_before = world.stats.exact
     for chunk in np.array_split(np.arange(len(states)), 10):  # by turns, so noise falls on both
         got = {}
         for name, model in (("fused", fused), ("reference", reference)):
@@ -113,14 +120,22 @@ def motion_figures(world: CollisionWorld, poses: np.ndarray, rng: np.random.Gene
             spent[name] += time.perf_counter() - t
         for a, b in zip(got["fused"], got["reference"], strict=True):
             same_verdicts += a[0] == b[0]
-            same_poses += bool(np.array_equal(a[1], b[1]))
+            valid += bool(a[0])
+            # A passed motion's poses (the ones the planner uses), to rounding: the pass
+            # carries headings as vectors.
+            same_poses += bool(
+                not a[0] or (a[1].shape == b[1].shape and np.allclose(a[1], b[1], rtol=0, atol=1e-9))
+            )
     return {
         "motions": len(states),
         "fused_motions_per_s": round(len(states) / spent["fused"]),
         "reference_motions_per_s": round(len(states) / spent["reference"]),
         "ratio_fused_to_reference": round(spent["reference"] / spent["fused"], 2),
         "verdicts_agree": same_verdicts == len(states),
-        "poses_agree": same_poses == len(states),
+        "valid_motions": valid,
+        "poses_agree_within_1e-9_m": same_poses == len(states),
+        "exact_tests": world.stats.exact - exact_before,
+        "fcl_calls_baseline": baseline.stats.fcl,
     }
 
 

@@ -45,6 +45,7 @@ class CheckStats:
     pre_free: int = 0
     pre_hit: int = 0
     fcl: int = 0
+    exact: int = 0  # bodies the compiled exact test decided in FCL's place
     poses: int = 0
     extra: dict[str, int] = field(default_factory=dict)
 
@@ -112,6 +113,11 @@ class CollisionWorld:
         self._manager.registerObjects(objects)
         self._manager.setup()
         self._obstacle_objects = objects  # FCL keeps raw pointers: hold the Python objects
+        # The same obstacles, grown as FCL's are, for the compiled exact test (_exact_hit).
+        self._polygons = _obstacle_index(grid_map, geometry)
+        # Whether bodies the pre-check leaves undecided go to the compiled exact test
+        # (the same verdicts as FCL's) rather than to FCL; the benches' baseline sets it False.
+        self.exact = use_prechecks
         self._size_bodies(float(clearance))
         self._half_diag = cell_half_diagonal(grid_map.resolution)
         self._offsets = np.array([b.centre_offset for b in train.bodies])
@@ -137,6 +143,8 @@ class CollisionWorld:
             fcl.CollisionObject(fcl.Box(b.length + 2 * c, b.width + 2 * c, _HEIGHT), fcl.Transform())
             for b in bodies
         ]
+        # The same boxes' half length and half width, for the compiled exact test.
+        self._half_box = np.array([[(b.length + 2 * c) / 2, (b.width + 2 * c) / 2] for b in bodies])
         self._circ = np.array([b.circumradius + c * math.sqrt(2) for b in bodies])
         self._inr = np.array([b.inradius + c for b in bodies])
         length = np.array([b.length + 2 * c for b in bodies])
@@ -331,6 +339,9 @@ class CollisionWorld:
         self.stats.pre_hit += int(hit)
         if not undecided:
             return ok
+        if self.exact:
+            self.stats.exact += int(_decide(poses, ok, state, centres, *self.exact_args()))
+            return ok
         calls = 0
         for k, v in zip(*np.nonzero(state == _UNDECIDED), strict=True):
             if ok[k]:
@@ -338,6 +349,86 @@ class CollisionWorld:
                 ok[k] = not self._fcl_hit(int(v), centres[k, v, 0], centres[k, v, 1], poses[k, v, 2])
         self.stats.fcl += calls
         return ok
+
+    def pass_args(self) -> tuple[Any, ...]:
+        """What the compiled motion pass checks a pose with: tables of the bodies and the map.
+
+        ``(cos_limits, pairs, pair_reach, bodies, free_d, hit_d, grid, verts, nverts,
+        boxes, start, items, buckets, index)``: the cosines of the hitch limits, the
+        non-adjacent pairs and their reach, a (V, 13) table of each body (its centre's
+        offset, the pre-check's discs as in :meth:`_precheck_args`, the exact test's half
+        box, and its unclearanced front, rear and half width), the distance fields, the
+        grid's ``(ox, oy, 1 / resolution, half diagonal)``, and the exact test's obstacles
+        (:func:`_obstacle_index`) with ``index = (bucket ox, oy, side, frame x0, y0, x1, y1)``.
+        """
+        along, radius = self._halves
+        step_l, step_w, ninth_r = self._ninths
+        bodies = np.column_stack(
+            [
+                self._offsets,
+                self._circ,
+                self._inr,
+                along,
+                radius,
+                step_l,
+                step_w,
+                ninth_r,
+                self._half_box,
+                self._shape,
+            ]
+        )
+        g = self._geometry
+        grid = np.array(
+            [
+                float(self.map.origin[0]),
+                float(self.map.origin[1]),
+                1.0 / float(self.map.resolution),
+                self._half_diag,
+            ]
+        )
+        return (
+            np.cos(self._limits),
+            self._pairs,
+            self._pair_reach,
+            np.ascontiguousarray(bodies),
+            g.free_distance,
+            g.hit_distance,
+            grid,
+            *self._polygons,
+        )
+
+    def exact_args(self) -> tuple[Any, ...]:
+        """The compiled exact test's arguments after the poses' states: half boxes, obstacles, index."""
+        return (self._half_box, *self._polygons)
+
+    def exact_hits(self, poses: np.ndarray) -> np.ndarray:
+        """(M, V) bool: which bodies overlap the map by the compiled exact test (FCL's verdicts).
+
+        Every body is tested, none pre-checked: the tests hold it to FCL with this.
+        """
+        poses = np.ascontiguousarray(poses, dtype=float)
+        centres = body_centres(poses, self.train)
+        out = np.zeros(poses.shape[:2], dtype=bool)
+        args = self.exact_args()
+        half_box, polygons = args[0], args[1:]
+        for k in range(len(poses)):
+            for v in range(poses.shape[1]):
+                yaw = poses[k, v, 2]
+                out[k, v] = _exact_hit(
+                    half_box[v, 0],
+                    half_box[v, 1],
+                    centres[k, v, 0],
+                    centres[k, v, 1],
+                    math.cos(yaw),
+                    math.sin(yaw),
+                    *polygons,
+                )
+        return out
+
+    @property
+    def has_one_way(self) -> bool:
+        """Whether the map has one-way zones (:meth:`against_one_way` can refuse a pose)."""
+        return bool(self._one_way)
 
     def against_one_way(self, poses: np.ndarray) -> np.ndarray:
         """(M,) bool: whether the tractor heads against a one-way zone its axle centre is in.
@@ -699,3 +790,187 @@ def _separated(a: np.ndarray, b: np.ndarray) -> bool:  # pragma: no cover - comp
             if amax < bmin or bmax < amin:
                 return True
     return False
+
+
+# The exact test's buckets: a square grid of this side (m) over the map, each listing the
+# obstacles whose boxes reach into it. A body near a wall looks at a few buckets' dozens.
+_BUCKET_M = 0.5
+
+
+def _obstacle_index(grid_map: GridMap, geometry: MapGeometry) -> tuple[Any, ...]:
+    """The map's FCL obstacles as convex polygons for :func:`_exact_hit`, grown as FCL's are.
+
+    Returns ``(verts, nverts, boxes, start, items, shape, index)``: (P, 4, 2) vertices
+    counterclockwise (``nverts`` says 3 for a triangle), (P, 4) their bounding boxes,
+    the bucket grid's CSR lists (``items[start[b]:start[b + 1]]`` are bucket ``b``'s),
+    its (2,) shape (columns, rows), and ``index``: the grid's origin and side, then the
+    extent whose outside is blocked (the frame), every side grown by ``_EPS``.
+    """
+    polys: list[np.ndarray] = []
+    if geometry.boxes is not None:
+        for x0, y0, x1, y1 in geometry.boxes:
+            x0, y0, x1, y1 = x0 - _EPS, y0 - _EPS, x1 + _EPS, y1 + _EPS
+            polys.append(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
+    if geometry.triangles is not None:
+        for tri in geometry.triangles:
+            c = tri.mean(axis=0)
+            grown = c + (tri - c) * (1 + _EPS / max(1e-9, float(np.abs(tri - c).max())))
+            # Counterclockwise, so that every edge normal below points outwards.
+            if (grown[1, 0] - grown[0, 0]) * (grown[2, 1] - grown[0, 1]) - (grown[1, 1] - grown[0, 1]) * (
+                grown[2, 0] - grown[0, 0]
+            ) < 0:
+                grown = grown[::-1]
+            polys.append(np.vstack([grown, grown[:1]]))
+    nverts = np.array([3 if len(p) == 4 and np.array_equal(p[0], p[3]) else 4 for p in polys], dtype=np.int64)
+    verts = np.array(polys, dtype=float).reshape(-1, 4, 2)
+    boxes = np.column_stack([verts.min(axis=1), verts.max(axis=1)]) if len(verts) else np.zeros((0, 4))
+    xmin, ymin, xmax, ymax = grid_map.extent
+    origin = np.array([xmin, ymin])
+    shape = np.array(
+        [max(1, math.ceil((xmax - xmin) / _BUCKET_M)), max(1, math.ceil((ymax - ymin) / _BUCKET_M))],
+        dtype=np.int64,
+    )
+    lists: list[list[int]] = [[] for _ in range(int(shape[0] * shape[1]))]
+    for i, (bx0, by0, bx1, by1) in enumerate(boxes):
+        # A hair wider than the box, so a query rounding at a bucket's edge still finds it.
+        c0, r0 = _bucket(bx0 - 1e-9, by0 - 1e-9, origin, shape)
+        c1, r1 = _bucket(bx1 + 1e-9, by1 + 1e-9, origin, shape)
+        for r in range(r0, r1 + 1):
+            for c in range(c0, c1 + 1):
+                lists[r * int(shape[0]) + c].append(i)
+    start = np.concatenate([[0], np.cumsum([len(x) for x in lists])]).astype(np.int64)
+    items = np.array([i for x in lists for i in x], dtype=np.int64)
+    index = np.array([xmin, ymin, _BUCKET_M, xmin + _EPS, ymin + _EPS, xmax - _EPS, ymax - _EPS])
+    return verts, nverts, boxes, start, items, shape, index
+
+
+def _bucket(x: float, y: float, origin: np.ndarray, shape: np.ndarray) -> tuple[int, int]:
+    """The (column, row) of the bucket holding a point, clamped into the grid."""
+    c = min(max(int((x - origin[0]) // _BUCKET_M), 0), int(shape[0]) - 1)
+    r = min(max(int((y - origin[1]) // _BUCKET_M), 0), int(shape[1]) - 1)
+    return c, r
+
+
+@numba.njit(cache=True)
+def _exact_hit(
+    hl: float,
+    hw: float,
+    x: float,
+    y: float,
+    c: float,
+    s: float,
+    verts: np.ndarray,
+    nverts: np.ndarray,
+    boxes: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    shape: np.ndarray,
+    index: np.ndarray,
+) -> bool:  # pragma: no cover - compiled
+    """Whether a body's box (half sides ``hl``, ``hw``) at ``(x, y)`` heading ``(c, s)`` overlaps the map.
+
+    FCL's verdict, by separating axes between the box and each convex obstacle near it
+    (the box's two axes, the obstacle's edge normals); touching counts as overlap.
+    ``index`` is ``(bucket ox, oy, side, frame x0, y0, x1, y1)`` (see
+    :func:`_obstacle_index`). The frame is the outside of the extent: FCL's frame
+    boxes are so large that only their inner face can part them from a body. Arrays
+    are indexed, never sliced: a slice in a compiled loop costs a reference count.
+    """
+    ex = abs(c) * hl + abs(s) * hw
+    ey = abs(s) * hl + abs(c) * hw
+    if x - ex <= index[3] or y - ey <= index[4] or x + ex >= index[5] or y + ey >= index[6]:
+        return True
+    inv = 1.0 / index[2]
+    c0 = min(max(math.floor((x - ex - index[0]) * inv), 0), shape[0] - 1)
+    c1 = min(max(math.floor((x + ex - index[0]) * inv), 0), shape[0] - 1)
+    r0 = min(max(math.floor((y - ey - index[1]) * inv), 0), shape[1] - 1)
+    r1 = min(max(math.floor((y + ey - index[1]) * inv), 0), shape[1] - 1)
+    for r in range(r0, r1 + 1):
+        for col in range(c0, c1 + 1):
+            b = r * shape[0] + col
+            for q in range(start[b], start[b + 1]):
+                i = items[q]
+                if (
+                    boxes[i, 0] > x + ex
+                    or boxes[i, 2] < x - ex
+                    or boxes[i, 1] > y + ey
+                    or boxes[i, 3] < y - ey
+                ):
+                    continue
+                if _overlaps(x, y, c, s, hl, hw, verts, i, nverts[i]):
+                    return True
+    return False
+
+
+@numba.njit(cache=True)
+def _overlaps(
+    x: float, y: float, c: float, s: float, hl: float, hw: float, verts: np.ndarray, i: int, n: int
+) -> bool:  # pragma: no cover - compiled
+    """Whether an oriented box and convex polygon ``verts[i]`` (``n`` vertices) overlap (separating axes)."""
+    # The box's own axes.
+    for ax, ay, h in ((c, s, hl), (-s, c, hw)):
+        lo, hi = math.inf, -math.inf
+        for k in range(n):
+            p = (verts[i, k, 0] - x) * ax + (verts[i, k, 1] - y) * ay
+            lo, hi = min(lo, p), max(hi, p)
+        if lo > h or hi < -h:
+            return False
+    # The polygon's edge normals: the box's extent along each against the polygon's.
+    for k in range(n):
+        k1 = k + 1 if k + 1 < n else 0
+        nx = verts[i, k1, 1] - verts[i, k, 1]
+        ny = -(verts[i, k1, 0] - verts[i, k, 0])
+        lo, hi = math.inf, -math.inf
+        for q in range(n):
+            p = verts[i, q, 0] * nx + verts[i, q, 1] * ny
+            lo, hi = min(lo, p), max(hi, p)
+        centre = x * nx + y * ny
+        reach = hl * abs(c * nx + s * ny) + hw * abs(-s * nx + c * ny)
+        if centre - reach > hi or centre + reach < lo:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _decide(
+    poses: np.ndarray,
+    ok: np.ndarray,
+    state: np.ndarray,
+    centres: np.ndarray,
+    half_box: np.ndarray,
+    verts: np.ndarray,
+    nverts: np.ndarray,
+    boxes: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    shape: np.ndarray,
+    index: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The exact test of each undecided body of a still-valid pose, in place on ``ok``; returns tests made."""
+    tests = 0
+    for k in range(poses.shape[0]):
+        if not ok[k]:
+            continue
+        for v in range(poses.shape[1]):
+            if state[k, v] != _UNDECIDED:
+                continue
+            tests += 1
+            yaw = poses[k, v, 2]
+            if _exact_hit(
+                half_box[v, 0],
+                half_box[v, 1],
+                centres[k, v, 0],
+                centres[k, v, 1],
+                math.cos(yaw),
+                math.sin(yaw),
+                verts,
+                nverts,
+                boxes,
+                start,
+                items,
+                shape,
+                index,
+            ):
+                ok[k] = False
+                break
+    return tests

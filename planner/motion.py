@@ -15,15 +15,9 @@ import numba
 import numpy as np
 import ompl.base as ob
 
-from trailerplan.kinematics.rollout import (
-    _chain_kernel,
-    _tractrix_kernel,
-    rollout,
-    subdivide,
-    wrap_angle,
-)
+from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
 from trailerplan.kinematics.train import Train
-from trailerplan.planner.collision import CollisionWorld, _screen
+from trailerplan.planner.collision import CollisionWorld, _exact_hit
 from trailerplan.planner.dubins import _TURNS, _sample_shortest, sample_dubins
 from trailerplan.planner.heuristic import Field, _all_open
 
@@ -220,10 +214,11 @@ class MotionModel:
             trailer headings the motion ends with.
 
         One compiled pass samples the curve, asks the field, rolls the trailers out
-        and screens the train (:func:`_motion_pass`); FCL then decides the bodies the
-        screen left undecided, as :meth:`motion_reference` does, with the same
-        verdicts, poses and counters (tests/planner/test_motion.py). A motion whose
-        trailers need a finer rollout goes the reference's way from the rollout on.
+        and checks the train (:func:`_motion_pass`), with the exact test in FCL's place
+        for the bodies the pre-check cannot decide; the one-way rule follows here. The
+        same verdicts as :meth:`motion_reference` (tests/planner/test_motion.py), and
+        poses within rounding of its. A motion whose trailers need a finer rollout goes
+        the reference's way from the rollout on.
         """
         if not self.fused:
             return self.motion_reference(start, target)
@@ -237,9 +232,8 @@ class MotionModel:
                 self.rollout_step,
                 reach,
                 self.resolution,
-                *self._extents,
                 _STRIDE,
-                *self.world.screen_args(),
+                *self.world.pass_args(),
             )
         field = self.field
         dist, fx, fy, cell = (
@@ -247,7 +241,7 @@ class MotionModel:
             if field is not None
             else (self._no_field, 0.0, 0.0, 1.0)
         )
-        code, tractor, poses, done, *screens = _motion_pass(
+        code, tractor, poses, ok, counts = _motion_pass(
             np.ascontiguousarray(start[:3], dtype=float),
             np.ascontiguousarray(target[:3], dtype=float),
             np.ascontiguousarray(start[3:], dtype=float),
@@ -263,27 +257,26 @@ class MotionModel:
             *self._kernel_args,
         )
         if code == _REFUSED:
-            return False, np.zeros((0, self.train.n_vehicles, 3))
+            return False, poses  # none rolled out
         if code == _FINER:
-            return self._checked(self.roll(tractor, start[3:]), ())
-        return self._checked(poses, tuple(screens[:done]))
-
-    def _checked(self, poses: np.ndarray, screens: tuple) -> tuple[bool, np.ndarray]:
-        """The reference's checks of a rolled-out motion, each from the compiled pass's screen if it made one.
-
-        In order, as :meth:`motion_reference`: the last pose, every ``_STRIDE``-th
-        (a long motion), then every pose; the first that fails ends it.
-        """
+            return self._checked(self.roll(tractor, start[3:]))
         world = self.world
-        looks = [poses[-1:]]
-        if len(poses) > 2 * _STRIDE:
-            looks.append(np.ascontiguousarray(poses[::_STRIDE]))
-        looks.append(poses)
-        for i, look in enumerate(looks):
-            ok = world.finish(look, *screens[i]) if i < len(screens) else world.valid(look)
-            if not ok.all():
-                return False, poses
-        return True, poses
+        stats = world.stats
+        looked, free, hit, exact, looked_poses = counts
+        stats.bodies += int(looked)
+        stats.pre_free += int(free)
+        stats.pre_hit += int(hit)
+        stats.exact += int(exact)
+        stats.poses += int(looked_poses)
+        if ok and world.has_one_way:
+            ok = not world.against_one_way(poses).any()
+        return bool(ok), poses
+
+    def _checked(self, poses: np.ndarray) -> tuple[bool, np.ndarray]:
+        """The reference's checks of a rolled-out motion: its last pose, then :meth:`valid`."""
+        if not self.world.valid(poses[-1:])[0]:
+            return False, poses
+        return self.valid(poses), poses
 
     def motion_reference(self, start: np.ndarray, target: np.ndarray) -> tuple[bool, np.ndarray]:
         """:meth:`motion` step by step in Python, each step its own compiled kernel: the baseline.
@@ -416,80 +409,226 @@ def _motion_pass(
     rollout_step: float,
     reach: float,
     resolution: float,
-    front: np.ndarray,
-    rear: np.ndarray,
-    width: np.ndarray,
     stride: int,
-    limits: np.ndarray,
-    shape: np.ndarray,
+    cos_limits: np.ndarray,
     pairs: np.ndarray,
     pair_reach: np.ndarray,
-    offsets: np.ndarray,
-    circ: np.ndarray,
-    inr: np.ndarray,
-    along: np.ndarray,
-    half_r: np.ndarray,
-    step_l: np.ndarray,
-    step_w: np.ndarray,
-    ninth_r: np.ndarray,
+    bodies: np.ndarray,
     free_d: np.ndarray,
     hit_d: np.ndarray,
-    ox: float,
-    oy: float,
-    res: float,
-    half_diag: float,
+    grid: np.ndarray,
+    verts: np.ndarray,
+    nverts: np.ndarray,
+    boxes: np.ndarray,
+    start: np.ndarray,
+    items: np.ndarray,
+    buckets: np.ndarray,
+    index: np.ndarray,
 ) -> tuple:  # pragma: no cover - compiled
-    """One motion in one pass: the Dubins samples, the field, the trailer rollout and the screens.
+    """One motion in one pass: the Dubins samples, the field, the rollout and the whole check.
 
-    The same kernels :meth:`MotionModel.motion_reference` calls one by one, in its
-    order, so the samples and poses are the same to the bit. Returns ``(code,
-    tractor, poses, screens)``: ``screens`` holds the compiled screen's results of
-    the last pose, then every ``stride``-th pose (a motion longer than two strides),
-    then every pose, up to and including the first that fails or leaves a body
-    undecided (FCL's part, in Python).
+    Returns ``(code, tractor, poses, ok, counts)``. The trailers roll out by the
+    tractrix law one step per sample (as :func:`~trailerplan.kinematics.rollout.rollout`
+    does at this spacing), carried as heading vectors: the law's half-angle form needs
+    one exponential and no trigonometry, where the angle form took ten transcendental
+    calls a trailer a step. The check is :meth:`CollisionWorld.valid`'s (hitch limits,
+    self-overlap, the distance-field pre-check, then the exact test of
+    :func:`~trailerplan.planner.collision._exact_hit` in FCL's place; the tables are
+    :meth:`CollisionWorld.pass_args`), made of the last pose first, then every
+    ``stride``-th, then the rest, ending at the first pose that fails: a failing
+    motion mostly fails at its end or over a stretch. Headings become angles only in
+    a motion that passes; a refused one's poses are empty. ``counts`` holds the bodies
+    looked at, found free and hit by the pre-check, and tested exactly, then the poses
+    looked at. The one-way rule is left to Python.
     """
-    consts = (limits, shape, pairs, pair_reach, offsets, circ, inr, along, half_r, step_l, step_w, ninth_r)
+    n = link.shape[0]
+    v_count = n + 1
+    counts = np.zeros(5, dtype=np.int64)
     tractor = _sample_shortest(a[0], a[1], a[2], b[0], b[1], b[2], radius, turns, spacing, line_spacing)
     k = tractor.shape[0]
-    poses = np.zeros((0, link.shape[0] + 1, 3))
-    # The results of screening no pose: what a screen not made returns in its place.
-    s0 = s1 = s2 = _screen(poses, *consts, free_d, hit_d, ox, oy, res, half_diag)
+    poses = np.zeros((0, v_count, 3))
     if use_field and not _all_open(dist, fx, fy, cell, np.ascontiguousarray(tractor[:, :2])):
-        return _REFUSED, tractor, poses, 0, s0, s1, s2
+        return _REFUSED, tractor, poses, False, counts
     # One rollout step per sample, as kinematics.rollout's substeps find it; a motion near
     # the step's bound (where the two might round apart) goes the reference's way too.
     worst = 0.0
     for i in range(k - 1):
-        turn = abs((tractor[i + 1, 2] - tractor[i, 2] + math.pi) % (2 * math.pi) - math.pi)
+        # The samples' headings are wrapped, so their step is within two turns: no float
+        # modulo (numba's costs as much as ten multiplications).
+        turn = abs(tractor[i + 1, 2] - tractor[i, 2])
+        if turn > math.pi:
+            turn = 2 * math.pi - turn
         move = math.hypot(tractor[i + 1, 0] - tractor[i, 0], tractor[i + 1, 1] - tractor[i, 1])
         worst = max(worst, move + turn * reach)
     if worst > rollout_step * (1.0 - 1e-6):
-        return _FINER, tractor, poses, 0, s0, s1, s2
-    th0 = np.empty((1, trailers.shape[0]))
-    th0[0] = trailers
-    headings = _tractrix_kernel(
-        np.ascontiguousarray(tractor[:, 0]).reshape(1, k),
-        np.ascontiguousarray(tractor[:, 1]).reshape(1, k),
-        np.ascontiguousarray(tractor[:, 2]).reshape(1, k),
-        th0,
-        link,
-        hitch,
-    )[0]
-    poses = _chain_kernel(tractor, headings, hitch, link)
-    if _largest_corner_move(poses, front, rear, width) > resolution:
-        return _FINER, tractor, poses, 0, s0, s1, s2
-    # As the reference: the last pose, every stride-th (a long motion), every pose; the
-    # first look that fails or leaves a body to FCL is the last made here.
-    s0 = _screen(np.ascontiguousarray(poses[k - 1 :]), *consts, free_d, hit_d, ox, oy, res, half_diag)
-    if s0[3][3] > 0 or not s0[0].all():
-        return _ROLLED, tractor, poses, 1, s0, s1, s2
-    done = 1
-    if k > 2 * stride:
-        s1 = _screen(np.ascontiguousarray(poses[::stride]), *consts, free_d, hit_d, ox, oy, res, half_diag)
-        done = 2
-        if s1[3][3] > 0 or not s1[0].all():
-            return _ROLLED, tractor, poses, 2, s0, s1, s2
-    s2 = _screen(poses, *consts, free_d, hit_d, ox, oy, res, half_diag)
-    if done == 1:
-        s1 = s2  # a short motion has no stride look: the whole motion's comes second
-    return _ROLLED, tractor, poses, done + 1, s0, s1, s2
+        return _FINER, tractor, poses, False, counts
+    resolution2 = resolution * resolution
+    poses = np.empty((k, v_count, 3))
+    cos_v = np.empty((k, v_count))
+    sin_v = np.empty((k, v_count))
+    hx = np.empty(n)
+    hy = np.empty(n)
+    for kk in range(k):
+        px, py, yaw = tractor[kk, 0], tractor[kk, 1], tractor[kk, 2]
+        c, s = math.cos(yaw), math.sin(yaw)
+        poses[kk, 0, 0], poses[kk, 0, 1] = px, py
+        cos_v[kk, 0], sin_v[kk, 0] = c, s
+        for i in range(n):
+            nhx = px - hitch[i] * c
+            nhy = py - hitch[i] * s
+            if kk == 0:
+                ct, st = math.cos(trailers[i]), math.sin(trailers[i])
+            else:
+                ct, st = cos_v[kk - 1, i + 1], sin_v[kk - 1, i + 1]
+                cx, cy = nhx - hx[i], nhy - hy[i]
+                d = math.sqrt(cx * cx + cy * cy)
+                if d > 0.0:
+                    inv = 1.0 / d
+                    ux, uy = cx * inv, cy * inv
+                    # psi, the trailer's heading off the chord: tan(psi/2) shrinks by
+                    # e = exp(-d/L), and cos and sin of the new psi follow without angles.
+                    cp, sp = ct * ux + st * uy, st * ux - ct * uy
+                    e = math.exp(-d / link[i])
+                    p_, q_ = 1.0 + cp, (1.0 - cp) * e * e
+                    inv = 1.0 / (p_ + q_)
+                    cn, sn = (p_ - q_) * inv, 2.0 * sp * e * inv
+                    ct, st = ux * cn - uy * sn, uy * cn + ux * sn
+            hx[i], hy[i] = nhx, nhy
+            px, py = nhx - link[i] * ct, nhy - link[i] * st
+            c, s = ct, st
+            poses[kk, i + 1, 0], poses[kk, i + 1, 1] = px, py
+            cos_v[kk, i + 1], sin_v[kk, i + 1] = ct, st
+        if kk > 0:
+            # The largest move of any body corner since the last sample (a rigid motion
+            # moves a body's points by an affine map, so the largest is at a corner).
+            for v in range(v_count):
+                dc = cos_v[kk, v] - cos_v[kk - 1, v]
+                ds = sin_v[kk, v] - sin_v[kk - 1, v]
+                dx0 = poses[kk, v, 0] - poses[kk - 1, v, 0]
+                dy0 = poses[kk, v, 1] - poses[kk - 1, v, 1]
+                for lx in (-bodies[v, 11], bodies[v, 10]):
+                    for ly in (-bodies[v, 12], bodies[v, 12]):
+                        dx = dx0 + dc * lx - ds * ly
+                        dy = dy0 + ds * lx + dc * ly
+                        if dx * dx + dy * dy > resolution2:
+                            return _FINER, tractor, poses[:0], False, counts
+    # The order poses are looked at: the last, then every stride-th (a long motion), then the rest.
+    order = np.empty(k, dtype=np.int64)
+    order[0] = k - 1
+    m = 1
+    long = k > 2 * stride
+    for phase in range(2):
+        for kk in range(k - 1):
+            if (phase == 0) == (long and kk % stride == 0):
+                order[m] = kk
+                m += 1
+    centres = np.empty((v_count, 2))
+    corners = np.empty((v_count, 4, 2))
+    half_diag = grid[3]
+    # Each pose's check written out here, not called: a compiled call that takes arrays
+    # costs their reference counts, more than the check of a body on open floor.
+    for at in order:
+        i = int(at)
+        counts[4] += 1
+        for j in range(v_count - 1):
+            if cos_v[i, j] * cos_v[i, j + 1] + sin_v[i, j] * sin_v[i, j + 1] < cos_limits[j]:
+                return _ROLLED, tractor, poses[:0], False, counts
+        for j in range(v_count):
+            centres[j, 0] = poses[i, j, 0] + bodies[j, 0] * cos_v[i, j]
+            centres[j, 1] = poses[i, j, 1] + bodies[j, 0] * sin_v[i, j]
+        for p in range(pairs.shape[0]):
+            pa, pb = pairs[p, 0], pairs[p, 1]
+            if math.hypot(centres[pa, 0] - centres[pb, 0], centres[pa, 1] - centres[pb, 1]) > pair_reach[p]:
+                continue
+            for j in (pa, pb):
+                c, s = cos_v[i, j], sin_v[i, j]
+                fr, re, hw = bodies[j, 10], bodies[j, 11], bodies[j, 12]
+                for q in range(4):
+                    lx = fr if q == 1 or q == 2 else -re
+                    ly = hw if q >= 2 else -hw
+                    corners[j, q, 0] = poses[i, j, 0] + c * lx - s * ly
+                    corners[j, q, 1] = poses[i, j, 1] + s * lx + c * ly
+            if not _apart(corners, pa, pb):
+                return _ROLLED, tractor, poses[:0], False, counts
+        # Each body's pre-check as collision._classify_body's, then the exact test if undecided.
+        for j in range(v_count):
+            c, s = cos_v[i, j], sin_v[i, j]
+            x, y = centres[j, 0], centres[j, 1]
+            counts[0] += 1
+            d = _field_at(x, y, free_d, grid)
+            if d < 0.0 or (
+                d - 2 * half_diag <= bodies[j, 1] and _field_at(x, y, hit_d, grid) + half_diag < bodies[j, 2]
+            ):
+                counts[2] += 1
+                return _ROLLED, tractor, poses[:0], False, counts
+            if d - 2 * half_diag > bodies[j, 1]:
+                counts[1] += 1
+                continue
+            al, hr = bodies[j, 3], bodies[j, 4]
+            if (
+                _field_at(x + al * c, y + al * s, free_d, grid) - 2 * half_diag > hr
+                and _field_at(x - al * c, y - al * s, free_d, grid) - 2 * half_diag > hr
+            ):
+                counts[1] += 1
+                continue
+            sl, sw, nr = bodies[j, 5], bodies[j, 6], bodies[j, 7]
+            free = True
+            for u in range(-1, 2):
+                for w in range(-1, 2):
+                    px = x + u * sl * c - w * sw * s
+                    py = y + u * sl * s + w * sw * c
+                    if not _field_at(px, py, free_d, grid) - 2 * half_diag > nr:
+                        free = False
+                        break
+                if not free:
+                    break
+            if free:
+                counts[1] += 1
+                continue
+            counts[3] += 1
+            if _exact_hit(
+                bodies[j, 8], bodies[j, 9], x, y, c, s, verts, nverts, boxes, start, items, buckets, index
+            ):  # fmt: skip
+                return _ROLLED, tractor, poses[:0], False, counts
+    # Headings as angles only for a motion that passed: the one whose poses are used.
+    for kk in range(k):
+        poses[kk, 0, 2] = tractor[kk, 2]  # wrapped to [-pi, pi) as sampled
+        for v in range(1, v_count):
+            t = math.atan2(sin_v[kk, v], cos_v[kk, v])
+            poses[kk, v, 2] = t - 2 * math.pi if t >= math.pi else t  # [-pi, pi), as rollout gives
+    return _ROLLED, tractor, poses, True, counts
+
+
+@numba.njit(cache=True)
+def _field_at(
+    x: float, y: float, field_: np.ndarray, grid: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """A padded distance field's value at a point; -1 off the map (no disc is clear there)."""
+    h, w = field_.shape
+    # floor of a product, not //: numba's float floor division costs ten times as much.
+    col = math.floor((x - grid[0]) * grid[2]) + 1
+    row = math.floor((y - grid[1]) * grid[2]) + 1
+    if row < 1 or row > h - 2 or col < 1 or col > w - 2:
+        return -1.0
+    return field_[row, col]
+
+
+@numba.njit(cache=True)
+def _apart(corners: np.ndarray, a: int, b: int) -> bool:  # pragma: no cover - compiled
+    """Whether a separating axis parts bodies ``a`` and ``b`` of (V, 4, 2) corners.
+
+    :func:`~trailerplan.planner.collision._separated`, indexed rather than handed slices.
+    """
+    for poly in (a, b):
+        for e in range(2):
+            nx = -(corners[poly, e + 1, 1] - corners[poly, e, 1])
+            ny = corners[poly, e + 1, 0] - corners[poly, e, 0]
+            amin, amax, bmin, bmax = math.inf, -math.inf, math.inf, -math.inf
+            for q in range(4):
+                pa = corners[a, q, 0] * nx + corners[a, q, 1] * ny
+                pb = corners[b, q, 0] * nx + corners[b, q, 1] * ny
+                amin, amax = min(amin, pa), max(amax, pa)
+                bmin, bmax = min(bmin, pb), max(bmax, pb)
+            if amax < bmin or bmax < amin:
+                return True
+    return False

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from tests.scenes import TRACTOR, benchmark_train, make_train, tractor_in_hall
+from trailerplan.kinematics.geometry import body_centres
 from trailerplan.kinematics.rollout import chain_positions
 from trailerplan.maps.bundled import load_map
 from trailerplan.maps.geometry import build_geometry
@@ -60,12 +61,16 @@ def _planner_shaped(world, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.array([s for v in got.values() for s in v])
 
 
-def test_the_compiled_motion_pass_gives_the_reference_verdicts_poses_and_counts():
-    m = load_map("nav2-warehouse")
+@pytest.mark.parametrize("name", ["nav2-warehouse", "demo-warehouse"])
+def test_the_compiled_motion_pass_gives_the_reference_verdicts_and_poses(name):
+    # The reference: the step-by-step path on a world whose undecided bodies go to FCL.
+    # A raster map (merged cell boxes) and a layout (triangle prisms).
+    m = load_map(name)
     train = benchmark_train()
     geometry = build_geometry(m)
     fused, reference = (MotionModel(CollisionWorld(m, geometry, train), 0.05) for _ in range(2))
     reference.fused = False
+    reference.world.exact = False
     assert fused.fused
     rng = np.random.default_rng(7)
     states = _planner_shaped(fused.world, 100, rng)
@@ -80,22 +85,55 @@ def test_the_compiled_motion_pass_gives_the_reference_verdicts_poses_and_counts(
     )
     field = HeuristicCache(2).get(m, 0.3, (5.0, -20.0))
     fused.world.stats.__init__()  # count only the motions' checks
-    refused = 0
+    reference.world.stats.__init__()
+    refused = valid = 0
     for use_field in (False, True):
         for model in (fused, reference):
             model.field = field if use_field else None
         for s, q in zip(states, targets, strict=True):
             a, b = fused.motion(s, q), reference.motion(s, q)
             assert a[0] == b[0]
-            assert np.array_equal(a[1], b[1])
+            if a[0]:
+                # The tractrix as heading vectors rounds apart from the angle form by ulps.
+                valid += 1
+                assert a[1].shape == b[1].shape
+                np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)
             refused += len(b[1]) == 0
-    assert fused.world.stats == reference.world.stats
     assert fused.motions_checked == reference.motions_checked == 2 * len(states)
-    # Every way through the pass was taken: the field's refusals, FCL's undecided bodies,
-    # and motions valid and not.
-    assert refused > 10 and reference.world.stats.fcl > 0
-    verdicts = [reference.motion(s, q)[0] for s, q in zip(states[:100], targets[:100], strict=True)]
-    assert 5 < sum(verdicts) < 95
+    # Every way through the pass was taken: the field's refusals, bodies the pre-check left
+    # to the exact test (and to FCL in the reference), and motions valid and not.
+    assert refused > 10 and reference.world.stats.fcl > 0 and fused.world.stats.exact > 0
+    assert fused.world.stats.fcl == 0
+    assert 20 < valid < 2 * len(states) - 20
+
+
+@pytest.mark.parametrize("name", ["nav2-warehouse", "nav2-depot", "demo-warehouse"])
+def test_the_exact_test_gives_fcl_verdicts_on_bodies_near_the_map(name):
+    m = load_map(name)
+    train = benchmark_train()
+    world = CollisionWorld(m, build_geometry(m), train, clearance=0.05)
+    rng = np.random.default_rng(11)
+    x0, y0, x1, y1 = m.extent
+    # Bodies near walls and racks (or past the map's edge) are what the pre-check leaves.
+    tractor = np.column_stack(
+        [
+            rng.uniform(x0 - 0.5, x1 + 0.5, 3000),
+            rng.uniform(y0 - 0.5, y1 + 0.5, 3000),
+            rng.uniform(-4, 4, 3000),
+        ]
+    )
+    poses = chain_positions(tractor, tractor[:, 2:3] + rng.uniform(-0.6, 0.6, (3000, 3)), train)
+    near = world.clearance_of(poses) < 0.3
+    exact = world.exact_hits(poses)
+    centres = body_centres(poses, train)
+    fcl = np.array(
+        [
+            [world._fcl_hit(v, centres[k, v, 0], centres[k, v, 1], poses[k, v, 2]) for v in range(4)]
+            for k in range(len(poses))
+        ]
+    )
+    assert near.sum() > 300 and 0.1 < fcl.mean() < 0.9
+    np.testing.assert_array_equal(exact, fcl)
 
 
 def test_a_steered_train_takes_the_reference_way():
@@ -118,7 +156,7 @@ def test_a_motion_whose_trailers_swing_fast_is_rolled_out_finer_the_same_way():
         q = np.array([6.0 + rng.uniform(1, 3), 4.0 + rng.uniform(-1, 1), rng.uniform(-1, 1)])
         a, b = fused.motion(s, q), reference.motion(s, q)
         assert a[0] == b[0]
-        assert np.array_equal(a[1], b[1])
+        if a[0]:
+            assert np.array_equal(a[1], b[1])  # both rolled out by kinematics.rollout
         finer += len(b[1]) > len(reference.curve(s[:3], q[:3]))
     assert finer > 5
-    assert fused.world.stats == reference.world.stats
