@@ -15,7 +15,7 @@ import numba
 import numpy as np
 import ompl.base as ob
 
-from trailerplan.kinematics.rollout import rollout, subdivide, wrap_angle
+from trailerplan.kinematics.rollout import rollout, subdivide
 from trailerplan.kinematics.train import Train
 from trailerplan.planner.collision import CollisionWorld, _exact_hit
 from trailerplan.planner.dubins import _TURNS, _sample_shortest, sample_dubins
@@ -84,8 +84,8 @@ class MotionModel:
     # -- tractor curves ------------------------------------------------------------
     def length(self, a: np.ndarray, b: np.ndarray) -> float:
         """Length (m) of the shortest forward Dubins curve between two tractor poses."""
-        self.dubins.copyFromReals(self._a, [float(v) for v in a[:3]])
-        self.dubins.copyFromReals(self._b, [float(v) for v in b[:3]])
+        self.dubins.copyFromReals(self._a, np.asarray(a[:3], dtype=float).tolist())
+        self.dubins.copyFromReals(self._b, np.asarray(b[:3], dtype=float).tolist())
         return float(self.dubins.distance(self._a, self._b))
 
     def curve(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -312,8 +312,11 @@ class MotionModel:
             self.motions_checked -= 1
 
     def state_of(self, pose: np.ndarray) -> np.ndarray:
-        """(3+N,) state vector of a train pose (N+1, 3), headings wrapped."""
-        return np.concatenate([pose[0], wrap_angle(pose[1:, 2])])
+        """(3+N,) state vector of a train pose (N+1, 3), headings wrapped (as :func:`wrap_angle`)."""
+        out = np.empty(len(pose) + 2)
+        out[:3] = pose[0]
+        out[3:] = (pose[1:, 2] + np.pi) % (2 * np.pi) - np.pi
+        return out
 
     def trajectory(
         self, waypoints: list[np.ndarray], trailer_yaws: np.ndarray

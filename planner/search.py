@@ -63,22 +63,29 @@ class GoalLane:
         train = model.train
         self.lane = (2.0 if goal.straight_train else 1.0) * train.length
         self._u = np.array([math.cos(goal.yaw), math.sin(goal.yaw)])
+        self._u_xy = (float(self._u[0]), float(self._u[1]))
         self._g = np.array([goal.x, goal.y])
         self.closest_m = math.inf
         self.lane_tries = 0
 
     def note(self, state: np.ndarray) -> None:
         """Remember how close a reached tractor pose came to the goal (for the no-path reason)."""
-        self.closest_m = min(self.closest_m, math.hypot(*(self._g - state[:2])))
+        g = self.goal
+        self.closest_m = min(self.closest_m, math.hypot(g.x - float(state[0]), g.y - float(state[1])))
 
     def coarse_distance(self, state: np.ndarray) -> float:
-        """Distance of a state from the lane (0 on it within tolerance), cheap."""
-        rel = self._g - state[:2]
-        along = float(rel @ self._u)
-        lateral = abs(float(rel[0] * self._u[1] - rel[1] * self._u[0]))
-        out_of_lane = max(0.0, -along, along - self.lane)
-        yaw_err = abs(float(wrap_angle(state[2] - self.goal.yaw)))
+        """Distance of a state from the lane (0 on it within tolerance), cheap.
+
+        In Python floats: it runs for every state the search adds, and numpy's per-call
+        cost on two-element arrays was most of its time.
+        """
         g = self.goal
+        rx, ry = g.x - float(state[0]), g.y - float(state[1])
+        ux, uy = self._u_xy
+        along = rx * ux + ry * uy
+        lateral = abs(rx * uy - ry * ux)
+        out_of_lane = max(0.0, -along, along - self.lane)
+        yaw_err = abs((float(state[2]) - g.yaw + math.pi) % (2 * math.pi) - math.pi)
         return max(0.0, math.hypot(lateral, out_of_lane) - g.tolerance_xy) + max(
             0.0, yaw_err - g.tolerance_yaw
         )
@@ -230,7 +237,14 @@ class _GoalShot:
         return tuple(np.round(state, 9).tolist())
 
     def shoot(self, state: np.ndarray) -> np.ndarray | None:
-        if self.reach <= 0 or self.model.length(state, self.target) > self.reach:
+        if self.reach <= 0:
+            return None
+        # A Dubins curve is never shorter than the straight line: most states are out of
+        # reach by that alone, without the curve's length.
+        t = self.target
+        if math.hypot(float(state[0]) - t[0], float(state[1]) - t[1]) > self.reach:
+            return None
+        if self.model.length(state, self.target) > self.reach:
             return None
         self._count += 1
         if self._count % SHOT_EVERY:  # shots are long motions: not from every state
