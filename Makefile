@@ -38,7 +38,9 @@ bench: $(STAMP)
 	$(BIN)/python bench/collision.py
 	$(BIN)/python bench/planning.py
 	$(BIN)/python bench/trajectory.py
+	$(BIN)/python bench/warm.py
 	$(BIN)/python bench/service.py
+	$(BIN)/python bench/service.py --clients 1 --seconds 30
 	$(BIN)/python bench/replicas.py
 	$(MAKE) agv
 	$(BIN)/python bench/vehicle_link.py

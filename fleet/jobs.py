@@ -142,17 +142,19 @@ class WorkerState:
 
     current: WorkerState | None = None
 
-    def __init__(self, limits: MapLimits):
+    def __init__(self, limits: MapLimits, restart_processes: int = 1):
         self.limits = limits
+        # Processes a long plan's restarts run in (planner.plan's restart_processes).
+        self.restart_processes = restart_processes
         # Geometry, heuristic graphs and collision worlds, kept between this worker's plans.
         self.caches = PlanCaches()
         # The audit's maps and collision worlds by map hash, train and margin (fleet/audit.py).
         self.worlds: OrderedDict[Any, Any] = OrderedDict()
 
 
-def init_worker(limits: MapLimits) -> None:
+def init_worker(limits: MapLimits, restart_processes: int = 1) -> None:
     """Process-pool initializer: build this worker's state."""
-    WorkerState.current = WorkerState(limits)
+    WorkerState.current = WorkerState(limits, restart_processes)
 
 
 def worker_state() -> WorkerState:
@@ -202,6 +204,7 @@ def run_plan_job(job: PlanJob, cancel: Any = None, progress: Any = None) -> JobO
             should_stop=should_stop,
             progress=report,
             caches=state.caches,
+            restart_processes=state.restart_processes,
         )
         doc = plan_to_dict(result)
         doc["inputs"]["map"]["ref"] = ref_to_dict(job.map)
@@ -232,9 +235,7 @@ def _reporter(box: Any) -> Callable[[Progress], None]:
     return report
 
 
-def local_map(
-    fn: Callable[[A], R], items: Sequence[tuple[K, A]], workers: int
-) -> Iterator[tuple[K, R]]:
+def local_map(fn: Callable[[A], R], items: Sequence[tuple[K, A]], workers: int) -> Iterator[tuple[K, R]]:
     """``(key, fn(arg))`` for every ``(key, arg)``, on ``workers`` local worker processes, as each ends.
 
     The one local pool of the batch runner, the audit and the matrix: each worker is

@@ -32,6 +32,7 @@ from trailerplan.planner.explain import (
     lane_length,
     nearest_obstacle,
 )
+from trailerplan.planner.forked import Forked, Split
 from trailerplan.planner.heuristic import Field, HeuristicCache
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions, Start
@@ -426,6 +427,7 @@ def plan(
     progress: Callable[[Progress], None] | None = None,
     heuristics: HeuristicCache | None = None,
     caches: PlanCaches | None = None,
+    restart_processes: int = 1,
 ) -> Plan:
     """Plan a path the whole train can drive from ``start`` to ``goal``.
 
@@ -439,6 +441,11 @@ def plan(
     ``heuristics`` are the older way to pass two of them); without them each call
     builds its own, as a one-shot plan must. ``metrics["timings_s"]`` says where
     the time went, by :data:`STAGES`.
+
+    ``restart_processes=2`` runs a long mission's first restarts in a forked copy of
+    this process while this one searches (:class:`~trailerplan.planner.forked.Forked`):
+    the same plan, sooner, where a second core is free. It changes how, not what: the
+    candidates are taken in the order one process takes them.
 
     Raises:
         InvalidRequestError: malformed start (e.g. wrong number of trailer headings).
@@ -519,12 +526,36 @@ def plan(
                 if options.geometric
                 else {}
             )
+        anytime = _Anytime(
+            model=model,
+            lane=GoalLane(model, goal),
+            # Shortcuts keep off the map by what the final check grows bodies by (MotionModel.strict).
+            tight=GoalLane(model.strict(), goal),
+            goal=goal,
+            start_state=start_state,
+            options=options,
+            search_fn=search_fn,
+            extra=extra,
+            poll=poll,
+            should_stop=should_stop,
+            progress=progress,
+            t0=t0,
+            bound=bound,
+            clock=clock,
+            reported=lower,
+        )
         with clock.stage("search"):
             model.warm_up(start_state)
+            helper = anytime.helper(restart_processes)
             # The first search leans on the corridor less than the restarts below: the corridor
             # may still be too tight for the train somewhere, and the search must not hang on it.
             first = replace(options, corridor_bias=options.corridor_bias * FIRST_GUIDANCE)
-            found = search_fn(model, start_state, goal, first, poll, **extra)
+            try:
+                found = search_fn(model, start_state, goal, first, poll, **extra)
+            except NoPathFound:
+                if helper is not None:
+                    helper.kill()
+                raise
     except NoPathFound as exc:
         return _fallback(
             _Attempt(grid_map, geometry, train, start, goal, options, heuristics, caches, should_stop),
@@ -535,25 +566,7 @@ def plan(
             lower,
             _search_failed(exc, goal, options, lane),
         )
-    anytime = _Anytime(
-        model=model,
-        lane=GoalLane(model, goal),
-        # Shortcuts keep off the map by what the final check grows bodies by (MotionModel.strict).
-        tight=GoalLane(model.strict(), goal),
-        goal=goal,
-        start_state=start_state,
-        options=options,
-        search_fn=search_fn,
-        extra=extra,
-        poll=poll,
-        should_stop=should_stop,
-        progress=progress,
-        t0=t0,
-        bound=bound,
-        clock=clock,
-        reported=lower,
-    )
-    chosen, candidates, optimize_time = anytime.run(found)
+    chosen, candidates, optimize_time = anytime.run(found, helper)
     if chosen is None:
         reason = "the path failed its final whole-train check"
         return _no_path(
@@ -634,6 +647,27 @@ def _disagree(candidates: list[_Candidate]) -> bool:
     return len(lengths) > 1 and max(lengths) > SPREAD * min(lengths)
 
 
+def _never() -> bool:
+    return False
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Helper:
+    """A forked process making a plan's restarts, and the split of the restarts it shares with its parent."""
+
+    forked: Forked
+    split: Split
+
+    def kill(self) -> None:
+        """End the helper now (the plan failed or was cancelled)."""
+        self.close()
+
+    def close(self) -> None:
+        """End the helper if it still runs, and release the split."""
+        self.forked.kill()
+        self.split.close()
+
+
 # Restarts of a mission whose lower bound is at most SHORT_MISSION_M (m) take these planners
 # by turns ("" is the plan's own), with this corridor bias (None: the plan's own). KPIECE finds
 # the short turn-abouts among pillars that RRT misses.
@@ -678,8 +712,15 @@ class _Anytime:
     clock: _Clock = field(default_factory=_Clock)
     reported: float | None = None  # the bound progress reports (the lane-aware one)
 
-    def run(self, found: Any) -> tuple[tuple[Trajectory, Any] | None, list[_Candidate], float]:
-        """``(chosen, candidates, optimize_time)`` from the first search's result ``found``."""
+    def run(
+        self, found: Any, helper: _Helper | None = None
+    ) -> tuple[tuple[Trajectory, Any] | None, list[_Candidate], float]:
+        """``(chosen, candidates, optimize_time)`` from the first search's result ``found``.
+
+        ``helper``, if given, is making restarts from the first on; this process takes
+        them from the last back until the two meet, then every restart's candidate in
+        order, as it would have made them one by one.
+        """
         options, bound = self.options, self.bound
         t_opt = time.perf_counter()
         # Every search's path gets a quick shortcut, enough to tell which way round it goes;
@@ -693,21 +734,41 @@ class _Anytime:
         # mission may need a turn-about that only a freely exploring KPIECE finds, so there the
         # two take turns; on a long one KPIECE seldom reaches the goal within a restart's limit.
         short = 0 < bound <= SHORT_MISSION_M
+        ahead: dict[int, tuple[_Candidate | None, tuple[int, int]]] = {}
+        if helper is not None and not self._enough(candidates):
+            # This process's share of the restarts, from the last back, while the helper
+            # makes its own from the first on.
+            while not self.should_stop() and (k := helper.split.back()) is not None:
+                with self.clock.stage("restarts"):
+                    before = self._motions()
+                    cand = self._candidate_of(self.restart(k, short=short), quick)
+                    ahead[k] = cand, self._since(before)
         restart = 0
         while options.geometric and restart < options.restarts + (
             EXTRA_RESTARTS if short and _disagree(candidates) else 0
         ):
             restart += 1
-            best = min(c.length for c in candidates)
-            if self.should_stop() or (bound > 0 and best <= (1 + EARLY_STOP) * bound):
+            if self.should_stop() or self._enough(candidates):
                 break
-            with self.clock.stage("restarts"):
-                again = self.restart(restart, short=short)
-            if again is None:
+            if restart in ahead:
+                cand, _ = ahead.pop(restart)
+            elif helper is not None and restart <= options.restarts:
+                with self.clock.stage("restarts"):
+                    cand = self._helped(helper, restart, short, quick)
+            else:
+                with self.clock.stage("restarts"):
+                    again = self.restart(restart, short=short)
+                with self.clock.stage("shortcut"):
+                    cand = self._candidate_of(again, quick)
+            if cand is None:
                 continue
-            with self.clock.stage("shortcut"):
-                candidates.append(self.candidate(*again, quick))
+            candidates.append(cand)
             self._report("optimize", time.perf_counter(), round(min(c.length for c in candidates), 3))
+        if helper is not None:
+            helper.close()  # stopped early, or done: its work is taken or not wanted
+        for _, (a, b) in ahead.values():  # made ahead, but one process would have stopped before
+            self.model.motions_checked -= a
+            self.model.strict().motions_checked -= b
         candidates.sort(key=lambda c: c.length)
         if options.geometric and options.optimize_iterations > quick:
             with self.clock.stage("shortcut"):
@@ -727,6 +788,64 @@ class _Anytime:
                     last = self.candidate(*again, quick)
                 chosen = self.chosen([last])
         return chosen, candidates, optimize_time
+
+    def _enough(self, candidates: list[_Candidate]) -> bool:
+        """Whether the best candidate is already within :data:`EARLY_STOP` of the bound: no more restarts."""
+        return self.bound > 0 and min(c.length for c in candidates) <= (1 + EARLY_STOP) * self.bound
+
+    def _candidate_of(self, again: tuple[Any, int] | None, quick: int) -> _Candidate | None:
+        """A restart's result as a quickly shortcut candidate, ``None`` if it found nothing."""
+        return None if again is None else self.candidate(*again, quick)
+
+    def _motions(self) -> tuple[int, int]:
+        """Motions checked so far on the plan's model and on its strict twin (the shortcuts')."""
+        return self.model.motions_checked, self.model.strict().motions_checked
+
+    def _since(self, before: tuple[int, int]) -> tuple[int, int]:
+        """Motions checked (model, strict twin) since :meth:`_motions` gave ``before``."""
+        now = self._motions()
+        return now[0] - before[0], now[1] - before[1]
+
+    def helper(self, processes: int) -> _Helper | None:
+        """A forked process making this plan's restarts from the first on; ``None`` if not worth one.
+
+        Only a long mission's restarts go there: a short one's stop early or add more
+        as the candidates disagree, so which ones run depends on the ones before.
+        """
+        options = self.options
+        if processes < 2 or not options.geometric or options.restarts < 1 or not self.bound > SHORT_MISSION_M:
+            return None
+        quick = min(QUICK_ITERATIONS, options.optimize_iterations)
+        # The child neither reports progress nor reads the cancel flag (the parent's pipe):
+        # the parent kills it when it is cancelled.
+        alone = replace(self, poll=_never, should_stop=_never, progress=None)
+        split = Split.of(options.restarts)
+
+        def work() -> dict[int, tuple[_Candidate | None, tuple[int, int]]]:
+            out = {}
+            while (k := split.front()) is not None:
+                before = alone._motions()
+                cand = alone._candidate_of(alone.restart(k), quick)
+                out[k] = cand, alone._since(before)
+            return out
+
+        forked = Forked.start(work)
+        if forked is None:
+            split.close()
+            return None
+        return _Helper(forked, split)
+
+    def _helped(self, helper: _Helper, k: int, short: bool, quick: int) -> _Candidate | None:
+        """Restart ``k``'s candidate from the helper (made here if the helper failed)."""
+        ok, value = helper.forked.result(self.should_stop)
+        if not ok or k not in value:
+            return None if self.should_stop() else self._candidate_of(self.restart(k, short=short), quick)
+        cand: _Candidate | None
+        cand, (motions, strict_motions) = value[k]
+        # Its motions count as if made here (those of the restarts taken).
+        self.model.motions_checked += motions
+        self.model.strict().motions_checked += strict_motions
+        return cand
 
     def _report(self, stage: str, now: float, best: float | None) -> None:
         if self.progress is not None:

@@ -27,6 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from trailerplan.errors import InvalidRequestError
 from trailerplan.kinematics.train import Train, as_train
 from trailerplan.maps.bundled import as_map
 from trailerplan.maps.geometry import GeometryCache
@@ -48,6 +49,9 @@ class Planner:
         limits: Map limits, for a map given by name or file.
         capacity: How many maps' worth of geometry, heuristic graphs and worlds to keep
             (more than one once plans vary the clearance).
+        restart_processes: 2 runs a long mission's first restarts in a forked copy of
+            this process while it searches: the same plans, sooner on a free core
+            (:func:`~trailerplan.planner.plan.plan`).
         **settings: Settings (:data:`~trailerplan.planner.problem.SETTINGS`) over ``options``,
             such as ``seed=3``.
 
@@ -63,6 +67,7 @@ class Planner:
         *,
         limits: MapLimits = DEFAULT_LIMITS,
         capacity: int = 2,
+        restart_processes: int = 1,
         **settings: Any,
     ):
         self.map = as_map(map, limits)
@@ -71,6 +76,9 @@ class Planner:
         if goal_kw:
             raise TypeError(f"goal settings belong in plan(): {', '.join(goal_kw)}")
         self.options = replace(options, **settings)
+        if restart_processes not in (1, 2):
+            raise InvalidRequestError(f"1 or 2, not {restart_processes!r}", field="restart_processes")
+        self.restart_processes = restart_processes
         self.caches = PlanCaches(
             geometry=GeometryCache(capacity),
             heuristics=HeuristicCache(capacity),
@@ -110,4 +118,5 @@ class Planner:
             should_stop=should_stop,
             progress=progress,
             caches=self.caches,
+            restart_processes=self.restart_processes,
         )

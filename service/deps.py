@@ -129,7 +129,12 @@ class Runtime:
         self.pool: PlanningPool | ClusterPool = (
             ClusterPool(settings.cluster)
             if settings.cluster
-            else PlanningPool(settings.workers, self.limits, settings.worker_memory_mb)
+            else PlanningPool(
+                settings.workers,
+                self.limits,
+                settings.worker_memory_mb,
+                restart_processes=settings.restart_processes,
+            )
         )
         # Every cancel flag handed out (plans held open, jobs, batches): the shutdown's cut sets them.
         self.controls: weakref.WeakSet[Control] = weakref.WeakSet()

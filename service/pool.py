@@ -155,7 +155,7 @@ class _Live:
         self._send(("progress", fields))
 
 
-def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
+def _init(limits: MapLimits, memory_mb: int | None, parent: int, restart_processes: int = 1) -> None:
     from trailerplan.fleet.jobs import init_worker
     from trailerplan.planner.plan import warm_up
 
@@ -165,7 +165,7 @@ def _init(limits: MapLimits, memory_mb: int | None, parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     guard_worker(memory_mb, parent)
-    init_worker(limits)
+    init_worker(limits, restart_processes)
     # Build the compiled kernels now, so that no request pays for them (about 9 s after
     # an install, then a fraction of a second from numba's cache). A worker whose
     # warm-up fails still serves: the kernels are built on first use instead.
@@ -196,14 +196,16 @@ def _read(conn: Connection, inbox: queue.SimpleQueue[Any], lives: dict[int, _Liv
         inbox.put(("run", seq, fn, tuple(live if isinstance(a, _Slot) else a for a in args)))
 
 
-def _serve(conn: Connection, limits: MapLimits, memory_mb: int | None, parent: int) -> None:
+def _serve(
+    conn: Connection, limits: MapLimits, memory_mb: int | None, parent: int, restart_processes: int = 1
+) -> None:
     """A worker process: say ``ready``, then run each request it is sent, one at a time.
 
     A reader thread takes everything the server sends, so that a ``cancel``
     reaches the running request while this thread plans; sends (the result
     here, progress from the planner) share one lock.
     """
-    _init(limits, memory_mb, parent)
+    _init(limits, memory_mb, parent, restart_processes)
     sending = threading.Lock()
 
     def send(msg: tuple[str, Any]) -> None:
@@ -311,7 +313,7 @@ class _Worker:
         ours, theirs = pool.ctx.Pipe(duplex=True)
         proc = pool.ctx.Process(
             target=_serve,
-            args=(theirs, pool.limits, pool.memory_mb, os.getpid()),
+            args=(theirs, pool.limits, pool.memory_mb, os.getpid(), pool.restart_processes),
             name=f"trailerplan-worker-{self.index}",
             daemon=True,
         )
@@ -451,10 +453,11 @@ class PlanningPool:
         memory_mb: Address-space cap per worker (MiB), or ``None`` for none.
     """
 
-    def __init__(self, workers: int, limits: MapLimits, memory_mb: int | None):
+    def __init__(self, workers: int, limits: MapLimits, memory_mb: int | None, *, restart_processes: int = 1):
         self.workers = workers
         self.limits = limits
         self.memory_mb = memory_mb
+        self.restart_processes = restart_processes
         self.ctx = multiprocessing.get_context("spawn")
         self.restarts = 0
         self.counting = threading.Lock()

@@ -68,6 +68,12 @@ class Settings(BaseSettings):
         le=1_048_576,
         description="address-space cap of each planning worker (MiB); 0 or unset: none",
     )
+    restart_processes: int = Field(
+        2,
+        ge=1,
+        le=2,
+        description="processes a long plan's restarts run in (2: a forked helper beside the worker)",
+    )
     upload_cpu_s: float = Field(
         5.0, gt=0, le=3600, description="CPU seconds one map upload may use in its worker before a 422"
     )

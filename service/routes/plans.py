@@ -105,9 +105,7 @@ def get_footprints(plan_id: str, rt: RuntimeDep) -> Any:
 
 
 @router.get("/plans/{plan_id}/vda5050", response_model=OrderOut, summary="The plan as a VDA 5050 order")
-def get_vda5050(
-    plan_id: str, rt: RuntimeDep, version: Literal["2.0.0", "2.1.0", "3.0.0"] = "2.1.0"
-) -> Any:
+def get_vda5050(plan_id: str, rt: RuntimeDep, version: Literal["2.0.0", "2.1.0", "3.0.0"] = "2.1.0") -> Any:
     """The order the CLI's ``export vda5050`` writes, for a solved plan."""
     from trailerplan.vda5050.orders import order_from_plan
 
