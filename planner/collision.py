@@ -30,6 +30,7 @@ from trailerplan.kinematics.rollout import wrap_angle
 from trailerplan.kinematics.train import Train
 from trailerplan.maps.geometry import MapGeometry
 from trailerplan.maps.model import GridMap, cell_half_diagonal
+from trailerplan.planner.clearance import RasterGrid
 
 __all__ = ["CheckStats", "CollisionWorld"]
 
@@ -123,6 +124,7 @@ class CollisionWorld:
         # Unclearanced body rectangles for the self-overlap test: front, rear, half width.
         self._shape = np.array([[b.front, b.rear, b.width / 2] for b in train.bodies])
         self._one_way = _one_way_rasters(grid_map)
+        self._grid: RasterGrid | None = None  # the compiled distance's cells, on first use
 
     def _size_bodies(self, clearance: float) -> None:
         """Every body grown by ``clearance`` (m): its FCL box and the discs the pre-check uses.
@@ -442,16 +444,33 @@ class CollisionWorld:
     def _smallest(
         self, poses: np.ndarray, centres: np.ndarray, lower: np.ndarray, upper: np.ndarray
     ) -> float:
-        """Branch and bound: FCL measures bodies by rising lower bound until none can beat the best."""
+        """Branch and bound: bodies measured by rising lower bound until none can beat the best.
+
+        On a raster map the compiled exact distance to its cells measures them
+        (:mod:`~trailerplan.planner.clearance`, the same figures as FCL's); on a
+        layout, FCL.
+        """
         flat = lower.ravel()
         best = float(upper.min())
         n = self.train.n_vehicles
-        for i in np.argsort(flat, kind="stable"):
+        order = np.argsort(flat, kind="stable")
+        if self._geometry.boxes is not None:
+            c = self.clearance
+            halves = np.array([[b.length / 2 + c, b.width / 2 + c] for b in self.train.bodies])
+            return self._raster().smallest(order, flat, centres, poses[..., 2], halves, best)
+        for i in order:
             if flat[i] >= best:
                 break
             k, v = divmod(int(i), n)
             best = min(best, self._fcl_distance(v, centres[k, v, 0], centres[k, v, 1], poses[k, v, 2]))
         return best
+
+    def _raster(self) -> RasterGrid:
+        """The map's blocked cells for the compiled distance, grown by ``_EPS`` as FCL's boxes are."""
+        if self._grid is None:
+            m = self.map
+            self._grid = RasterGrid(m.blocked, (float(m.origin[0]), float(m.origin[1])), m.resolution, _EPS)
+        return self._grid
 
     def _fcl_distance(self, vehicle: int, cx: float, cy: float, yaw: float) -> float:
         obj = self._placed(vehicle, cx, cy, yaw)
