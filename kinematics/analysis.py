@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from trailerplan.errors import InvalidRequestError
@@ -24,6 +25,7 @@ __all__ = [
     "Equilibrium",
     "SteadyState",
     "corridor",
+    "corridor_profile",
     "extended_path",
     "lateral_offsets",
     "path_coordinates",
@@ -142,50 +144,259 @@ def _simulated_steady_state(train: Train, radius: float) -> tuple[SteadyState, .
     return tuple(result)
 
 
-def _resample(path_xy: np.ndarray, spacing: float = 0.01) -> np.ndarray:
-    path = np.asarray(path_xy, dtype=float)
-    seg = np.hypot(*np.diff(path, axis=0).T)
-    keep = np.concatenate([[True], seg > 1e-12])
-    path, seg = path[keep], seg[seg > 1e-12]
-    if len(path) < 2:
-        return path
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    fine = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / spacing)) + 1))
-    fine = np.union1d(fine, s)
-    return np.stack([np.interp(fine, s, path[:, 0]), np.interp(fine, s, path[:, 1])], axis=1)
+# Segments per block, and blocks per superblock, of the bounding circles that let the nearest
+# point search skip every part of the path too far away to hold a nearer point.
+_BLOCK = 4
+_SUPER = 32
 
 
-def _nearest_on_path(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _nearest_on_path(
+    points: np.ndarray, path_xy: np.ndarray, stride: int = 1, group: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nearest point on a polyline, the polyline's direction there, and its arc length.
 
-    The polyline is resampled at 1 cm, and each point projected onto the two
-    segments around its nearest vertex; the result is within a fraction of a
-    millimetre of the exact nearest point for paths of radius > 0.1 m.
-    """
-    from scipy.spatial import cKDTree
+    Exact: each point's nearest segment is found by a walk from a first guess (the
+    nearest segment of the point ``stride`` places before it, which for
+    ``(K, ..., 2)`` samples of bodies is the same body point one sample before),
+    then checked against every part of the path, skipping the blocks of segments
+    whose bounding circles lie farther than the best distance so far.
 
-    path = _resample(path_xy)
-    station = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
-    flat = np.asarray(points, dtype=float).reshape(-1, 2)
-    _, j = cKDTree(path).query(flat)
-    best = np.full(len(flat), np.inf)
-    near = np.zeros_like(flat)
-    tangent = np.zeros_like(flat)
-    along = np.zeros(len(flat))
-    for lo in (j - 1, j):
-        lo = np.clip(lo, 0, len(path) - 2)
-        a, b = path[lo], path[lo + 1]
-        ab = b - a
-        # A zero-length segment (a repeated point) projects everything onto its start.
-        t = np.clip(
-            np.einsum("ij,ij->i", flat - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0, 1
-        )
-        q = a + t[:, None] * ab
-        d = np.hypot(*(flat - q).T)
-        better = d < best
-        best[better], near[better], tangent[better] = d[better], q[better], ab[better]
-        along[better] = (station[lo] + t * np.hypot(ab[:, 0], ab[:, 1]))[better]
+    >>> import numpy as np
+    >>> path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    >>> near, tangent, along = _nearest_on_path(np.array([[1.0, 0.5], [2.5, 1.5]]), path)
+    >>> near.tolist(), along.tolist()
+    ([[1.0, 0.0], [2.0, 1.5]], [1.0, 3.5])
+    """
+    near, tangent, along, _, _ = _nearest_vertices(points, path_xy, stride, group)
     return near, tangent, along
+
+
+def _nearest_vertices(
+    points: np.ndarray, path_xy: np.ndarray, stride: int = 1, group: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_nearest_on_path`; and where on ``path_xy`` each nearest point is.
+
+    That is the index of its segment's first vertex in ``path_xy`` and its share of
+    the way to the next one (0 or 1 exactly where it is a vertex itself).
+    """
+    path = np.asarray(path_xy, dtype=float).reshape(-1, 2)
+    flat = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    # A repeated point makes a segment of no length and no direction: it is dropped.
+    kept = np.flatnonzero(np.concatenate([[True], seg > 1e-12]))
+    path = np.ascontiguousarray(path[kept])
+    if len(path) < 2 or not len(flat):
+        near = np.repeat(path[:1], len(flat), axis=0) if len(path) else np.zeros_like(flat)
+        none = np.zeros(len(flat))
+        return near, np.zeros_like(flat), none, np.zeros(len(flat), dtype=np.int64), none
+    near, tangent, along, chosen, share = _nearest_kernel(
+        flat, path, max(1, int(stride)), max(1, int(group)), _BLOCK, _SUPER
+    )
+    # The next kept vertex after a segment's first is its second (repeats are dropped between).
+    nxt = np.append(kept[1:], len(path_xy))
+    return near, tangent, along, np.where(share == 1.0, nxt[chosen], kept[chosen]), share
+
+
+@numba.njit(cache=True)
+def _segment_gap(px: float, py: float, seg: np.ndarray, j: int) -> tuple[float, float]:  # pragma: no cover
+    """Squared distance from ``(px, py)`` to segment ``j``, and the nearest point's share along it.
+
+    ``seg`` rows are ``[ax, ay, bx - ax, by - ay, 1 / |b - a|^2]``: the reciprocal is
+    taken once per segment, not once per point.
+    """
+    ax, ay, abx, aby = seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3]
+    t = min(max(((px - ax) * abx + (py - ay) * aby) * seg[j, 4], 0.0), 1.0)
+    dx, dy = px - (ax + t * abx), py - (ay + t * aby)
+    return dx * dx + dy * dy, t
+
+
+@numba.njit(cache=True)
+def _circles(path: np.ndarray, first: np.ndarray, last: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """(B, 3) ``[x, y, r]``: a circle round the vertices ``first[b]..last[b]`` of each block."""
+    out = np.empty((len(first), 3))
+    for b in range(len(first)):
+        lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
+        for i in range(first[b], last[b] + 1):
+            lo_x, hi_x = min(lo_x, path[i, 0]), max(hi_x, path[i, 0])
+            lo_y, hi_y = min(lo_y, path[i, 1]), max(hi_y, path[i, 1])
+        cx, cy, r = 0.5 * (lo_x + hi_x), 0.5 * (lo_y + hi_y), 0.0
+        for i in range(first[b], last[b] + 1):
+            r = max(r, math.hypot(path[i, 0] - cx, path[i, 1] - cy))
+        out[b, 0], out[b, 1], out[b, 2] = cx, cy, r * (1 + 1e-12) + 1e-12  # never short by a rounding
+    return out
+
+
+@numba.njit(cache=True)
+def _nearest_kernel(
+    points: np.ndarray, path: np.ndarray, stride: int, group: int, block: int, sup: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """:func:`_nearest_on_path` over (P, 2) points and an (M, 2) path without repeats; where on it.
+
+    Points go in groups of ``group`` (a body's corners and edge midpoints): one
+    circle round a group rules a block out for all its points at once.
+    """
+    n_seg = path.shape[0] - 1
+    cum = np.zeros(n_seg + 1)
+    seg = np.empty((n_seg, 5))
+    for j in range(n_seg):
+        abx, aby = path[j + 1, 0] - path[j, 0], path[j + 1, 1] - path[j, 1]
+        seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3] = path[j, 0], path[j, 1], abx, aby
+        seg[j, 4] = 1.0 / max(abx * abx + aby * aby, 1e-18)
+        cum[j + 1] = cum[j] + math.hypot(abx, aby)
+    n_blocks = (n_seg + block - 1) // block
+    first = np.arange(n_blocks) * block
+    blocks = _circles(path, first, np.minimum(first + block, n_seg))
+    n_sup = (n_blocks + sup - 1) // sup
+    s_first = np.arange(n_sup) * sup * block
+    supers = _circles(path, s_first, np.minimum(s_first + sup * block, n_seg))
+    n = points.shape[0]
+    near = np.empty((n, 2))
+    tangent = np.empty((n, 2))
+    along = np.empty(n)
+    out_share = np.empty(n)
+    chosen = np.zeros(n, dtype=np.int64)
+    best = np.empty(group)
+    share = np.empty(group)
+    reach = np.empty(group)
+    for g0 in range(0, n, group):
+        g1 = min(g0 + group, n)
+        for i in range(g0, g1):
+            px, py = points[i, 0], points[i, 1]
+            j = chosen[i - stride] if i >= stride else 0
+            d, t = _segment_gap(px, py, seg, j)
+            # Downhill along the path from the first guess: a local nearest segment.
+            while True:
+                moved = False
+                for k in (j - 1, j + 1):
+                    if 0 <= k < n_seg:
+                        dk, tk = _segment_gap(px, py, seg, k)
+                        if dk < d:
+                            d, t, j, moved = dk, tk, k, True
+                            break
+                if not moved:
+                    break
+            chosen[i], best[i - g0], share[i - g0], reach[i - g0] = j, d, t, math.sqrt(d)
+        # Then every block whose circle comes nearer than a point's best so far is searched:
+        # first against a circle round the whole group, then point by point.
+        cx, cy, far = 0.0, 0.0, 0.0
+        for i in range(g0, g1):
+            cx += points[i, 0] / (g1 - g0)
+            cy += points[i, 1] / (g1 - g0)
+        for i in range(g0, g1):
+            far = max(far, math.hypot(points[i, 0] - cx, points[i, 1] - cy) + reach[i - g0])
+        far = far * (1 + 1e-12) + 1e-12
+        for q in range(n_sup):
+            gx, gy = cx - supers[q, 0], cy - supers[q, 1]
+            if gx * gx + gy * gy >= (far + supers[q, 2]) ** 2:
+                continue
+            for b in range(q * sup, min((q + 1) * sup, n_blocks)):
+                bx, by, br = blocks[b, 0], blocks[b, 1], blocks[b, 2]
+                if (cx - bx) ** 2 + (cy - by) ** 2 >= (far + br) ** 2:
+                    continue
+                for i in range(g0, g1):
+                    px, py = points[i, 0], points[i, 1]
+                    if (px - bx) ** 2 + (py - by) ** 2 >= (reach[i - g0] + br) ** 2:
+                        continue
+                    for k in range(b * block, min((b + 1) * block, n_seg)):
+                        dk, tk = _segment_gap(px, py, seg, k)
+                        if dk < best[i - g0]:
+                            best[i - g0], share[i - g0], chosen[i] = dk, tk, k
+                            reach[i - g0] = math.sqrt(dk)
+        for i in range(g0, g1):
+            j, t = chosen[i], share[i - g0]
+            out_share[i] = t
+            abx, aby = path[j + 1, 0] - path[j, 0], path[j + 1, 1] - path[j, 1]
+            near[i, 0], near[i, 1] = path[j, 0] + t * abx, path[j, 1] + t * aby
+            tangent[i, 0], tangent[i, 1] = abx, aby
+            along[i] = cum[j] + t * (cum[j + 1] - cum[j])
+    return near, tangent, along, chosen, out_share
+
+
+def corridor_profile(
+    poses: np.ndarray,
+    s: np.ndarray,
+    train: Train,
+    path_xy: np.ndarray,
+    corners: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Reach of the bodies to each side of the tractor path, per sample's station: ``(left, right)``.
+
+    Every body's corners and edge midpoints at every sample are measured against
+    ``path_xy`` (:func:`path_coordinates`); each reaches at the sample whose
+    station is the first at or past its nearest path point's (points on the
+    backward extension, trailers behind the start, count at the start).
+
+    Args:
+        poses: (K, N+1, 3) train poses.
+        s: (K,) tractor arc length (m).
+        train: The train.
+        path_xy: (M, 2) the tractor path, :func:`extended_path` of ``poses``.
+        corners: ``body_corners(poses, train)``, if the caller has them.
+
+    Returns:
+        (K,) left and (K,) right reaches, metres (non-negative).
+
+    >>> from trailerplan.kinematics.train import train_from_mapping
+    >>> tractor = {"kind": "car", "min_turning_radius": 1.0, "front": 0.5, "rear": 0.5, "width": 0.6}
+    >>> train = train_from_mapping({"tractor": tractor, "trailers": []})
+    >>> poses = np.array([[[x, 0.0, 0.0]] for x in (0.0, 1.0, 2.0)])
+    >>> path = extended_path(poses[:, 0], train)
+    >>> left, right = corridor_profile(poses, np.array([0.0, 1.0, 2.0]), train, path)
+    >>> left.round(6).tolist(), right.round(6).tolist()
+    ([0.3, 0.3, 0.3], [0.3, 0.3, 0.3])
+    """
+    if corners is None:
+        corners = body_corners(poses, train)
+    pts = np.concatenate([corners, 0.5 * (corners + np.roll(corners, -1, axis=-2))], axis=-2)
+    flat = np.ascontiguousarray(pts.reshape(-1, 2))
+    # Each point's first guess is its own one sample before; a body's eight points are a group.
+    near, tangent, along, vertex, share = _nearest_vertices(flat, path_xy, math.prod(pts.shape[1:-1]), 8)
+    path = np.asarray(path_xy, dtype=float)
+    back = float(np.hypot(*(path[0] - path[1]))) if len(path) > 1 else 0.0
+    return _reaches(flat, near, tangent, along, vertex, share, np.ascontiguousarray(s, dtype=float), back)
+
+
+@numba.njit(cache=True)
+def _reaches(
+    points: np.ndarray,
+    near: np.ndarray,
+    tangent: np.ndarray,
+    along: np.ndarray,
+    vertex: np.ndarray,
+    share: np.ndarray,
+    s: np.ndarray,
+    back: float,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Each point's signed offset (as :func:`path_coordinates`), the largest per sample's station.
+
+    Path vertex ``j`` is sample ``j - 1`` (the backward extension's end comes first), so
+    the first sample at or past a station (numpy's ``searchsorted``, side left) is a step
+    or two from the sample at the nearest segment. A point nearest a vertex itself (on the
+    outside of a turn, often) is at that sample's own station, ``s`` exactly: summed
+    again along the path, its station could fall a rounding either side of it.
+    """
+    k_count = s.shape[0]
+    left = np.zeros(k_count)
+    right = np.zeros(k_count)
+    for i in range(points.shape[0]):
+        rx, ry = points[i, 0] - near[i, 0], points[i, 1] - near[i, 1]
+        cross = tangent[i, 0] * ry - tangent[i, 1] * rx
+        offset = np.sign(cross) * np.hypot(rx, ry)
+        k = min(max(vertex[i] - 1, 0), k_count - 1)
+        if (share[i] == 0.0 or share[i] == 1.0) and 1 <= vertex[i] <= k_count:
+            station = s[k]
+        else:
+            station = max(along[i] - back, 0.0)
+        while k > 0 and s[k - 1] >= station:
+            k -= 1
+        while k < k_count and s[k] < station:
+            k += 1
+        k = min(k, k_count - 1)
+        if offset > left[k]:
+            left[k] = offset
+        if -offset > right[k]:
+            right[k] = -offset
+    return left, right
 
 
 def tracking_errors(poses: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
@@ -200,7 +411,7 @@ def tracking_errors(poses: np.ndarray, path_xy: np.ndarray) -> np.ndarray:
         (K, N) distances, metres.
     """
     pts = np.asarray(poses)[:, 1:, :2]
-    near, _, _ = _nearest_on_path(pts, path_xy)
+    near, _, _ = _nearest_on_path(pts, path_xy, stride=pts.shape[1])
     return np.hypot(*(pts.reshape(-1, 2) - near).T).reshape(pts.shape[:-1])
 
 
@@ -229,7 +440,10 @@ def path_coordinates(points: np.ndarray, path_xy: np.ndarray) -> tuple[np.ndarra
     """
     points = np.asarray(points, dtype=float)
     flat = points.reshape(-1, 2)
-    near, tangent, along = _nearest_on_path(flat, path_xy)
+    # Samples of several points each ((K, ..., 2)): each point's guess is its own one sample before.
+    stride = math.prod(points.shape[1:-1]) if points.ndim > 2 else 1
+    group = points.shape[-2] if points.ndim > 2 else 1
+    near, tangent, along = _nearest_on_path(flat, path_xy, stride, group)
     rel = flat - near
     cross = tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]
     offset = np.sign(cross) * np.hypot(rel[:, 0], rel[:, 1])

@@ -15,7 +15,7 @@ import numpy as np
 import shapely
 
 from trailerplan.errors import GoalInCollision, InvalidRequestError, NoPathFound, StartInCollision
-from trailerplan.kinematics.analysis import extended_path, path_coordinates, tracking_errors
+from trailerplan.kinematics.analysis import corridor_profile, extended_path, tracking_errors
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.rollout import chain_positions, wrap_angle
 from trailerplan.kinematics.train import Body, Train, train_to_mapping
@@ -317,7 +317,29 @@ def _runs(poses: np.ndarray, sec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.unique(np.concatenate(cuts)), pivots
 
 
-def _swept(poses: np.ndarray, train: Train) -> tuple[tuple[shapely.Geometry, ...], shapely.Geometry]:
+def _strips(sec: np.ndarray, cuts: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """The strips of every run between ``cuts``, front, axle and rear section's each, as polygons.
+
+    A strip's ring runs along its section's left ends and back along its right
+    ends. The rings of all runs are gathered in one array and built in one call:
+    a polygon apiece from Python took as long as the union.
+    """
+    a, b = cuts[:-1], cuts[1:]
+    keep = ~pivots[a]  # a run holds no pivot, or is one pivot step alone
+    a, b = a[keep], b[keep]
+    n = np.repeat(b - a + 1, 3)  # samples per strip, three strips per run
+    ring = np.repeat(np.arange(len(n)), 2 * n)
+    pos = np.arange(len(ring)) - np.repeat(np.cumsum(2 * n) - 2 * n, 2 * n)
+    run, section, half = ring // 3, ring % 3, n[ring]
+    side = (pos >= half).astype(np.int64)  # 0 along the left ends, 1 back along the right ones
+    k = np.where(side == 0, a[run] + pos, b[run] - (pos - half))
+    rings = shapely.linearrings(sec[k, section, side], indices=ring)
+    return np.asarray(shapely.polygons(rings))
+
+
+def _swept(
+    poses: np.ndarray, train: Train, corners: np.ndarray | None = None
+) -> tuple[tuple[shapely.Geometry, ...], shapely.Geometry]:
     """Each vehicle's swept area from the traces of its body's cross-sections, and their union.
 
     A body drives at its axle without side slip, so every point of it moves
@@ -331,24 +353,16 @@ def _swept(poses: np.ndarray, train: Train) -> tuple[tuple[shapely.Geometry, ...
     :func:`_runs`), that step's hull takes the strips' place. That is a few dozen
     polygons per vehicle in one union, where a union of hulls over runs of samples
     took thousands; each strip is thinned by :data:`_SWEPT_TOLERANCE_M` first and
-    the union grown by as much again, so no body is left outside.
+    the union grown by as much again, so no body is left outside. ``corners`` are the
+    poses' :func:`~trailerplan.kinematics.geometry.body_corners`, if the caller has them.
     """
-    corners = body_corners(poses, train)  # (K, V, 4, 2)
+    if corners is None:
+        corners = body_corners(poses, train)  # (K, V, 4, 2)
     out = []
     for v, body in enumerate(train.bodies):
         sec = _sections(poses[:, v], body)
         cuts, pivots = _runs(poses[:, v], sec)
-        rings = [
-            np.concatenate([sec[a : b + 1, j, 0], sec[a : b + 1, j, 1][::-1]])
-            for a, b in itertools.pairwise(cuts)
-            if not pivots[a]  # a run holds no pivot, or is one pivot step alone
-            for j in range(3)
-        ]
-        strips = shapely.simplify(
-            np.array([shapely.Polygon(r) for r in rings], dtype=object),
-            _SWEPT_TOLERANCE_M,
-            preserve_topology=False,
-        )
+        strips = shapely.simplify(_strips(sec, cuts, pivots), _SWEPT_TOLERANCE_M, preserve_topology=False)
         # A strip of a vehicle standing still has no area, and thinning may fold one: made
         # valid, the first is dropped and the second mended (few are either, so only those).
         bad = ~shapely.is_valid(strips)
@@ -385,23 +399,6 @@ def _with_strays(area: shapely.Geometry, corners: np.ndarray) -> shapely.Geometr
         shapely.multipoints(np.concatenate([corners[pairs], corners[np.minimum(pairs + 1, k - 1)]], axis=1))
     )
     return shapely.union_all(np.concatenate([[area], hulls]))
-
-
-def _corridor_profile(
-    poses: np.ndarray, s: np.ndarray, train: Train, path_xy: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    corners = body_corners(poses, train)
-    pts = np.concatenate([corners, 0.5 * (corners + np.roll(corners, -1, axis=-2))], axis=-2)
-    station, offset = path_coordinates(pts.reshape(-1, 2), path_xy)
-    back = path_xy[0] - path_xy[1] if len(path_xy) > 1 else np.zeros(2)
-    # Stations on the backward extension (trailers behind the start) count at the start.
-    station = np.clip(station - float(np.hypot(*back)), 0.0, None)
-    k = np.clip(np.searchsorted(s, station), 0, len(s) - 1)
-    left = np.zeros(len(s))
-    right = np.zeros(len(s))
-    np.maximum.at(left, k, np.maximum(offset, 0.0))
-    np.maximum.at(right, k, np.maximum(-offset, 0.0))
-    return left, right
 
 
 def _inputs(grid_map: GridMap, train: Train, start: Start, goal: Goal, options: PlanOptions) -> dict:
@@ -946,9 +943,10 @@ def _assemble(
 ) -> Plan:
     train = world.train
     poses, s = trajectory.poses, trajectory.s
-    footprints, swept = _swept(poses, train)
+    corners = body_corners(poses, train)  # the footprints' and the corridor's, computed once
+    footprints, swept = _swept(poses, train, corners)
     path_xy = extended_path(poses[:, 0], train)
-    left, right = _corridor_profile(poses, s, train, path_xy)
+    left, right = corridor_profile(poses, s, train, path_xy, corners)
     hitch = np.abs(wrap_angle(poses[:, :-1, 2] - poses[:, 1:, 2]))
     offtracking = tracking_errors(poses, path_xy).max(axis=0) if train.trailers else np.zeros(0)
     clearance = world.min_clearance(poses)

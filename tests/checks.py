@@ -182,3 +182,46 @@ def fillet_route(points, radius: float, step: float = 0.005):
         cur = p[i + 1] + unit[i + 1] * need[i]
     poses = np.column_stack([np.array(xy), wrap_angle(np.array(yaw))])
     return poses, np.array(s), arcs
+
+
+def corridor_reference(poses, s, train) -> tuple[np.ndarray, np.ndarray]:
+    """A plan's corridor profile by brute force: shapely's nearest point on the tractor path of every
+    body corner and edge midpoint, each point's offset kept at the first sample at or past its station.
+
+    The path runs on straight back from the start by the train's length plus a metre (where the
+    trailers lie) and ahead of the end by the tractor's front plus a metre. A point nearest a
+    path vertex counts at that vertex's sample, whose station it is.
+    """
+    tractor = poses[:, 0]
+    back, ahead = train.length + 1.0, train.tractor.body.front + 1.0
+    (x0, y0, h0), (x1, y1, h1) = tractor[0], tractor[-1]
+    path = np.vstack(
+        [
+            [x0 - back * math.cos(h0), y0 - back * math.sin(h0)],
+            tractor[:, :2],
+            [x1 + ahead * math.cos(h1), y1 + ahead * math.sin(h1)],
+        ]
+    )
+    sample = np.arange(-1, len(tractor) + 1)  # the sample of each vertex (-1, K: the extensions' ends)
+    keep = np.concatenate([[True], np.hypot(*np.diff(path, axis=0).T) > 1e-12])
+    path, sample = path[keep], sample[keep]
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    corners = body_corners(poses, train)
+    pts = np.concatenate([corners, 0.5 * (corners + np.roll(corners, -1, axis=-2))], axis=-2).reshape(-1, 2)
+    line, points = shapely.LineString(path), shapely.points(pts)
+    dist = shapely.distance(line, points)
+    at = shapely.line_locate_point(line, points)
+    near = shapely.get_coordinates(shapely.line_interpolate_point(line, at))
+    j = np.clip(np.searchsorted(cum, at, side="right") - 1, 0, len(path) - 2)
+    tangent = path[j + 1] - path[j]
+    rel = pts - near
+    offset = np.sign(tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]) * dist
+    station = np.clip(at - back, 0.0, None)
+    for v in (j, j + 1):
+        on = (np.abs(cum[v] - at) < 1e-12) & (sample[v] >= 0) & (sample[v] < len(s))
+        station[on] = s[sample[v][on]]
+    k = np.clip(np.searchsorted(s, station), 0, len(s) - 1)
+    left, right = np.zeros(len(s)), np.zeros(len(s))
+    np.maximum.at(left, k, np.maximum(offset, 0.0))
+    np.maximum.at(right, k, np.maximum(-offset, 0.0))
+    return left, right

@@ -111,3 +111,59 @@ def test_path_measures_tolerate_repeated_points():
 
     path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     np.testing.assert_allclose(lateral_offsets(np.array([[1.0, 0.5], [1.5, -0.25]]), path), [0.5, -0.25])
+
+
+def _hairpin(gap: float = 0.5, step: float = 0.03) -> np.ndarray:
+    """A path out along x, round a half circle and back, its two legs ``gap`` apart."""
+    out = np.column_stack([np.arange(0.0, 4.0, step), np.zeros(int(np.ceil(4.0 / step)))])
+    a = np.arange(0.0, math.pi, step / (gap / 2))
+    turn = np.column_stack([4.0 + gap / 2 * np.sin(a), gap / 2 - gap / 2 * np.cos(a)])
+    back = np.column_stack([np.arange(4.0, -0.01, -step), np.full(int(np.ceil(4.01 / step)), gap)])
+    return np.vstack([out, turn, back])
+
+
+def test_nearest_points_are_exact_where_the_path_doubles_back():
+    """Against shapely's nearest point, with each point's first guess on the wrong leg."""
+    import shapely
+
+    from trailerplan.kinematics.analysis import path_coordinates
+
+    path = _hairpin()
+    rng = np.random.default_rng(5)
+    # (K, 2, 2): sample k's two points lie nearer one leg, then the other, in turns, so a walk
+    # from the same point's nearest segment one sample before starts on the far leg.
+    x = np.linspace(0.2, 3.8, 400)
+    y = np.where(np.arange(400) % 2 == 0, 0.2, 0.3) + rng.normal(0, 0.02, 400)
+    pts = np.stack([np.column_stack([x, y]), np.column_stack([x + 0.01, 0.5 - y + 0.1])], axis=1)
+    pts = np.concatenate([pts, rng.uniform([-1, -1], [5, 1.5], (400, 2, 2))])
+    station, offset = path_coordinates(pts, path)
+    line, points = shapely.LineString(path), shapely.points(pts.reshape(-1, 2))
+    np.testing.assert_allclose(np.abs(offset).ravel(), shapely.distance(line, points), atol=1e-9)
+    np.testing.assert_allclose(station.ravel(), shapely.line_locate_point(line, points), atol=1e-9)
+    # The hairpin turns left: between its legs is left of both, beside them right of either.
+    along = (pts[..., 0] > 0.1) & (pts[..., 0] < 3.9)
+    inside = along & (pts[..., 1] > 0.01) & (pts[..., 1] < 0.49)
+    outside = along & ((pts[..., 1] < -0.01) | (pts[..., 1] > 0.51))
+    assert inside.sum() > 800 and outside.sum() > 100
+    assert (offset[inside] > 0).all() and (offset[outside] < 0).all()
+    assert ((station[inside] < 4.0) == (pts[inside][:, 1] < 0.25)).mean() > 0.95  # which leg is nearer
+
+
+@pytest.mark.parametrize("hitch", ["off_axle", "on_axle"])
+def test_corridor_profile_against_brute_force(hitch):
+    """Left and right reaches per sample against shapely's nearest points of every body point."""
+    from tests.checks import corridor_reference
+    from trailerplan.kinematics.analysis import corridor_profile, extended_path
+    from trailerplan.kinematics.path import sample_segments
+    from trailerplan.kinematics.rollout import rollout
+
+    train = make_train(hitch, n=3, link=0.6)
+    segments = [Line(1.0), Arc(1.5, 1.4), Line(0.5), Arc(1.8, -2.6), Arc(1.4, 1.0), Line(2.0)]
+    tractor, s = sample_segments(segments, (2.0, 1.0, 0.3), spacing=0.03)
+    poses = rollout(tractor, train, np.full(3, 0.3))
+    left, right = corridor_profile(poses, s, train, extended_path(tractor, train))
+    want_left, want_right = corridor_reference(poses, s, train)
+    np.testing.assert_allclose(left, want_left, atol=1e-9)
+    np.testing.assert_allclose(right, want_right, atol=1e-9)
+    # Each side reaches at least half a body's width somewhere, and the trailers cut in on the turns.
+    assert left.max() > 0.3 and right.max() > 0.3
