@@ -18,7 +18,7 @@ from trailerplan.errors import GoalInCollision, InvalidRequestError, NoPathFound
 from trailerplan.kinematics.analysis import corridor_profile, extended_path, tracking_errors
 from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.rollout import chain_positions, wrap_angle
-from trailerplan.kinematics.train import Body, Train, train_to_mapping
+from trailerplan.kinematics.train import Train, train_to_mapping
 from trailerplan.maps.geometry import GeometryCache, build_geometry
 from trailerplan.maps.model import GridMap
 from trailerplan.planner.collision import CollisionWorld
@@ -32,6 +32,7 @@ from trailerplan.planner.explain import (
     lane_length,
     nearest_obstacle,
 )
+from trailerplan.planner.footprint import swept_footprints
 from trailerplan.planner.heuristic import Field, HeuristicCache
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions, Start
@@ -261,144 +262,6 @@ def _check_start_goal(world: CollisionWorld, start: np.ndarray, goal: Goal) -> N
         zone = world.one_way_zone_against(straight)
         if zone is not None:
             raise GoalInCollision(f"the tractor heads against the one-way zone {zone!r}", vehicle=0)
-
-
-# Samples per strip of the swept footprints, at most: a strip also ends where its vehicle
-# reverses, turns the other way or has turned half round since the strip began (so that no
-# strip can wind round onto itself). Fewer, longer strips make less work for the union.
-_STRIP_SAMPLES = 128
-# The strips' outlines are thinned to this many metres (Douglas-Peucker): thousands of
-# samples a few centimetres apart give the union little work where the train runs straight.
-_SWEPT_TOLERANCE_M = 5e-4
-
-
-def _sections(poses: np.ndarray, body: Body) -> np.ndarray:
-    """(K, 3, 2, 2): the body's front, axle and rear cross-sections' left and right ends per sample.
-
-    The axle's section is clamped into the body (an axle ahead of or behind the body
-    has the nearest end's in its place).
-    """
-    xs = np.array([body.front, min(max(0.0, -body.rear), body.front), -body.rear])
-    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-    out = np.empty((len(poses), 3, 2, 2))
-    for j, y in enumerate((body.width / 2, -body.width / 2)):
-        out[:, :, j, 0] = poses[:, 0, None] + c * xs - s * y
-        out[:, :, j, 1] = poses[:, 1, None] + s * xs + c * y
-    return out
-
-
-def _runs(poses: np.ndarray, sec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Where a vehicle's strips end, and which steps no strip may span.
-
-    Returns ``(cuts, pivots)``: sample indices (its ends, every :data:`_STRIP_SAMPLES`,
-    each reversal, each change of the side it turns to, each half turn of heading, both
-    ends of every pivot), and
-    ``(K-1,)`` flags of the steps in which some cross-section's end does not move on
-    along the body the way the vehicle goes: a trailer swinging about its axle on a
-    turn tighter than its half width, a tractor turning in place, a standstill. A
-    strip over such a step could fold over itself; the step's hull covers it instead.
-    """
-    k = len(poses)
-    step = np.diff(poses[:, :2], axis=0)
-    c, s = np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])
-    along = np.sign(step[:, 0] * c + step[:, 1] * s)
-    dyaw = wrap_angle(np.diff(poses[:, 2]))
-    turn = np.sign(dyaw) * along
-    half_turns = np.floor(np.cumsum(np.abs(dyaw)) / math.pi)
-    ends = np.diff(sec, axis=0)  # (K-1, 3, 2, 2): every section end's step
-    advance = (ends[..., 0] * c[:, None, None] + ends[..., 1] * s[:, None, None]) * along[:, None, None]
-    pivots = (advance <= 1e-9).any(axis=(1, 2))
-    at = np.flatnonzero(pivots)
-    turned = np.flatnonzero(np.diff(half_turns)) + 1
-    cuts = [np.array([0, k - 1]), np.arange(0, k, _STRIP_SAMPLES), at, at + 1, turned]
-    for sign in (along, turn):
-        moving = np.flatnonzero(sign)  # a standstill or a straight step changes neither
-        cuts.append(moving[1:][sign[moving[1:]] != sign[moving[:-1]]])
-    return np.unique(np.concatenate(cuts)), pivots
-
-
-def _strips(sec: np.ndarray, cuts: np.ndarray, pivots: np.ndarray) -> np.ndarray:
-    """The strips of every run between ``cuts``, front, axle and rear section's each, as polygons.
-
-    A strip's ring runs along its section's left ends and back along its right
-    ends. The rings of all runs are gathered in one array and built in one call:
-    a polygon apiece from Python took as long as the union.
-    """
-    a, b = cuts[:-1], cuts[1:]
-    keep = ~pivots[a]  # a run holds no pivot, or is one pivot step alone
-    a, b = a[keep], b[keep]
-    n = np.repeat(b - a + 1, 3)  # samples per strip, three strips per run
-    ring = np.repeat(np.arange(len(n)), 2 * n)
-    pos = np.arange(len(ring)) - np.repeat(np.cumsum(2 * n) - 2 * n, 2 * n)
-    run, section, half = ring // 3, ring % 3, n[ring]
-    side = (pos >= half).astype(np.int64)  # 0 along the left ends, 1 back along the right ones
-    k = np.where(side == 0, a[run] + pos, b[run] - (pos - half))
-    rings = shapely.linearrings(sec[k, section, side], indices=ring)
-    return np.asarray(shapely.polygons(rings))
-
-
-def _swept(
-    poses: np.ndarray, train: Train, corners: np.ndarray | None = None
-) -> tuple[tuple[shapely.Geometry, ...], shapely.Geometry]:
-    """Each vehicle's swept area from the traces of its body's cross-sections, and their union.
-
-    A body drives at its axle without side slip, so every point of it moves
-    forwards (or, reversing, backwards) along the body, and each cross-section
-    sweeps a strip whose two sides are its ends' traces. The outline of the swept
-    area is traced by the corners and by the sides' points level with the axle
-    (nearest the centre of a turn), and by whole sides only where the turn changes
-    side: so per run between reversals and changes of turn, the front, axle and rear
-    sections' strips and the body at each run's ends cover every body at every
-    sample. Where a section's end stops moving on along the body (a pivot, see
-    :func:`_runs`), that step's hull takes the strips' place. That is a few dozen
-    polygons per vehicle in one union, where a union of hulls over runs of samples
-    took thousands; each strip is thinned by :data:`_SWEPT_TOLERANCE_M` first and
-    the union grown by as much again, so no body is left outside. ``corners`` are the
-    poses' :func:`~trailerplan.kinematics.geometry.body_corners`, if the caller has them.
-    """
-    if corners is None:
-        corners = body_corners(poses, train)  # (K, V, 4, 2)
-    out = []
-    for v, body in enumerate(train.bodies):
-        sec = _sections(poses[:, v], body)
-        cuts, pivots = _runs(poses[:, v], sec)
-        strips = shapely.simplify(_strips(sec, cuts, pivots), _SWEPT_TOLERANCE_M, preserve_topology=False)
-        # A strip of a vehicle standing still has no area, and thinning may fold one: made
-        # valid, the first is dropped and the second mended (few are either, so only those).
-        bad = ~shapely.is_valid(strips)
-        strips[bad] = shapely.make_valid(strips[bad], method="structure", keep_collapsed=False)
-        at = np.flatnonzero(pivots)
-        hulls = shapely.convex_hull(
-            shapely.multipoints(np.concatenate([corners[at, v], corners[at + 1, v]], axis=1))
-        )
-        ends = np.concatenate([shapely.polygons(corners[cuts, v]), hulls])
-        # Grown by what the thinning may have cut off, so every body stays inside.
-        area = shapely.union_all(np.concatenate([strips, ends]))
-        area = shapely.buffer(area, _SWEPT_TOLERANCE_M, quad_segs=1, join_style="mitre")
-        # Only a steered trailer's axle slips sideways; every other body's outline is traced.
-        steered = v > 0 and train.trailers[v - 1].hitch == "three_point"
-        out.append(_with_strays(area, corners[:, v]) if steered else area)
-    return tuple(out), shapely.union_all(out)
-
-
-def _with_strays(area: shapely.Geometry, corners: np.ndarray) -> shapely.Geometry:
-    """``area`` and the hulls of every body it does not cover with its neighbours' bodies.
-
-    A body that slips sideways as it drives (a steered three-point trailer) sweeps an
-    outline the cross-sections' traces do not quite give: its bodies that stick out
-    are put back, each with the steps to and from it, so the footprint still holds
-    every body at and between samples.
-    """
-    shapely.prepare(area)
-    stray = np.flatnonzero(~shapely.covers(area, shapely.polygons(corners)))
-    if not len(stray):
-        return area
-    k = len(corners)
-    pairs = np.concatenate([np.maximum(stray - 1, 0), stray])
-    hulls = shapely.convex_hull(
-        shapely.multipoints(np.concatenate([corners[pairs], corners[np.minimum(pairs + 1, k - 1)]], axis=1))
-    )
-    return shapely.union_all(np.concatenate([[area], hulls]))
 
 
 def _inputs(grid_map: GridMap, train: Train, start: Start, goal: Goal, options: PlanOptions) -> dict:
@@ -944,7 +807,7 @@ def _assemble(
     train = world.train
     poses, s = trajectory.poses, trajectory.s
     corners = body_corners(poses, train)  # the footprints' and the corridor's, computed once
-    footprints, swept = _swept(poses, train, corners)
+    footprints, swept = swept_footprints(poses, train, corners)
     path_xy = extended_path(poses[:, 0], train)
     left, right = corridor_profile(poses, s, train, path_xy, corners)
     hitch = np.abs(wrap_angle(poses[:, :-1, 2] - poses[:, 1:, 2]))

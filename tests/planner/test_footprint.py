@@ -18,7 +18,8 @@ from trailerplan.kinematics.geometry import body_corners
 from trailerplan.kinematics.path import Arc, Line, sample_segments
 from trailerplan.kinematics.rollout import chain_positions, rollout
 from trailerplan.maps.bundled import load_map
-from trailerplan.planner.plan import _swept, plan
+from trailerplan.planner.footprint import swept_footprints
+from trailerplan.planner.plan import plan
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 
 
@@ -41,7 +42,7 @@ def _uncovered(poses: np.ndarray, train, footprints, within: float) -> int:
 
 
 def _check(poses: np.ndarray, train) -> None:
-    footprints, swept = _swept(poses, train)
+    footprints, swept = swept_footprints(poses, train)
     assert _uncovered(poses, train, footprints, 1e-6) == 0
     assert _uncovered(poses, train, [swept] * train.n_vehicles, 1e-6) == 0
     reference = _reference(poses, train)
@@ -82,7 +83,7 @@ def test_one_sample_and_a_train_standing_still():
     one = chain_positions(np.array([1.0, 2.0, 0.3]), np.full(len(train.trailers), 0.3), train)[None]
     _check(one, train)
     still = np.repeat(one, 5, axis=0)
-    footprints, swept = _swept(still, train)
+    footprints, swept = swept_footprints(still, train)
     assert _uncovered(still, train, footprints, 1e-6) == 0
     assert swept.area == pytest.approx(sum(b.length * b.width for b in train.bodies), rel=0.01)
 
