@@ -12,7 +12,10 @@ its ``coordinate_system`` member.
 
 from __future__ import annotations
 
+import gc
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +32,7 @@ __all__ = [
     "corridor_polygon",
     "footprints_geojson",
     "geojson_polygon",
+    "on_grid",
     "plan_from_dict",
     "plan_to_dict",
     "read_json_file",
@@ -45,14 +49,43 @@ def _round(a: Any, digits: int = 4) -> Any:
     return np.round(np.asarray(a, dtype=float), digits).tolist()
 
 
+# Served polygons' coordinates are on a grid of 10**-_GRID_DIGITS m, and grown by twice as much first.
+_GRID_DIGITS = 4
+_GRID_M = 10.0**-_GRID_DIGITS
+
+
 def geojson_polygon(geom: shapely.Geometry) -> dict[str, Any]:
     """A (multi)polygon as GeoJSON geometry, exteriors counter-clockwise, to 0.1 mm.
 
-    It is grown by the rounding first, so the served polygon still holds
-    every point of ``geom``.
+    It is grown by twice the grid first, so the served polygon still holds
+    every point of ``geom`` (:func:`on_grid`).
+
+    >>> geojson_polygon(shapely.box(0.0, 0.0, 1.0, 2.0 / 3.0))["coordinates"][0][:3]
+    [[1.0002, -0.0002], [1.0002, 0.6669], [-0.0002, 0.6669]]
     """
-    grown = shapely.set_precision(shapely.buffer(geom, 2e-4), 1e-4)
-    return _geojson_geometry(shapely.orient_polygons(grown, exterior_cw=False))
+    return _geojson_geometry(shapely.orient_polygons(on_grid(geom), exterior_cw=False))
+
+
+def on_grid(geom: shapely.Geometry) -> shapely.Geometry:
+    """``geom`` grown by twice :data:`_GRID_M` (mitred), its vertices then rounded to the grid.
+
+    Rounding moves a vertex, and so every point of the outline, by at most half the
+    grid's diagonal (0.07 mm), less than the growth: every point of ``geom`` stays
+    inside, so long as the rounded outline is still a valid one with as many rings.
+    Where it is not (two vertices a rounding apart, a hole thinner than the grid),
+    GEOS's snap rounding of the outline grown round does it instead; rounding the
+    vertices is one pass over them, where snap rounding nodes every edge anew.
+    """
+    grown = shapely.buffer(geom, 2 * _GRID_M, join_style="mitre")
+    rings = len(shapely.get_rings(shapely.get_parts(grown)))
+    rounded = shapely.transform(grown, lambda xy: np.round(xy, _GRID_DIGITS))
+    try:
+        served = shapely.remove_repeated_points(rounded)
+        if shapely.is_valid(served) and len(shapely.get_rings(shapely.get_parts(served))) == rings:
+            return served
+    except shapely.errors.GEOSException:
+        pass  # a ring rounded down to fewer than four points
+    return shapely.set_precision(shapely.buffer(geom, 2 * _GRID_M), _GRID_M)
 
 
 def _polygon_rings(polygon: shapely.Geometry) -> list[list[list[float]]]:
@@ -121,25 +154,45 @@ def footprints_geojson(plan: Any) -> dict[str, Any]:
     return {"type": "FeatureCollection", "coordinate_system": COORDINATE_SYSTEM, "features": feats}
 
 
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cycle collector held off while the arrays become lists, and then as it was.
+
+    A plan's poses alone are tens of thousands of small lists; made in one go, they
+    set off the collector's full passes over every object of a warm worker (a quarter
+    of a million), which cost 6 ms of the 9 a plan's document took. Lists of numbers
+    make no cycles for it to find. Another thread's pause may overlap this one: the
+    collector ends up as it was before the first.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def plan_to_dict(plan: Any) -> dict[str, Any]:
     """The plan JSON the CLI writes and the service returns (DESIGN §2)."""
-    doc: dict[str, Any] = {
-        "status": plan.status,
-        "poses": _round(plan.poses, 5),
-        "s": _round(plan.s, 5),
-        "footprints": footprints_geojson(plan),
-        "corridor": {
-            "s": _round(plan.s, 4),
-            "left_m": _round(plan.corridor_left),
-            "right_m": _round(plan.corridor_right),
-        },
-        "metrics": plan.metrics,
-        "inputs": plan.inputs,
-    }
-    if len(plan.t):
-        doc["t"] = _round(plan.t, 4)
-        doc["v"] = _round(plan.v, 4)
-        doc["kappa"] = _round(plan.kappa, 5)
+    with _collector_paused():
+        doc: dict[str, Any] = {
+            "status": plan.status,
+            "poses": _round(plan.poses, 5),
+            "s": _round(plan.s, 5),
+            "footprints": footprints_geojson(plan),
+            "corridor": {
+                "s": _round(plan.s, 4),
+                "left_m": _round(plan.corridor_left),
+                "right_m": _round(plan.corridor_right),
+            },
+            "metrics": plan.metrics,
+            "inputs": plan.inputs,
+        }
+        if len(plan.t):
+            doc["t"] = _round(plan.t, 4)
+            doc["v"] = _round(plan.v, 4)
+            doc["kappa"] = _round(plan.kappa, 5)
     if plan.zone_limit is not None:
         doc["zone_limit_mps"] = [round(float(v), 4) if math.isfinite(v) else None for v in plan.zone_limit]
     if plan.reason:
