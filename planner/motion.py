@@ -77,6 +77,8 @@ class MotionModel:
         self._extents = tuple(np.array([getattr(b, k) for b in bodies]) for k in ("front", "rear", "width"))
         self._grown_worlds: dict[int, CollisionWorld] = {}
         self._strict: MotionModel | None = None
+        # Where the last motion verify() refused was found not free (its tractor's x, y).
+        self._trouble: np.ndarray | None = None
         # The goal's obstacle heuristic, if set: motions whose tractor crosses its blocked
         # cells are refused before any rollout (planner.plan sets it).
         self.field: Field | None = None
@@ -143,24 +145,39 @@ class MotionModel:
         that fail are re-rolled four times finer and tried again, down to moves
         of :data:`VERIFY_STEP_M`; a motion that still fails there passes within
         a few millimetres of the map, and is refused.
+
+        The verdict is the same whatever order the intervals are looked at in, and
+        the check looks first where this model's last refusal was found
+        (:class:`_Lookup`): the next share of a smoothing, or the next candidate
+        path, mostly grazes the map at the same place, and is refused there
+        without the rest of it being looked at.
         """
         poses = np.asarray(poses, dtype=float)
         if len(poses) < 2:
             return bool(self.world.valid(poses).all())
         step = _largest_corner_move(poses, *self._extents)
-        free = self._grown(step / 2).valid(poses)
-        bad = ~(free[:-1] & free[1:])
-        if not bad.any():
-            return True
+        look = _Lookup(self._grown(step / 2), poses, self._trouble)
         if step <= VERIFY_STEP_M:
+            # This fine, every interval must be free: the first sample that is not refuses it.
+            stuck = look.first_not_free()
+            if stuck is not None:
+                self._trouble = poses[stuck, 0, :2].copy()
+            return stuck is None
+        first = look.bad_run_near_trouble()
+        if first is not None and not self._refined(poses, *first):
             return False
+        bad = look.bad_intervals()
         # Runs of failing intervals, each re-rolled finer from its own first sample.
         edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
-        for i, j in zip(edges[::2], edges[1::2], strict=True):
-            piece = rollout(subdivide(poses[i : j + 1, 0], 4), self.train, poses[i, 1:, 2], self.rollout_step)
-            if not self.verify(piece):
+        for i, j in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
+            if (i, j) != first and not self._refined(poses, i, j):
                 return False
         return True
+
+    def _refined(self, poses: np.ndarray, i: int, j: int) -> bool:
+        """:meth:`verify` of the samples ``i..j`` re-rolled four times finer from sample ``i``."""
+        piece = rollout(subdivide(poses[i : j + 1, 0], 4), self.train, poses[i, 1:, 2], self.rollout_step)
+        return self.verify(piece)
 
     def strict(self) -> MotionModel:
         """The model with every body grown by :data:`VERIFY_SLACK_M` (2 mm) against the map.
@@ -356,6 +373,111 @@ class MotionModel:
 
 # Every how many samples the cheap first look at a motion checks.
 _STRIDE = 8
+
+
+class _Lookup:
+    """Which samples of a motion are free in a (grown) world, each looked up once, when asked.
+
+    :meth:`MotionModel.verify` asks about the samples round the last refusal's place
+    first (within :data:`_NEAR_SAMPLES` samples of the one nearest it, if that is
+    within :data:`_NEAR_M`), and about the rest only if it still has to.
+    """
+
+    def __init__(self, world: CollisionWorld, poses: np.ndarray, trouble: np.ndarray | None):
+        self.world = world
+        self.poses = poses
+        k = len(poses)
+        self.free = np.zeros(k, dtype=bool)
+        self.known = np.zeros(k, dtype=bool)
+        self.near: int | None = None
+        if trouble is not None:
+            gap = np.hypot(poses[:, 0, 0] - trouble[0], poses[:, 0, 1] - trouble[1])
+            nearest = int(np.argmin(gap))
+            self.near = nearest if gap[nearest] <= _NEAR_M else None
+
+    def _look(self, lo: int, hi: int) -> None:
+        """Look up every sample of ``lo..hi-1`` not looked up yet (one call per stretch)."""
+        lo, hi = max(lo, 0), min(hi, len(self.poses))
+        todo = np.flatnonzero(~self.known[lo:hi]) + lo
+        if not len(todo):
+            return
+        cuts = np.flatnonzero(np.diff(todo) > 1) + 1
+        for part in np.split(todo, cuts):
+            a, b = int(part[0]), int(part[-1]) + 1
+            self.free[a:b] = self.world.valid(self.poses[a:b])
+            self.known[a:b] = True
+
+    def _window(self) -> tuple[int, int]:
+        assert self.near is not None
+        return self.near - _NEAR_SAMPLES, self.near + _NEAR_SAMPLES + 1
+
+    def first_not_free(self) -> int | None:
+        """A sample that is not free, or ``None`` if all are.
+
+        Round the trouble first, then every :data:`_STRIDE`-th sample (a motion that
+        fails mostly fails over a stretch), then the rest :data:`_CHUNK` at a time,
+        stopping as soon as one is found.
+        """
+        k = len(self.poses)
+        if self.near is not None:
+            self._look(*self._window())
+        stuck = self._stuck()
+        if stuck is not None:
+            return stuck
+        every = np.arange(0, k, _STRIDE)
+        every = every[~self.known[every]]
+        if len(every):
+            self.free[every] = self.world.valid(self.poses[every])
+            self.known[every] = True
+        for lo in range(0, k, _CHUNK):
+            stuck = self._stuck()
+            if stuck is not None:
+                return stuck
+            self._look(lo, lo + _CHUNK)
+        return self._stuck()
+
+    def _stuck(self) -> int | None:
+        found = np.flatnonzero(self.known & ~self.free)
+        return int(found[0]) if len(found) else None
+
+    def bad_run_near_trouble(self) -> tuple[int, int] | None:
+        """The run of failing intervals nearest the trouble, as its first and last samples, if one is near."""
+        if self.near is None:
+            return None
+        k = len(self.poses)
+        lo, hi = self._window()
+        self._look(lo, hi)
+        lo, hi = max(lo, 0), min(hi, k)
+        bad = np.flatnonzero(~(self.free[lo : hi - 1] & self.free[lo + 1 : hi])) + lo
+        if not len(bad):
+            return None
+        first = last = int(bad[np.argmin(np.abs(bad - self.near))])  # the run's first and last interval
+        # Out along the run to where the intervals are free again (interval t joins samples t, t+1).
+        while first > 0:
+            if not self.known[first - 1]:
+                self._look(first - _NEAR_SAMPLES, first)
+            if self.free[first - 1] and self.free[first]:
+                break
+            first -= 1
+        while last < k - 2:
+            if not self.known[last + 2]:
+                self._look(last + 2, last + 2 + _NEAR_SAMPLES)
+            if self.free[last + 1] and self.free[last + 2]:
+                break
+            last += 1
+        return first, last + 1
+
+    def bad_intervals(self) -> np.ndarray:
+        """(K-1,) whether each interval has a sample that is not free (all samples looked up)."""
+        self._look(0, len(self.poses))
+        return ~(self.free[:-1] & self.free[1:])
+
+
+# Samples looked up together by a final check that stops at the first sample not free; and how
+# near (in samples and metres) to the last refusal's place the check of a motion looks first.
+_CHUNK = 128
+_NEAR_SAMPLES = 32
+_NEAR_M = 1.0
 
 
 @numba.njit(cache=True)

@@ -38,7 +38,7 @@ from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal, PlanOptions, Start
 from trailerplan.planner.search import GoalLane, search
 from trailerplan.planner.smooth import shortcut
-from trailerplan.planner.trajectory import Trajectory, drive, goal_reached
+from trailerplan.planner.trajectory import Smoothed, Trajectory, goal_reached, smoothed, timed
 
 __all__ = ["STAGES", "Narrowest", "Plan", "PlanCaches", "Progress", "WorldCache", "plan", "warm_up"]
 
@@ -663,7 +663,7 @@ class _Anytime:
         """
         model, options = self.model, self.options
         smooth = options.smooth_curvature and model.train.tractor.drive.max_curvature_rate is not None
-        fallback: tuple[Trajectory, Any] | None = None
+        fallback: tuple[Smoothed, Any] | None = None
         # Shortest first, a candidate's own first solution among the others' shortcut paths:
         # when one shortcut path fails, the next shortest may be another candidate's.
         paths = [(c.length, 0, i, c.short) for i, c in enumerate(candidates)]
@@ -677,11 +677,15 @@ class _Anytime:
                 continue
             self._report("drive", time.perf_counter(), round(float(s[-1]), 3))
             with self.clock.stage("drive"):
-                trajectory = drive(model, self.goal, poses, s, options.smooth_curvature)
-            if trajectory.continuous or not smooth:
-                return trajectory, cand.found
-            fallback = fallback or (trajectory, cand.found)
-        return fallback
+                path = smoothed(model, self.goal, poses, s, options.smooth_curvature)
+                if path.continuous or not smooth:
+                    return timed(model, path), cand.found
+            fallback = fallback or (path, cand.found)
+        if fallback is None:
+            return None
+        with self.clock.stage("drive"):
+            # Timed only now: a later path smoothed would have been preferred to it.
+            return timed(model, fallback[0]), fallback[1]
 
 
 def _path_length(model: MotionModel, waypoints: list[np.ndarray], end: np.ndarray | None) -> float:

@@ -33,7 +33,7 @@ from trailerplan.maps.model import Zone
 from trailerplan.planner.motion import MotionModel
 from trailerplan.planner.problem import Goal
 
-__all__ = ["Trajectory", "drive", "goal_reached", "zone_speed_caps"]
+__all__ = ["Smoothed", "Trajectory", "drive", "goal_reached", "smoothed", "timed", "zone_speed_caps"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -160,9 +160,33 @@ def drive(
         s: (K,) its tractor arc length (m).
         smooth: Smooth the curvature (``False``: keep the Dubins path, only time it).
     """
-    train = model.train
-    limits = train.tractor.drive
-    continuous = False
+    return timed(model, smoothed(model, goal, poses, s, smooth))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Smoothed:
+    """A checked path after :func:`smoothed`, not yet timed: poses, arc length, curvature.
+
+    ``continuous`` is whether the curvature was smoothed (see :class:`Trajectory`).
+    """
+
+    poses: np.ndarray
+    s: np.ndarray
+    kappa: np.ndarray
+    continuous: bool
+
+
+def smoothed(
+    model: MotionModel, goal: Goal, poses: np.ndarray, s: np.ndarray, smooth: bool = True
+) -> Smoothed:
+    """:func:`drive`'s first half: the path smoothed to the steering-rate limit where a share passes.
+
+    Each share of the rate limit in turn gives the feed-forward (:func:`_smooth`); the
+    first smoothed path that meets the goal and passes the planner's own final check
+    (:meth:`~trailerplan.planner.motion.MotionModel.verify`) stands. If none does, or
+    the train has no rate limit, the path is kept as it is.
+    """
+    limits = model.train.tractor.drive
     _, kappa = vertex_curvature(poses[:, 0, :2])
     if smooth and limits.max_curvature_rate is not None and len(s) > 2:
         for share in _FEEDFORWARD_SHARES:
@@ -171,9 +195,19 @@ def drive(
             )
             # Checked as the planner's own final check: the goal, and the whole motion.
             if goal_reached(goal, model.state_of(smooth_poses[-1])) and model.verify(smooth_poses):
-                poses, s, kappa = smooth_poses, smooth_s, smooth_kappa
-                continuous = True
-                break
+                return Smoothed(smooth_poses, smooth_s, smooth_kappa, True)
+    return Smoothed(poses, s, kappa, False)
+
+
+def timed(model: MotionModel, path: Smoothed) -> Trajectory:
+    """:func:`drive`'s second half: the speed profile and arrival times of a :func:`smoothed` path.
+
+    A plan times only the path it answers with: another candidate's, smoothed or
+    not, may still be preferred (:meth:`~trailerplan.planner.plan._Anytime.chosen`).
+    """
+    train = model.train
+    limits = train.tractor.drive
+    poses, s = path.poses, path.s
     demand, ratio = lateral_demand(poses, s)
     own = np.array([np.inf] + [t.max_speed if t.max_speed is not None else np.inf for t in train.trailers])
     limit = speed_limits(demand, ratio, limits.max_speed, limits.max_lateral_accel, own)
@@ -182,4 +216,4 @@ def drive(
     v = speed_profile(s, limit, limits.max_accel, limits.max_decel)
     t = arrival_times(s, v)
     slowed = zones if np.isfinite(zones).any() else None
-    return Trajectory(poses, s, t, v, kappa, continuous, v**2 * demand.max(axis=1), slowed)
+    return Trajectory(poses, s, t, v, path.kappa, path.continuous, v**2 * demand.max(axis=1), slowed)

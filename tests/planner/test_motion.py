@@ -122,3 +122,57 @@ def test_a_motion_whose_trailers_swing_fast_is_rolled_out_finer_the_same_way():
         finer += len(b[1]) > len(reference.curve(s[:3], q[:3]))
     assert finer > 5
     assert fused.world.stats == reference.world.stats
+
+
+def _plain_verify(model: MotionModel, poses: np.ndarray) -> bool:
+    """MotionModel.verify as its docstring defines it, every interval looked at in order."""
+    from trailerplan.kinematics.rollout import rollout, subdivide
+    from trailerplan.planner.motion import VERIFY_STEP_M, _largest_corner_move
+
+    if len(poses) < 2:
+        return bool(model.world.valid(poses).all())
+    step = _largest_corner_move(poses, *model._extents)
+    free = model._grown(step / 2).valid(poses)
+    bad = ~(free[:-1] & free[1:])
+    if not bad.any():
+        return True
+    if step <= VERIFY_STEP_M:
+        return False
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
+    for i, j in zip(edges[::2], edges[1::2], strict=True):
+        piece = rollout(subdivide(poses[i : j + 1, 0], 4), model.train, poses[i, 1:, 2], model.rollout_step)
+        if not _plain_verify(model, piece):
+            return False
+    return True
+
+
+def test_the_final_check_gives_one_verdict_wherever_it_looks_first():
+    """verify() looks first where its last refusal was found; its verdicts are the plain check's."""
+    rng = np.random.default_rng(2)
+    m = load_map("nav2-warehouse")
+    train = benchmark_train()
+    geometry = build_geometry(m)
+    drawn = MotionModel(CollisionWorld(m, geometry, train, 0.0), 0.05)
+    # Checked with a margin of 10 cm: of motions drawn clear of the racks at their samples, those
+    # less than that clear, along a few samples or many, are refused after refining.
+    model = MotionModel(CollisionWorld(m, geometry, train, 0.1), 0.05)
+    starts = _planner_shaped(drawn.world, 40, rng)[40:80]  # the ones within half a metre of the racks
+    motions = []
+    for start in starts:
+        for _ in range(6):
+            reach = rng.uniform(0.5, 3.0)
+            heading = start[2] + rng.uniform(-0.6, 0.6)
+            turn = rng.uniform(-1, 1)
+            target = start[:3] + np.array([reach * np.cos(heading), reach * np.sin(heading), turn])
+            ok, poses = drawn.motion(start, target)
+            if ok and len(poses) > 8:
+                motions.append(poses)
+    assert len(motions) > 60
+    plain = [_plain_verify(model, p) for p in motions]
+    assert 5 <= plain.count(False) <= len(motions) - 5  # refusals and passes both
+    # In order, each refusal leading the next check to its place; then with that place moved
+    # to where every other motion runs.
+    assert [model.verify(p) for p in motions] == plain
+    for k, p in enumerate(motions):
+        model._trouble = motions[(k * 7) % len(motions)][len(p) // 2 % 8, 0, :2].copy()
+        assert model.verify(p) == plain[k], k

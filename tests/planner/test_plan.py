@@ -283,3 +283,47 @@ def test_the_default_plan_keeps_a_tenth_of_a_metre_from_every_obstacle(geometry_
     assert result.solved, result.reason
     assert check_plan(truths("nav2-warehouse"), result, goal, clearance=0.10) == []
     assert result.metrics["min_clearance_m"] >= 0  # measured beyond the margin
+
+
+def test_when_no_path_smooths_the_shortest_checked_one_is_timed_as_it_is():
+    # A goal held to a millimetre and a thousandth of a radian: the Dubins paths end on it
+    # exactly, no smoothed drive does. The answer is the shortest path that passes the final
+    # check, not smoothed, with the speeds and times drive() gives it.
+    from trailerplan.planner.trajectory import drive
+
+    model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
+    goal = Goal(25.0, 10.0, 0.0, tolerance_xy=0.001, tolerance_yaw=0.001)
+    lane = GoalLane(model, goal)
+    start, end = np.array([2.0, 10.0, 0.0]), np.array([25.0, 10.0, 0.0])
+
+    def cand(via, seed):
+        wps = [start, *(np.array(p) for p in via), end]
+        return _Candidate(_path_length(model, wps, None), (wps, None), (wps, None), None, seed)
+
+    through, over, north = cand([], 1), cand([(10.0, 13.5, 0.0)], 2), cand([(12.0, 18.5, 0.0)], 3)
+    anytime = _Anytime(
+        model=model,
+        lane=lane,
+        tight=lane,
+        goal=goal,
+        start_state=start,
+        options=PlanOptions(smooth_curvature=True),
+        search_fn=lambda *a, **k: None,
+        extra={},
+        poll=lambda: False,
+        should_stop=lambda: False,
+        progress=None,
+        t0=0.0,
+        bound=0.0,
+    )
+    chosen = anytime.chosen([north, through, over])
+    assert chosen is not None
+    trajectory, _ = chosen
+    poses, s, _ = model.trajectory(over.short[0], start[3:])
+    want = drive(model, goal, poses, s)
+    assert not trajectory.continuous and not want.continuous
+    assert trajectory.poses[:, 0, 1].max() < 15.0  # over the wall's end, not the swing north
+    np.testing.assert_array_equal(trajectory.poses, poses)
+    np.testing.assert_array_equal(trajectory.t, want.t)
+    np.testing.assert_array_equal(trajectory.v, want.v)
+    np.testing.assert_array_equal(trajectory.kappa, want.kappa)
