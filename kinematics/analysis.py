@@ -176,8 +176,9 @@ def _nearest_vertices(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_nearest_on_path`; and where on ``path_xy`` each nearest point is.
 
-    That is the index of its segment's first vertex in ``path_xy`` and its share of
-    the way to the next one (0 or 1 exactly where it is a vertex itself).
+    That is (P,) indices into ``path_xy``: of the vertex itself where the nearest
+    point is one, else of its segment's first vertex; and (P,) its share of the way
+    along its segment (exactly 0 or 1 at a vertex).
     """
     path = np.asarray(path_xy, dtype=float).reshape(-1, 2)
     flat = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
