@@ -225,26 +225,10 @@ def test_bad_options_name_the_field():
         Start(float("nan"), 0, 0)
 
 
-def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
-    # Candidate A's shortcut runs through a wall and fails the final check; its own first
-    # solution swings far round. Candidate B's shortcut goes just round the wall: it wins.
-    model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
-    goal = Goal(25.0, 10.0, 0.0)
+def _anytime(model, goal: Goal, start: np.ndarray, options: PlanOptions) -> _Anytime:
+    """The anytime stage of a plan on ``model`` that only chooses among candidates given to it."""
     lane = GoalLane(model, goal)
-    start = np.array([2.0, 10.0, 0.0])
-    end = np.array([25.0, 10.0, 0.0])
-
-    def cand(short, first, seed):
-        wps = [start, *(np.array(p) for p in short), end]
-        firsts = [start, *(np.array(p) for p in first), end]
-        found = SearchResult(tuple(firsts), False, 0.0, 0)
-        return _Candidate(_path_length(model, wps, None), (wps, None), (firsts, None), found, seed)
-
-    a = cand([], [(12.0, 18.5, 0.0)], 1)  # through the wall; first solution far north
-    b = cand([(10.0, 13.5, 0.0)], [(10.0, 13.5, 0.0)], 2)  # just over the wall's end
-    assert a.length < b.length < _path_length(model, *a.first)
-    options = PlanOptions(smooth_curvature=False)
-    anytime = _Anytime(
+    return _Anytime(
         model=model,
         lane=lane,
         tight=lane,
@@ -259,7 +243,26 @@ def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
         t0=0.0,
         bound=0.0,
     )
-    chosen = anytime.chosen([a, b])
+
+
+def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
+    # Candidate A's shortcut runs through a wall and fails the final check; its own first
+    # solution swings far round. Candidate B's shortcut goes just round the wall: it wins.
+    model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
+    goal = Goal(25.0, 10.0, 0.0)
+    start = np.array([2.0, 10.0, 0.0])
+    end = np.array([25.0, 10.0, 0.0])
+
+    def cand(short, first, seed):
+        wps = [start, *(np.array(p) for p in short), end]
+        firsts = [start, *(np.array(p) for p in first), end]
+        found = SearchResult(tuple(firsts), False, 0.0, 0)
+        return _Candidate(_path_length(model, wps, None), (wps, None), (firsts, None), found, seed)
+
+    a = cand([], [(12.0, 18.5, 0.0)], 1)  # through the wall; first solution far north
+    b = cand([(10.0, 13.5, 0.0)], [(10.0, 13.5, 0.0)], 2)  # just over the wall's end
+    assert a.length < b.length < _path_length(model, *a.first)
+    chosen = _anytime(model, goal, start, PlanOptions(smooth_curvature=False)).chosen([a, b])
     assert chosen is not None
     trajectory, found = chosen
     assert found is b.found
@@ -293,7 +296,6 @@ def test_when_no_path_smooths_the_shortest_checked_one_is_timed_as_it_is():
 
     model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
     goal = Goal(25.0, 10.0, 0.0, tolerance_xy=0.001, tolerance_yaw=0.001)
-    lane = GoalLane(model, goal)
     start, end = np.array([2.0, 10.0, 0.0]), np.array([25.0, 10.0, 0.0])
 
     def cand(via, seed):
@@ -301,22 +303,7 @@ def test_when_no_path_smooths_the_shortest_checked_one_is_timed_as_it_is():
         return _Candidate(_path_length(model, wps, None), (wps, None), (wps, None), None, seed)
 
     through, over, north = cand([], 1), cand([(10.0, 13.5, 0.0)], 2), cand([(12.0, 18.5, 0.0)], 3)
-    anytime = _Anytime(
-        model=model,
-        lane=lane,
-        tight=lane,
-        goal=goal,
-        start_state=start,
-        options=PlanOptions(smooth_curvature=True),
-        search_fn=lambda *a, **k: None,
-        extra={},
-        poll=lambda: False,
-        should_stop=lambda: False,
-        progress=None,
-        t0=0.0,
-        bound=0.0,
-    )
-    chosen = anytime.chosen([north, through, over])
+    chosen = _anytime(model, goal, start, PlanOptions(smooth_curvature=True)).chosen([north, through, over])
     assert chosen is not None
     trajectory, _ = chosen
     poses, s, _ = model.trajectory(over.short[0], start[3:])
