@@ -119,14 +119,24 @@ def audit_layout() -> dict:
     import shapely
     import shapely.geometry
 
-    return json.loads(json.dumps({
-        "type": "FeatureCollection",
-        "features": [
-            {"type": "Feature", "properties": {"role": role, "name": name},
-             "geometry": shapely.geometry.mapping(shapely.box(*box))}
-            for role, name, box in (("boundary", "hall", AUDIT_HALL), ("obstacle", "pillar", AUDIT_PILLAR))
-        ],
-    }))
+    return json.loads(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "properties": {"role": role, "name": name},
+                        "geometry": shapely.geometry.mapping(shapely.box(*box)),
+                    }
+                    for role, name, box in (
+                        ("boundary", "hall", AUDIT_HALL),
+                        ("obstacle", "pillar", AUDIT_PILLAR),
+                    )
+                ],
+            }
+        )
+    )
 
 
 def audit_graph(edges: dict | None = None, nodes: dict | None = None) -> dict:

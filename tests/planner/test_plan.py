@@ -225,26 +225,10 @@ def test_bad_options_name_the_field():
         Start(float("nan"), 0, 0)
 
 
-def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
-    # Candidate A's shortcut runs through a wall and fails the final check; its own first
-    # solution swings far round. Candidate B's shortcut goes just round the wall: it wins.
-    model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
-    goal = Goal(25.0, 10.0, 0.0)
+def _anytime(model, goal: Goal, start: np.ndarray, options: PlanOptions) -> _Anytime:
+    """The anytime stage of a plan on ``model`` that only chooses among candidates given to it."""
     lane = GoalLane(model, goal)
-    start = np.array([2.0, 10.0, 0.0])
-    end = np.array([25.0, 10.0, 0.0])
-
-    def cand(short, first, seed):
-        wps = [start, *(np.array(p) for p in short), end]
-        firsts = [start, *(np.array(p) for p in first), end]
-        found = SearchResult(tuple(firsts), False, 0.0, 0)
-        return _Candidate(_path_length(model, wps, None), (wps, None), (firsts, None), found, seed)
-
-    a = cand([], [(12.0, 18.5, 0.0)], 1)  # through the wall; first solution far north
-    b = cand([(10.0, 13.5, 0.0)], [(10.0, 13.5, 0.0)], 2)  # just over the wall's end
-    assert a.length < b.length < _path_length(model, *a.first)
-    options = PlanOptions(smooth_curvature=False)
-    anytime = _Anytime(
+    return _Anytime(
         model=model,
         lane=lane,
         tight=lane,
@@ -259,7 +243,26 @@ def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
         t0=0.0,
         bound=0.0,
     )
-    chosen = anytime.chosen([a, b])
+
+
+def test_a_failing_shortcut_gives_way_to_the_next_shortest_path():
+    # Candidate A's shortcut runs through a wall and fails the final check; its own first
+    # solution swings far round. Candidate B's shortcut goes just round the wall: it wins.
+    model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
+    goal = Goal(25.0, 10.0, 0.0)
+    start = np.array([2.0, 10.0, 0.0])
+    end = np.array([25.0, 10.0, 0.0])
+
+    def cand(short, first, seed):
+        wps = [start, *(np.array(p) for p in short), end]
+        firsts = [start, *(np.array(p) for p in first), end]
+        found = SearchResult(tuple(firsts), False, 0.0, 0)
+        return _Candidate(_path_length(model, wps, None), (wps, None), (firsts, None), found, seed)
+
+    a = cand([], [(12.0, 18.5, 0.0)], 1)  # through the wall; first solution far north
+    b = cand([(10.0, 13.5, 0.0)], [(10.0, 13.5, 0.0)], 2)  # just over the wall's end
+    assert a.length < b.length < _path_length(model, *a.first)
+    chosen = _anytime(model, goal, start, PlanOptions(smooth_curvature=False)).chosen([a, b])
     assert chosen is not None
     trajectory, found = chosen
     assert found is b.found
@@ -283,3 +286,31 @@ def test_the_default_plan_keeps_a_tenth_of_a_metre_from_every_obstacle(geometry_
     assert result.solved, result.reason
     assert check_plan(truths("nav2-warehouse"), result, goal, clearance=0.10) == []
     assert result.metrics["min_clearance_m"] >= 0  # measured beyond the margin
+
+
+def test_when_no_path_smooths_the_shortest_checked_one_is_timed_as_it_is():
+    # A goal held to a millimetre and a thousandth of a radian: the Dubins paths end on it
+    # exactly, no smoothed drive does. The answer is the shortest path that passes the final
+    # check, not smoothed, with the speeds and times drive() gives it.
+    from trailerplan.planner.trajectory import drive
+
+    model = tractor_in_hall((0, 0, 30, 20), (10, 8, 10.3, 12))
+    goal = Goal(25.0, 10.0, 0.0, tolerance_xy=0.001, tolerance_yaw=0.001)
+    start, end = np.array([2.0, 10.0, 0.0]), np.array([25.0, 10.0, 0.0])
+
+    def cand(via, seed):
+        wps = [start, *(np.array(p) for p in via), end]
+        return _Candidate(_path_length(model, wps, None), (wps, None), (wps, None), None, seed)
+
+    through, over, north = cand([], 1), cand([(10.0, 13.5, 0.0)], 2), cand([(12.0, 18.5, 0.0)], 3)
+    chosen = _anytime(model, goal, start, PlanOptions(smooth_curvature=True)).chosen([north, through, over])
+    assert chosen is not None
+    trajectory, _ = chosen
+    poses, s, _ = model.trajectory(over.short[0], start[3:])
+    want = drive(model, goal, poses, s)
+    assert not trajectory.continuous and not want.continuous
+    assert trajectory.poses[:, 0, 1].max() < 15.0  # over the wall's end, not the swing north
+    np.testing.assert_array_equal(trajectory.poses, poses)
+    np.testing.assert_array_equal(trajectory.t, want.t)
+    np.testing.assert_array_equal(trajectory.v, want.v)
+    np.testing.assert_array_equal(trajectory.kappa, want.kappa)

@@ -14,7 +14,7 @@ from trailerplan.maps.layout import layout_from_geojson
 from trailerplan.maps.refs import InlineLayout
 from trailerplan.maps.routegraph import route_graph_from_doc
 
-HOSTILE = '<img src=x onerror="document.title=\'pwned\'">'
+HOSTILE = "<img src=x onerror=\"document.title='pwned'\">"
 
 
 @pytest.fixture(scope="module")
