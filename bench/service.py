@@ -5,7 +5,8 @@ free loopback port. First ``/health`` is timed on the idle server (the
 baseline, in the same run); then ``--clients`` threads each post route-graph
 missions of nav2-warehouse (benchmark train, 5 s limit) back to back for
 ``--seconds`` while another thread polls ``/health`` every 100 ms. Prints
-JSON: answers by status, plans per second, request latency percentiles,
+JSON: answers by status, plans per second, request latency percentiles (from the
+request sent to the last byte of the answer received, as a dispatcher waits),
 ``/health`` latency idle and under load, and their ratio.
 
     python bench/service.py [--clients 16] [--seconds 60] [--workers 2]
@@ -81,10 +82,12 @@ def run(clients: int, seconds: float, workers: int) -> dict:
                         t0 = time.perf_counter()
                         try:
                             r = c.post(srv.url + "/plan", json=body)
+                            # Request sent to the last byte received: parsing the answer is after.
+                            dt = time.perf_counter() - t0
                             status = r.json()["status"] if r.status_code == 200 else str(r.status_code)
                         except httpx.HTTPError as exc:  # counted, not fatal: the figures must show it
+                            dt = time.perf_counter() - t0
                             status = type(exc).__name__
-                        dt = time.perf_counter() - t0
                         with lock:
                             statuses[status] += 1
                             latencies.append(dt)
