@@ -363,38 +363,16 @@ class CollisionWorld:
         grid's ``(ox, oy, 1 / resolution, half diagonal)``, and the exact test's obstacles
         (:func:`_obstacle_index`) with ``index = (bucket ox, oy, side, frame x0, y0, x1, y1)``.
         """
-        along, radius = self._halves
-        step_l, step_w, ninth_r = self._ninths
-        bodies = np.column_stack(
-            [
-                self._offsets,
-                self._circ,
-                self._inr,
-                along,
-                radius,
-                step_l,
-                step_w,
-                ninth_r,
-                self._half_box,
-                self._shape,
-            ]
-        )
-        g = self._geometry
-        grid = np.array(
-            [
-                float(self.map.origin[0]),
-                float(self.map.origin[1]),
-                1.0 / float(self.map.resolution),
-                self._half_diag,
-            ]
-        )
+        *discs, free_d, hit_d, ox, oy, res, half_diag = self._precheck_args()
+        bodies = np.column_stack([*discs, self._half_box, self._shape])
+        grid = np.array([ox, oy, 1.0 / res, half_diag])
         return (
             np.cos(self._limits),
             self._pairs,
             self._pair_reach,
             np.ascontiguousarray(bodies),
-            g.free_distance,
-            g.hit_distance,
+            free_d,
+            hit_d,
             grid,
             *self._polygons,
         )
