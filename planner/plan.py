@@ -439,6 +439,9 @@ def plan(
     plan_.metrics["lower_bound_m"] = lower
     plan_.metrics["candidates"] = len(candidates)
     plan_.metrics["restarts"] = options.restarts
+    if helper is not None:
+        # How many of the restarts taken a forked helper made (restart_processes=2).
+        plan_.metrics["restarts_forked"] = len(helper.taken)
     if lower > 0:
         plan_.metrics["length_over_lower_bound"] = round(plan_.metrics["length_m"] / lower, 4)
         if plan_.metrics["length_m"] > DETOUR_RATIO * lower:
@@ -517,6 +520,7 @@ class _Helper:
 
     forked: Forked
     split: Split
+    taken: list[int] = field(default_factory=list)  # the restarts whose candidates came from it
 
     def kill(self) -> None:
         """End the helper now (the plan failed or was cancelled)."""
@@ -702,6 +706,7 @@ class _Anytime:
             return None if self.should_stop() else self._candidate_of(self.restart(k, short=short), quick)
         cand: _Candidate | None
         cand, (motions, strict_motions) = value[k]
+        helper.taken.append(k)
         # Its motions count as if made here (those of the restarts taken).
         self.model.motions_checked += motions
         self.model.strict().motions_checked += strict_motions

@@ -284,6 +284,9 @@ class MetricsOut(BaseModel):
     length_over_lower_bound: float | None = Field(None, description="length_m / lower_bound_m")
     candidates: int | None = Field(None, description="searches whose routes were compared (anytime)")
     restarts: int | None = Field(None, description="the restarts option the plan had")
+    restarts_forked: int | None = Field(
+        None, ge=0, description="of the restarts taken, how many a forked helper made (restart_processes=2)"
+    )
     turn_changes_per_10m: float | None = Field(
         None, description="left-to-right or right-to-left turning changes per 10 m of path"
     )

@@ -54,6 +54,7 @@ def test_a_child_that_fails_answers_nothing_and_a_killed_one_is_gone():
     t = time.perf_counter()
     assert slow.result(lambda: time.perf_counter() - t > 0.2) == (False, None)
     assert time.perf_counter() - t < 5 and slow.pid not in _children()
+    assert failing.pid not in _children()
 
 
 @pytest.mark.parametrize("mission", MISSIONS)
@@ -61,6 +62,7 @@ def test_forked_restarts_give_the_plan_one_process_gives(scene, mission):
     grid_map, train, caches = scene
     start, goal = Start(*mission[0]), Goal(*mission[1])
     options = PlanOptions(seed=1, clearance_m=0.0)
+    before = _children()  # other tests' servers and brokers may run beside this one
     one = plan(grid_map, train, start, goal, options, caches=caches)
     two = plan(grid_map, train, start, goal, options, caches=caches, restart_processes=2)
     assert one.status == two.status == "solved"
@@ -68,13 +70,18 @@ def test_forked_restarts_give_the_plan_one_process_gives(scene, mission):
     assert np.array_equal(one.poses, two.poses)
     for key in ("length_m", "motions_checked", "candidates"):
         assert one.metrics[key] == two.metrics[key]
+    # The helper made some or all of the restarts taken (the worker those left after its
+    # own first search).
+    assert "restarts_forked" not in one.metrics
+    assert 1 <= two.metrics["restarts_forked"] <= two.metrics["restarts"]
     assert check_plan(MapTruth(grid_map), two, goal) == []
-    assert not _children()
+    assert _children() <= before
 
 
 def test_a_cancelled_plan_leaves_no_helper(scene):
     grid_map, train, caches = scene
     start, goal = Start(*MISSIONS[0][0]), Goal(*MISSIONS[0][1])
+    before = _children()
     t0 = time.perf_counter()
     # Cancelled a little into the plan: while the helper is still making its restarts.
     out = plan(
@@ -88,7 +95,7 @@ def test_a_cancelled_plan_leaves_no_helper(scene):
         should_stop=lambda: time.perf_counter() - t0 > 0.15,
     )
     assert out.status in ("solved", "no_path")
-    assert not _children()
+    assert _children() <= before
 
 
 def test_a_split_gives_every_item_once_to_whichever_end_asks_first():
