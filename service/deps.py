@@ -13,7 +13,7 @@ import json
 import logging
 import time
 import weakref
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Mapping
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
@@ -33,7 +33,7 @@ from trailerplan.service.errors import Conflict, QueueFull, ShuttingDown, Unauth
 from trailerplan.service.pool import ClusterPool, Control, PlanningPool
 from trailerplan.service.schemas import MapRef, PlanRequest, to_job
 from trailerplan.service.settings import Settings
-from trailerplan.service.storage import NotFound, StorageFull, Store
+from trailerplan.service.storage import NotFound, StorageFull, Store, WorkRow
 from trailerplan.service.tasks import TaskRegistry
 
 __all__ = [
@@ -197,6 +197,23 @@ class Runtime:
         if self._key is None:
             return True
         return hmac.compare_digest((given or "").encode(), self._key)
+
+    async def work_view(
+        self, kind: str, ident: str, running: Mapping[str, Any], from_row: Callable[[WorkRow], dict[str, Any]]
+    ) -> dict[str, Any]:
+        """A job's, batch's or audit's view: as it runs here (in ``running``), else as its row says.
+
+        Both read files or the store, so both run in the thread pool, off the event loop.
+
+        Raises:
+            NotFound: no such work of this kind.
+        """
+        task = running.get(ident)
+        if task is not None:
+            view: dict[str, Any] = await run_in_threadpool(task.view)
+            return view
+        row = await run_in_threadpool(self.store.work, ident, kind)
+        return await run_in_threadpool(from_row, row)
 
     def stored_map(self, ident: str) -> maprefs.StoredMap:
         """A stored map's reference, with its files."""

@@ -32,9 +32,7 @@ __all__ = [
     "PlanTask",
     "TaskRegistry",
     "audit_row_view",
-    "audit_view",
     "batch_row_view",
-    "batch_view",
     "job_row_view",
     "job_view",
 ]
@@ -148,10 +146,22 @@ class BatchTask(FolderTask):
         return _batch_summary(self.folder)
 
     def view(self) -> dict[str, Any]:
-        """The batch as ``GET /batches/{id}`` shows it."""
-        return batch_view(
-            self.id, self.folder, self.status, self.created, self.total, self.done, self.error, self.reason
-        )
+        """The batch as ``GET /batches/{id}`` shows it, run here or read from its row."""
+        summary = _batch_summary(self.folder)
+        done = self.done
+        if summary is not None:
+            # Missions kept from before a restart count as done too: the summary knows them.
+            done = max(done, self.total - int(summary.get("counts", {}).get("pending", 0)))
+        return {
+            "id": self.id,
+            "status": self.status,
+            "created": self.created,
+            "missions": self.total,
+            "done": done,
+            "error": self.error,
+            "reason": self.reason,
+            "summary": summary,
+        }
 
 
 def _batch_summary(folder: Path) -> dict[str, Any] | None:
@@ -159,39 +169,10 @@ def _batch_summary(folder: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def batch_view(
-    ident: str,
-    folder: Path,
-    status: str,
-    created: float,
-    total: int,
-    done: int,
-    error: str | None,
-    reason: str | None,
-) -> dict[str, Any]:
-    """A batch as ``GET /batches/{id}`` shows it, from what runs here or from its row."""
-    summary = _batch_summary(folder)
-    if summary is not None:
-        # Missions kept from before a restart count as done too: the summary knows them.
-        done = max(done, total - int(summary.get("counts", {}).get("pending", 0)))
-    return {
-        "id": ident,
-        "status": status,
-        "created": created,
-        "missions": total,
-        "done": done,
-        "error": error,
-        "reason": reason,
-        "summary": summary,
-    }
-
-
 def batch_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
     """A batch as its row says (on another replica, or before a restart); its files are in ``folder``."""
     total = int(row.progress.get("missions", len(row.request.get("missions", []))))
-    done = int(row.progress.get("done", 0))
-    status = _failed(row.status)
-    return batch_view(row.id, folder, status, row.created, total, done, row.result.get("error"), row.reason)
+    return BatchTask(row.id, folder, total, **_row_state(row)).view()
 
 
 @dataclass(eq=False)
@@ -203,10 +184,27 @@ class AuditTask(FolderTask):
         return _audit_summary(self.folder, self.status)
 
     def view(self) -> dict[str, Any]:
-        """The audit as ``GET /audits/{id}`` shows it."""
-        return audit_view(
-            self.id, self.folder, self.status, self.created, self.total, self.done, self.error, self.reason
+        """The audit as ``GET /audits/{id}`` shows it, run here or read from its row."""
+        ident, status = self.id, self.status
+        results = (
+            {
+                name: f"/audits/{ident}/{name}"
+                for name in ("audit.json", "audit.csv", "audit.geojson", "report.html")
+            }
+            if status == "done"
+            else None
         )
+        return {
+            "id": ident,
+            "status": status,
+            "created": self.created,
+            "moves": self.total,
+            "done": self.done,
+            "error": self.error,
+            "reason": self.reason,
+            "summary": _audit_summary(self.folder, status),
+            "results": results,
+        }
 
 
 def _audit_summary(folder: Path, status: str) -> dict[str, Any] | None:
@@ -214,43 +212,20 @@ def _audit_summary(folder: Path, status: str) -> dict[str, Any] | None:
     return json.loads(path.read_text())["summary"] if status == "done" and path.exists() else None
 
 
-def audit_view(
-    ident: str,
-    folder: Path,
-    status: str,
-    created: float,
-    total: int,
-    done: int,
-    error: str | None,
-    reason: str | None,
-) -> dict[str, Any]:
-    """An audit as ``GET /audits/{id}`` shows it, from what runs here or from its row."""
-    results = (
-        {
-            name: f"/audits/{ident}/{name}"
-            for name in ("audit.json", "audit.csv", "audit.geojson", "report.html")
-        }
-        if status == "done"
-        else None
-    )
-    return {
-        "id": ident,
-        "status": status,
-        "created": created,
-        "moves": total,
-        "done": done,
-        "error": error,
-        "reason": reason,
-        "summary": _audit_summary(folder, status),
-        "results": results,
-    }
-
-
 def audit_row_view(row: WorkRow, folder: Path) -> dict[str, Any]:
     """An audit as its row says; its files are in ``folder``."""
-    total, done = int(row.progress.get("moves", 0)), int(row.progress.get("done", 0))
-    status = _failed(row.status)
-    return audit_view(row.id, folder, status, row.created, total, done, row.result.get("error"), row.reason)
+    return AuditTask(row.id, folder, int(row.progress.get("moves", 0)), **_row_state(row)).view()
+
+
+def _row_state(row: WorkRow) -> dict[str, Any]:
+    """A folder task's state fields as a work row holds them (its status in the task's words)."""
+    return {
+        "created": row.created,
+        "status": _failed(row.status),
+        "done": int(row.progress.get("done", 0)),
+        "error": row.result.get("error"),
+        "reason": row.reason,
+    }
 
 
 def _failed(status: str) -> str:

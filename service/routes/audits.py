@@ -208,11 +208,9 @@ async def audit_view(rt: Runtime, ident: str) -> dict[str, Any]:
     Raises:
         NotFound: no such audit.
     """
-    task = rt.tasks.audits.get(ident)
-    if task is not None:
-        return await run_in_threadpool(task.view)
-    row = await run_in_threadpool(rt.store.work, ident, "audit")
-    return await run_in_threadpool(audit_row_view, row, folder(rt, ident))
+    return await rt.work_view(
+        "audit", ident, rt.tasks.audits, lambda row: audit_row_view(row, folder(rt, ident))
+    )
 
 
 async def resume(rt: Runtime, row: WorkRow) -> bool:

@@ -323,11 +323,9 @@ async def batch_view(rt: Runtime, ident: str) -> dict[str, Any]:
     Raises:
         NotFound: no such batch.
     """
-    task = rt.tasks.batches.get(ident)
-    if task is not None:
-        return await run_in_threadpool(task.view)
-    row = await run_in_threadpool(rt.store.work, ident, "batch")
-    return await run_in_threadpool(batch_row_view, row, folder(rt, ident))
+    return await rt.work_view(
+        "batch", ident, rt.tasks.batches, lambda row: batch_row_view(row, folder(rt, ident))
+    )
 
 
 @router.delete("/{batch_id}", response_model=BatchOut, summary="Cancel a batch")

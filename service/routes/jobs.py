@@ -133,10 +133,7 @@ async def job_view(rt: Runtime, ident: str) -> dict[str, Any]:
     Raises:
         NotFound: no such job.
     """
-    task = rt.tasks.jobs.get(ident)
-    if task is not None:
-        return task.view()
-    return job_row_view(await run_in_threadpool(rt.store.work, ident, "job"))
+    return await rt.work_view("job", ident, rt.tasks.jobs, job_row_view)
 
 
 @router.get("/{job_id}", response_model=JobOut, summary="A job: its status, progress and result")
