@@ -40,6 +40,7 @@ from trailerplan._parse import parse_text, read_bytes
 from trailerplan.errors import InvalidInputError, InvalidRequestError, check_label, shown, suggest, unknown
 from trailerplan.fleet.admission import Admission
 from trailerplan.fleet.jobs import JobOutcome, PlanJob, dask_map, local_map, run_plan_job
+from trailerplan.fleet.tours import TOUR_KEYS
 from trailerplan.kinematics.train import Train, load_train
 from trailerplan.maps.bundled import BUNDLED, load_map
 from trailerplan.maps.model import MapLimits
@@ -166,15 +167,7 @@ class BatchOptions:
 _FLEET_KEYS = {"map", "trains", "missions", "tours", "defaults", "time_margin_s"}
 # A tour entry: the tour file's keys (start, stops, ...) and a mission's own.
 _TOUR_OWN_KEYS = {"id", "train", "depart_at", "priority"}
-_TOUR_KEYS = _TOUR_OWN_KEYS | {
-    "start",
-    "stops",
-    "return_to_start",
-    "order",
-    "align_tolerance",
-    "straight_tolerance",
-    "options",
-}
+_TOUR_KEYS = _TOUR_OWN_KEYS | TOUR_KEYS
 # A fleet file read by the CLI: the domain's own ranges, no server's limits.
 LOCAL = Admission()
 # Clock range of depart_at (s) and of the safety margin between two trains on one floor (s).

@@ -439,7 +439,8 @@ def tour_to_dict(tour: Tour) -> dict[str, Any]:
     }
 
 
-_TOUR_KEYS = {
+# A tour file's own keys (a fleet file's tour entries take these and a mission's own).
+TOUR_KEYS = {
     "start",
     "stops",
     "return_to_start",
@@ -520,12 +521,12 @@ def tour_from_doc(
     """
     if not isinstance(doc, Mapping):
         raise InvalidRequestError("must be a mapping", field="tour")
-    unknown = sorted(map(str, set(doc) - _TOUR_KEYS - {"map", "train", "id"}))
+    unknown = sorted(map(str, set(doc) - TOUR_KEYS - {"map", "train", "id"}))
     if unknown:
         from trailerplan.errors import suggest
 
         raise InvalidRequestError(
-            f"unknown key {unknown[0]!r}{suggest(unknown[0], _TOUR_KEYS)}", field="tour"
+            f"unknown key {unknown[0]!r}{suggest(unknown[0], TOUR_KEYS)}", field="tour"
         )
     if "start" not in doc:
         raise InvalidRequestError("is required: a station's name or [x, y, yaw]", field="start")
