@@ -733,7 +733,7 @@ def _screen(
                 cby = 0.5 * (corners[b, 0, 1] + corners[b, 2, 1])
                 if math.hypot(cax - cbx, cay - cby) > reach[p]:
                     continue
-                if not _separated(corners[a], corners[b]):
+                if not _apart(corners, a, b):
                     ok[i] = False
                     break
             if not ok[i]:
@@ -772,16 +772,19 @@ def _screen(
 
 
 @numba.njit(cache=True)
-def _separated(a: np.ndarray, b: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """Whether a separating axis (an edge normal of either) parts two (4, 2) rectangles."""
+def _apart(corners: np.ndarray, a: int, b: int) -> bool:  # pragma: no cover - compiled
+    """Whether a separating axis (an edge normal of either) parts bodies ``a`` and ``b`` of (V, 4, 2) corners.
+
+    Indexed rather than handed slices: a slice in a compiled loop costs a reference count.
+    """
     for poly in (a, b):
         for e in range(2):
-            nx = -(poly[e + 1, 1] - poly[e, 1])
-            ny = poly[e + 1, 0] - poly[e, 0]
+            nx = -(corners[poly, e + 1, 1] - corners[poly, e, 1])
+            ny = corners[poly, e + 1, 0] - corners[poly, e, 0]
             amin, amax, bmin, bmax = math.inf, -math.inf, math.inf, -math.inf
             for q in range(4):
-                pa = a[q, 0] * nx + a[q, 1] * ny
-                pb = b[q, 0] * nx + b[q, 1] * ny
+                pa = corners[a, q, 0] * nx + corners[a, q, 1] * ny
+                pb = corners[b, q, 0] * nx + corners[b, q, 1] * ny
                 amin, amax = min(amin, pa), max(amax, pa)
                 bmin, bmax = min(bmin, pb), max(bmax, pb)
             if amax < bmin or bmax < amin:

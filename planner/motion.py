@@ -17,7 +17,7 @@ import ompl.base as ob
 
 from trailerplan.kinematics.rollout import rollout, subdivide
 from trailerplan.kinematics.train import Train
-from trailerplan.planner.collision import CollisionWorld, _exact_hit
+from trailerplan.planner.collision import CollisionWorld, _apart, _exact_hit
 from trailerplan.planner.dubins import _TURNS, _sample_shortest, sample_dubins
 from trailerplan.planner.heuristic import Field, _all_open
 
@@ -736,24 +736,3 @@ def _field_at(
     if row < 1 or row > h - 2 or col < 1 or col > w - 2:
         return -1.0
     return field_[row, col]
-
-
-@numba.njit(cache=True)
-def _apart(corners: np.ndarray, a: int, b: int) -> bool:  # pragma: no cover - compiled
-    """Whether a separating axis parts bodies ``a`` and ``b`` of (V, 4, 2) corners.
-
-    :func:`~trailerplan.planner.collision._separated`, indexed rather than handed slices.
-    """
-    for poly in (a, b):
-        for e in range(2):
-            nx = -(corners[poly, e + 1, 1] - corners[poly, e, 1])
-            ny = corners[poly, e + 1, 0] - corners[poly, e, 0]
-            amin, amax, bmin, bmax = math.inf, -math.inf, math.inf, -math.inf
-            for q in range(4):
-                pa = corners[a, q, 0] * nx + corners[a, q, 1] * ny
-                pb = corners[b, q, 0] * nx + corners[b, q, 1] * ny
-                amin, amax = min(amin, pa), max(amax, pa)
-                bmin, bmax = min(bmin, pb), max(bmax, pb)
-            if amax < bmin or bmax < amin:
-                return True
-    return False

@@ -414,7 +414,7 @@ def plan(
                 found = search_fn(model, start_state, goal, first, poll, **extra)
             except NoPathFound:
                 if helper is not None:
-                    helper.kill()
+                    helper.close()
                 raise
     except NoPathFound as exc:
         return _fallback(
@@ -521,10 +521,6 @@ class _Helper:
     forked: Forked
     split: Split
     taken: list[int] = field(default_factory=list)  # the restarts whose candidates came from it
-
-    def kill(self) -> None:
-        """End the helper now (the plan failed or was cancelled)."""
-        self.close()
 
     def close(self) -> None:
         """End the helper if it still runs, and release the split."""
